@@ -1,0 +1,95 @@
+"""Parameters of the control laws as data: the nominal model the controller believes and its gains.
+
+Defaults are Table I of the paper (SI units). ``A_*`` gains are scalars multiplying I (Table I's form).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .types import GRAVITY
+
+
+@dataclass(frozen=True)
+class NominalModel:
+    """What the controller assumes about the airframe (Table I's hatted values).
+
+    mass_kg: m^ (kg); kappa_v_hat = 1 / m^ (1/kg).
+    inertia: (3,) diagonal of J^ (kg m^2); kappa_omega_hat = J^-1.
+    drag_accel_per_mps: (3,) d^ with nominal drag f^(v) = -diag(d^) v, an acceleration (1/s).
+    thrust_min_n, thrust_max_n: the thrust range the law may command (Remark 1), N.
+    """
+
+    mass_kg: float = 0.45 / 0.8
+    inertia: tuple[float, float, float] = (6.8e-3 / 1.4, 6.8e-3 / 1.4, 11.2e-3 / 1.4)
+    drag_accel_per_mps: tuple[float, float, float] = (0.18, 0.18, 0.18)
+    gravity: float = GRAVITY
+    thrust_min_n: float = 0.5
+    thrust_max_n: float = 15.0
+
+    @property
+    def kappa_v_hat(self) -> float:
+        return 1.0 / self.mass_kg
+
+    @property
+    def kappa_omega_hat(self) -> np.ndarray:
+        return np.diag(1.0 / np.asarray(self.inertia, dtype=float))
+
+    @property
+    def hover_thrust_n(self) -> float:
+        """g / kappa_v_hat: the thrust the nominal model needs to hover (N)."""
+        return self.gravity * self.mass_kg
+
+    def drag(self, v: np.ndarray) -> np.ndarray:
+        """f^(v), nominal drag acceleration (m/s^2)."""
+        return -np.asarray(self.drag_accel_per_mps) * v
+
+
+@dataclass(frozen=True)
+class L1Gains:
+    """Gains and filters of the L1 backstepping law (Table I).
+
+    A_x, A_v, A_t, A_r, a_wz: Hurwitz gains of (8), (13), (23), (30), (31) (1/s), each times I.
+    dv_num, dv_den: d_v(s) = dv_num / (s^3 + dv_den[0] s^2 + dv_den[1] s + dv_den[2]) of (15).
+    d_omega: d_w(s) = d_omega / s of (34).
+    bias_compensation: feed e^{-A_v Ts} sigma^_v into the thrust filter, removing the steady-state
+        adaptation bias (1 - e^{A_v Ts}) sigma_v of the piecewise-constant law at MAVLink rates (see
+        NOTES-paper.md). False gives the paper-literal law.
+    adaptive: False turns the law into the nonadaptive baseline (sigma from the nominal model).
+    max_body_rate: |omega_d| clamp per axis, rad/s.
+    """
+
+    A_x: float = -1.0
+    A_v: float = -3.0
+    A_t: float = -30.0
+    A_r: float = -60.0
+    a_wz: float = -3.0
+    dv_num: float = 18280.0
+    dv_den: tuple[float, float, float] = (96.0, 3069.0, 0.0)
+    d_omega: float = 56.0
+    bias_compensation: bool = True
+    adaptive: bool = True
+    max_body_rate: float = 6.0
+
+    def __post_init__(self) -> None:
+        for name in ("A_x", "A_v", "A_t", "A_r", "a_wz"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v < 0):
+                raise ValueError(f"{name} must be negative (Hurwitz), got {v}")
+        if not (self.dv_num > 0 and self.d_omega > 0 and self.max_body_rate > 0):
+            raise ValueError("dv_num, d_omega and max_body_rate must be positive")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Everything a controller is built from: the nominal model, gains and the control period."""
+
+    nominal: NominalModel = field(default_factory=NominalModel)
+    gains: L1Gains = field(default_factory=L1Gains)
+    rate_hz: float = 250.0
+
+    @property
+    def Ts(self) -> float:
+        return 1.0 / self.rate_hz

@@ -1,0 +1,170 @@
+"""Data types shared by every controller, simulator and the MAVLink edge.
+
+Frames and units follow PX4: world NED, body FRD, SI units, quaternions in
+MAVLink order ``(w, x, y, z)`` rotating body vectors into NED.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+GRAVITY = 9.81  # m/s^2, Table I's g
+E_Z = np.array([0.0, 0.0, 1.0])
+
+
+def _vec3(v, name: str) -> np.ndarray:
+    a = np.asarray(v, dtype=float).reshape(-1)
+    if a.shape != (3,):
+        raise ValueError(f"{name} must have 3 elements, got shape {a.shape}")
+    return a
+
+
+def quat_to_rotmat(q) -> np.ndarray:
+    """Rotation matrix R (body FRD -> NED) of a quaternion (w, x, y, z); normalises q."""
+    w, x, y, z = np.asarray(q, dtype=float) / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def rotmat_to_quat(R) -> np.ndarray:
+    """Quaternion (w, x, y, z), w >= 0, of a rotation matrix (Shepperd's method)."""
+    R = np.asarray(R, dtype=float)
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    if tr > 0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q = np.array([0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s])
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        q = np.array([(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s])
+    elif R[1, 1] > R[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
+        q = np.array([(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s])
+    else:
+        s = 2.0 * np.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
+        q = np.array([(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s])
+    q = q / np.linalg.norm(q)
+    return q if q[0] >= 0 else -q
+
+
+def skew(a) -> np.ndarray:
+    """The map a -> [a]x of the paper (eq. (3)): skew(a) @ b == cross(a, b)."""
+    x, y, z = a
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def yaw_of(R) -> float:
+    """Heading (rad) of a body-to-NED rotation matrix."""
+    return float(np.arctan2(R[1, 0], R[0, 0]))
+
+
+@dataclass
+class VehicleState:
+    """What the controller knows about the vehicle at time ``t``.
+
+    Attributes:
+        t: time in s (vehicle clock).
+        position: (3,) m, NED.
+        velocity: (3,) m/s, NED.
+        attitude: (4,) quaternion (w, x, y, z), body FRD -> NED.
+        body_rates: (3,) rad/s, FRD.
+        acceleration: (3,) m/s^2, NED, the kinematic acceleration dv/dt; ``None`` when not measured.
+    """
+
+    t: float
+    position: np.ndarray
+    velocity: np.ndarray
+    attitude: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    body_rates: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    acceleration: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.t = float(self.t)
+        self.position = _vec3(self.position, "position")
+        self.velocity = _vec3(self.velocity, "velocity")
+        q = np.asarray(self.attitude, dtype=float).reshape(-1)
+        if q.shape != (4,):
+            raise ValueError(f"attitude must be a quaternion (w, x, y, z), got shape {q.shape}")
+        self.attitude = q
+        self.body_rates = _vec3(self.body_rates, "body_rates")
+        if self.acceleration is not None:
+            self.acceleration = _vec3(self.acceleration, "acceleration")
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """R, body FRD -> NED (3, 3)."""
+        return quat_to_rotmat(self.attitude)
+
+    def is_finite(self) -> bool:
+        parts = [self.position, self.velocity, self.attitude, self.body_rates]
+        if self.acceleration is not None:
+            parts.append(self.acceleration)
+        return bool(np.isfinite(self.t) and all(np.all(np.isfinite(p)) for p in parts)) and bool(
+            np.linalg.norm(self.attitude) > 1e-6
+        )
+
+
+@dataclass
+class Reference:
+    """Desired trajectory sample x_T and its derivatives (NED, SI), plus the yaw-rate command of (31).
+
+    position (m), velocity (m/s), acceleration (m/s^2), jerk (m/s^3), snap (m/s^4): each (3,).
+    yaw_rate: omega_zd in rad/s (body z, FRD).
+    """
+
+    position: np.ndarray
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    acceleration: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    jerk: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    snap: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    yaw_rate: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.position = _vec3(self.position, "position")
+        self.velocity = _vec3(self.velocity, "velocity")
+        self.acceleration = _vec3(self.acceleration, "acceleration")
+        self.jerk = _vec3(self.jerk, "jerk")
+        self.snap = _vec3(self.snap, "snap")
+        self.yaw_rate = float(self.yaw_rate)
+
+    @staticmethod
+    def hold(position) -> Reference:
+        return Reference(position=position)
+
+
+@dataclass
+class RateThrustSetpoint:
+    """Controller output.
+
+    body_rates: (3,) rad/s FRD, the rate setpoint PX4's rate loop tracks.
+    thrust_n: collective thrust magnitude in N (always >= 0); the MAVLink edge maps it to 0..1.
+    torque_nm: (3,) N m, only set by the onboard (paper) law, which commands torques directly
+        (simulation only); ``None`` for offboard controllers.
+    """
+
+    body_rates: np.ndarray
+    thrust_n: float
+    torque_nm: np.ndarray | None = None
+
+    def is_finite(self) -> bool:
+        ok = bool(np.all(np.isfinite(self.body_rates)) and np.isfinite(self.thrust_n))
+        if self.torque_nm is not None:
+            ok = ok and bool(np.all(np.isfinite(self.torque_nm)))
+        return ok
+
+
+@dataclass
+class Diagnostics:
+    """Internal signals of the last ``update()``, for logs and summaries (SI units)."""
+
+    sigma_hat: np.ndarray = field(default_factory=lambda: np.zeros(3))  # sigma_hat_v (3,) [m/s^2]
+    z_tilde: np.ndarray = field(default_factory=lambda: np.zeros(3))  # predictor error z~ (3,) or (6,)
+    thrust_vector_d: np.ndarray = field(default_factory=lambda: np.zeros(3))  # T_d (N), NED
+    position_error: np.ndarray = field(default_factory=lambda: np.zeros(3))  # z_x (m)
+    saturated: bool = False
