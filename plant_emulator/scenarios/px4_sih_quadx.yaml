@@ -1,0 +1,66 @@
+# PX4 SITL's SIH quadrotor (sih_quadx airframe defaults): a 1 kg quad with 4 x 5 N rotors.
+# Model (NED world, FRD body, SI units; see plant_emulator/scenario.py):
+#   v_dot = -diag(drag)(v - wind)/m + g e_z + (eta/m)(-T R e_z) + zeta_v(t)      (2)
+#   w_dot = J^-1 (J w x w) + J^-1 E tau + zeta_omega(t)                         (5)
+name: px4_sih_quadx
+description: >-
+  PX4 SIH quadx: 1.0 kg, J = diag(0.025, 0.025, 0.030), 4 x 5 N rotors, linear thrust curve, 50 ms
+  motor lag, drag 1 N/(m/s), no disturbances; starts landed on the ground with sensor noise.
+seed: 0
+
+mass_kg: 1.0                  # SIH_MASS
+inertia: [0.025, 0.025, 0.030]   # kg m^2, SIH_IXX / SIH_IYY / SIH_IZZ
+gravity: 9.81
+drag_n_per_mps: 1.0           # N/(m/s), linear drag on the air-relative velocity
+thrust_efficiency: 1.0        # eta: the thrust curve is known exactly
+torque_effectiveness: 1.0     # E = I
+
+zeta_v: {constant: [0.0, 0.0, 0.0], sines: []}       # m/s^2
+zeta_omega: {constant: [0.0, 0.0, 0.0], sines: []}   # rad/s^2
+
+wind:
+  mean_mps: [0.0, 0.0, 0.0]
+  gust_sigma_mps: 0.0
+
+mass_changes: []
+
+actuator:
+  thrust_max_n: 20.0          # 4 x SIH_T_MAX (5 N)
+  thr_mdl_fac: 0.0            # PX4 THR_MDL_FAC
+  motor_curve_fac: 0.0        # true rotor curve: linear
+  motor_tau_s: 0.05           # s, SIH_T_TAU
+  torque_max_nm: [1.0, 1.0, 0.3]   # N m: roll, pitch, yaw (SIH_L_ROLL * T_max etc., SIH_Q_MAX)
+  torque_tau_s: 0.0
+
+rate_controller:
+  mode: pid                   # pid | first_order
+  hz: 1000.0
+  p: [40.0, 40.0, 20.0]       # 1/s
+  i: [20.0, 20.0, 10.0]       # 1/s^2
+  d: [0.2, 0.2, 0.0]          # s
+  ff: [0.0, 0.0, 0.0]
+  i_limit: 50.0               # rad/s^2
+  d_cutoff_hz: 30.0           # Hz
+  tau_s: 0.02                 # first_order mode only
+
+sensors:                      # white Gaussian noise, 1-sigma per axis (PX4-EKF-like magnitudes)
+  enabled: true
+  position_std_m: 0.01
+  velocity_std_mps: 0.02
+  attitude_std_rad: 0.002
+  gyro_std_radps: 0.003       # also seen by the rate loop
+  accel_std_mps2: 0.05
+  gyro_bias_radps: 0.0
+  accel_bias_mps2: 0.0
+
+initial:
+  position: [0.0, 0.0, 0.0]
+  velocity: [0.0, 0.0, 0.0]
+  quaternion: [1.0, 0.0, 0.0, 0.0]
+  body_rates: [0.0, 0.0, 0.0]
+  landed: true                # on the ground, motors idle
+  thrust_n: 0.0
+
+ground:
+  enabled: true
+  z: 0.0                      # NED z of the ground plane, m
