@@ -1,0 +1,314 @@
+"""The L1 adaptive backstepping position laws of the paper.
+
+Sign convention (NOTES-paper.md): thrust vector T_vec = -T R e_z with the magnitude T > 0, so that (2)
+reads v' = f(v) + g e_z + kappa_v T_vec + zeta_v and (13)-(43) hold as printed, with
+T_vec' = M(R, T) [w_x, w_y, T']',  M = R N(T),  N = [[0, -T, 0], [T, 0, 0], [0, 0, -1]],  M^-1 = N^-1 R'.
+
+Two laws:
+
+* :class:`L1OffboardController` is what the daemon flies: (8), (13)-(16), (23)-(24), the predictor (58)
+  on the z_v rows and the adaptation (61)-(64). Its outputs are the body rates [w_xd, w_yd] of (23), the
+  commanded yaw rate w_zd of (31) and the thrust magnitude T integrated from the T' of (23); PX4's rate
+  loop closes the rest.
+* :class:`L1OnboardController` is the full law (30)-(40) with the sigma_w adaptation and torque output, for
+  reproducing Section IV in simulation.
+
+``adaptive=False`` in the gains gives the paper's nonadaptive baseline: the same law with sigma computed
+from the nominal model and never adapted.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .l1 import PiecewiseConstantAdaptation, ThrustFilter, TorqueFilter
+from .params import ControllerConfig
+from .types import E_Z, Diagnostics, RateThrustSetpoint, Reference, VehicleState, quat_to_rotmat, skew
+
+
+def n_matrix(T: float) -> np.ndarray:
+    """N(T) with M(R, T) = R N(T) (see the module docstring)."""
+    return np.array([[0.0, -T, 0.0], [T, 0.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+def n_inverse(T: float) -> np.ndarray:
+    """N(T)^-1, so that M^-1 = N^-1 R' (Remark 1, re-derived for T_vec = -T R e_z). T must be > 0."""
+    return np.array([[0.0, 1.0 / T, 0.0], [-1.0 / T, 0.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+def m_matrix(R: np.ndarray, T: float) -> np.ndarray:
+    """M(R, T) of (4) in our sign convention: T_vec' = M [w_x, w_y, T']'."""
+    return R @ n_matrix(T)
+
+
+def m_inverse(R: np.ndarray, T: float) -> np.ndarray:
+    return n_inverse(T) @ R.T
+
+
+def _finite_or(x: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    return x if np.all(np.isfinite(x)) else fallback
+
+
+class _BacksteppingBase:
+    """Shared pieces: error coordinates (8)-(9), the thrust filter (15)-(17), the thrust integrator."""
+
+    def __init__(self, config: ControllerConfig | None = None):
+        self.config = config or ControllerConfig()
+        c, g = self.config, self.config.gains
+        self.Ts = c.Ts
+        self.kv = c.nominal.kappa_v_hat
+        self.Ax, self.Av, self.At = g.A_x, g.A_v, g.A_t
+        self.T_min, self.T_max = c.nominal.thrust_min_n, c.nominal.thrust_max_n
+        self.drag_hat = np.asarray(c.nominal.drag_accel_per_mps, dtype=float)
+        self.g = c.nominal.gravity
+        self.adaptive = g.adaptive
+        self.compensate = g.bias_compensation
+        self.max_rate = g.max_body_rate
+        self.filter_v = ThrustFilter(self.kv, g.dv_num, g.dv_den, self.Ts)
+        self.diagnostics = Diagnostics()
+        self.T = c.nominal.hover_thrust_n
+        self._initialised = False
+
+    # -- error coordinates ---------------------------------------------------------------------------
+    def _errors(self, s: VehicleState, r: Reference):
+        z_x = s.position - r.position
+        v_d = r.velocity + self.Ax * z_x  # (8)
+        z_v = s.velocity - v_d
+        vd_dot = r.acceleration + self.Ax * (s.velocity - r.velocity)  # v_d' below (12)
+        return z_x, z_v, vd_dot
+
+    def _sigma_v_nominal(self, s: VehicleState, z_x, z_v, vd_dot) -> np.ndarray:
+        """sigma_v of the nominal model (kappa = kappa^, zeta = 0, f = f^): the nonadaptive baseline's
+        estimate, and the initial estimate of the adaptive law. In predictor form (58)
+        z_v' = A_v z_v - z_x + kappa^ T_vec + sigma, so sigma_nom = f^(v) + g e_z - v_d' - A_v z_v + z_x."""
+        return -self.drag_hat * s.velocity + self.g * E_Z - vd_dot - self.Av * z_v + z_x
+
+    def _filter_outputs(self):
+        y = self.filter_v.state
+        kv = self.kv
+        return -y[0] / kv, -y[1] / kv, -y[2] / kv  # T_d (16), T_d' (24), T_d''
+
+    def _integrate_thrust(self, T_dot: float) -> tuple[float, bool]:
+        """T <- T + Ts T', clamped to [T_min, T_max] (Remark 1) without wind-up: at a limit the
+        outward rate is dropped, so T leaves the limit as soon as the law asks for it."""
+        T = self.T + self.Ts * T_dot
+        sat = False
+        if T >= self.T_max:
+            T, sat = self.T_max, True
+        elif T <= self.T_min:
+            T, sat = self.T_min, True
+        self.T = T
+        return T, sat
+
+    def _clamp_rates(self, w: np.ndarray) -> np.ndarray:
+        return np.clip(w, -self.max_rate, self.max_rate)
+
+
+class L1OffboardController(_BacksteppingBase):
+    """The L1 offboard law: body rates + collective thrust for PX4's rate loop.
+
+    Per update (period Ts = config.Ts):
+      z_x, z_v from (8)-(9); T_vec = -T R e_z with the commanded magnitude T; T_d, T_d' from the filter
+      (16), (24); z_t = T_vec - T_d; [w_xd, w_yd, T'] = M^-1 (T_d' + A_t z_t - kappa^ z_v) (23);
+      T <- T + Ts T' (clamped); sigma^ from the predictor error (62)-(64); the filter and predictor (58)
+      advance one period.
+
+    ``gains.bias_compensation`` feeds e^{-A_v Ts} sigma^ into the thrust filter: the piecewise-constant
+    law settles at sigma^ = e^{A_v Ts} sigma, which at MAVLink rates leaves the vehicle ~9.7 Ts metres
+    low; the correction removes that offset. With it off the law is the paper's, literally.
+    """
+
+    name = "l1"
+
+    def __init__(self, config: ControllerConfig | None = None):
+        super().__init__(config)
+        self.adapt = PiecewiseConstantAdaptation(np.full(3, self.Av), self.Ts)
+        self.sigma_hat = np.zeros(3)
+
+    def reset(self, state: VehicleState, reference: Reference | None = None) -> None:
+        """Start at rest in the nominal hover equilibrium at ``state`` (filters at steady state with the
+        nominal sigma, thrust at the nominal hover thrust, predictor equal to the measurement)."""
+        ref = reference or Reference.hold(state.position)
+        z_x, z_v, vd_dot = self._errors(state, ref)
+        sigma0 = self._sigma_v_nominal(state, z_x, z_v, vd_dot)
+        sigma0 = _finite_or(sigma0, self.g * E_Z)
+        self.sigma_hat = sigma0
+        self.filter_v.set_steady(sigma0)
+        R = quat_to_rotmat(state.attitude) if state.is_finite() else np.eye(3)
+        T_d = -self.filter_v.state[0] / self.kv
+        # thrust magnitude whose vector best matches T_d along the current body z
+        self.T = float(np.clip(-T_d @ R[:, 2], self.T_min, self.T_max))
+        self.adapt.reset(z_v if np.all(np.isfinite(z_v)) else np.zeros(3))
+        self._initialised = True
+
+    def update(self, state: VehicleState, reference: Reference) -> RateThrustSetpoint:
+        if not self._initialised:
+            self.reset(state, reference)
+        R = quat_to_rotmat(state.attitude)
+        z_x, z_v, vd_dot = self._errors(state, reference)
+
+        # adaptation at this sample (62)-(64), or the nominal model for the nonadaptive baseline
+        if self.adaptive:
+            sigma_hat, z_tilde = self.adapt.estimate(z_v)
+            sigma_in = sigma_hat * self.adapt.bias_correction if self.compensate else sigma_hat
+        else:
+            sigma_hat = self._sigma_v_nominal(state, z_x, z_v, vd_dot)
+            z_tilde = np.zeros(3)
+            sigma_in = sigma_hat
+
+        T_d, T_d_dot, _ = self._filter_outputs()
+        T_vec = -self.T * R[:, 2]
+        z_t = T_vec - T_d
+        xi = T_d_dot + self.At * z_t - self.kv * z_v
+        cmd = n_inverse(self.T) @ (R.T @ xi)  # (23): [w_xd, w_yd, T']
+        rates = self._clamp_rates(np.array([cmd[0], cmd[1], reference.yaw_rate]))
+        T_cmd, sat = self._integrate_thrust(float(cmd[2]))
+
+        # advance the filter (15) and the predictor (58) over [iTs, (i+1)Ts)
+        self.filter_v.step(sigma_in)
+        self.adapt.propagate(-z_x + self.kv * T_vec + sigma_hat)
+        self.sigma_hat = sigma_hat
+
+        d = self.diagnostics
+        d.sigma_hat, d.z_tilde, d.thrust_vector_d, d.position_error, d.saturated = (
+            sigma_hat,
+            z_tilde,
+            T_d,
+            z_x,
+            sat,
+        )
+        return RateThrustSetpoint(body_rates=rates, thrust_n=T_cmd)
+
+
+class L1OnboardController(_BacksteppingBase):
+    """The full law of the paper, (8)-(40) with (58)-(64), commanding torques and the thrust magnitude.
+
+    The thrust magnitude is the controller's dynamic extension T'' = u_T (6), integrated here; the output
+    is (tau, T). Predictor states z^_p = [z^_v, z^_r12, z^_wz] with A_e = B'AB = diag(A_v I3, A_r I2, a_wz).
+    For (30) the law needs z_v'; it uses the measured acceleration when the state has one and the
+    predictor's model otherwise.
+    """
+
+    name = "l1-onboard"
+
+    def __init__(self, config: ControllerConfig | None = None):
+        super().__init__(config)
+        g = self.config.gains
+        self.Ar, self.awz = g.A_r, g.a_wz
+        self.J_hat = np.asarray(self.config.nominal.inertia, dtype=float)
+        self.kw = self.config.nominal.kappa_omega_hat  # kappa^_w = J^-1
+        self.kw_inv = np.diag(self.J_hat)
+        self.filter_w = TorqueFilter(self.kw, g.d_omega, self.Ts)
+        a_e = np.array([self.Av] * 3 + [self.Ar] * 2 + [self.awz])
+        self.adapt = PiecewiseConstantAdaptation(a_e, self.Ts)
+        self.T_dot = 0.0
+        self.sigma_hat = np.zeros(6)
+
+    def _sigma_w_nominal(self, w: np.ndarray, tau_bar: np.ndarray) -> np.ndarray:
+        # (33) with the nominal model: J^-1 (J w x w) - tau_bar
+        Jw = self.J_hat * w
+        return np.cross(Jw, w) / self.J_hat - tau_bar
+
+    def _common(self, s: VehicleState, r: Reference, R: np.ndarray):
+        z_x, z_v, vd_dot = self._errors(s, r)
+        T_d, T_d_dot, T_d_ddot = self._filter_outputs()
+        T_vec = -self.T * R[:, 2]
+        z_t = T_vec - T_d
+        xi = T_d_dot + self.At * z_t - self.kv * z_v
+        Minv = n_inverse(self.T) @ R.T
+        cmd = Minv @ xi  # (23): [w_xd, w_yd, T'_d]
+        return z_x, z_v, vd_dot, T_d, T_d_dot, T_d_ddot, T_vec, z_t, xi, Minv, cmd
+
+    def reset(self, state: VehicleState, reference: Reference | None = None) -> None:
+        ref = reference or Reference.hold(state.position)
+        z_x, z_v, vd_dot = self._errors(state, ref)
+        sigma0 = _finite_or(self._sigma_v_nominal(state, z_x, z_v, vd_dot), self.g * E_Z)
+        self.filter_v.set_steady(sigma0)
+        R = quat_to_rotmat(state.attitude) if state.is_finite() else np.eye(3)
+        T_d = -self.filter_v.state[0] / self.kv
+        self.T = float(np.clip(-T_d @ R[:, 2], self.T_min, self.T_max))
+        self.T_dot = 0.0
+        self.filter_w.state = np.zeros(3)
+        *_, cmd = self._common(state, ref, R)
+        z_r = np.array([state.body_rates[0] - cmd[0], state.body_rates[1] - cmd[1], self.T_dot - cmd[2]])
+        z_wz = state.body_rates[2] - ref.yaw_rate
+        z_p = np.concatenate([z_v, z_r[:2], [z_wz]])
+        self.adapt.reset(np.where(np.isfinite(z_p), z_p, 0.0))
+        self.sigma_hat = np.concatenate([sigma0, np.zeros(3)])
+        self._initialised = True
+
+    def update(self, state: VehicleState, reference: Reference) -> RateThrustSetpoint:
+        if not self._initialised:
+            self.reset(state, reference)
+        R = quat_to_rotmat(state.attitude)
+        w = state.body_rates
+        z_x, z_v, vd_dot, T_d, T_d_dot, T_d_ddot, T_vec, z_t, xi, Minv, cmd = self._common(state, reference, R)
+        z_r = np.array([w[0] - cmd[0], w[1] - cmd[1], self.T_dot - cmd[2]])
+        z_wz = w[2] - reference.yaw_rate
+        z_p = np.array([z_v[0], z_v[1], z_v[2], z_r[0], z_r[1], z_wz])
+
+        # derivatives needed by (30): z_t' from (4), z_v' measured or from the predictor model
+        M = R @ n_matrix(self.T)
+        Tvec_dot = M @ np.array([w[0], w[1], self.T_dot])
+        zt_dot = Tvec_dot - T_d_dot
+        if state.acceleration is not None:
+            zv_dot = state.acceleration - vd_dot
+        else:
+            zv_dot = self.Av * z_v - z_x + self.kv * T_vec + self.sigma_hat[:3]
+        xi_dot = T_d_ddot + self.At * zt_dot - self.kv * zv_dot
+        T_safe = self.T
+        dNinv = np.array([[0.0, -self.T_dot / T_safe**2, 0.0], [self.T_dot / T_safe**2, 0.0, 0.0], [0, 0, 0]])
+        dMinv = dNinv @ R.T - n_inverse(T_safe) @ skew(w) @ R.T  # d/dt (N^-1 R'), R' ' = -[w]x R'
+        cmd_dot = dMinv @ xi + Minv @ xi_dot  # [w'_xyd, T''_d]
+        Mtz = M.T @ z_t
+        v30 = cmd_dot + self.Ar * z_r - Mtz  # (30): [tau_bar_xy, u_T]
+        tau_bar = np.array([v30[0], v30[1], self.awz * z_wz])  # (31)
+        u_T = v30[2]
+
+        if self.adaptive:
+            sigma_hat, z_tilde = self.adapt.estimate(z_p)
+            sigma_in = sigma_hat * self.adapt.bias_correction if self.compensate else sigma_hat
+        else:
+            sigma_hat = np.concatenate(
+                [self._sigma_v_nominal(state, z_x, z_v, vd_dot), self._sigma_w_nominal(w, tau_bar)]
+            )
+            z_tilde = np.zeros(6)
+            sigma_in = sigma_hat
+
+        tau = -self.kw_inv @ self.filter_w.state  # (35): tau = -kappa^_w^-1 C^_w sigma^_w
+        # predictor inputs (58) with C^ sigma^ = -kappa^ u: z_v rows and the z_r12, z_wz rows of (39), (40)
+        kw_tau = self.kw @ tau
+        w_pred = np.array(
+            [
+                -z_x[0] + self.kv * T_vec[0],
+                -z_x[1] + self.kv * T_vec[1],
+                -z_x[2] + self.kv * T_vec[2],
+                -Mtz[0] + kw_tau[0],
+                -Mtz[1] + kw_tau[1],
+                kw_tau[2],
+            ]
+        )
+        self.filter_v.step(sigma_in[:3])
+        self.filter_w.step(sigma_in[3:])
+        self.adapt.propagate(w_pred + sigma_hat)
+        self.sigma_hat = sigma_hat
+
+        # dynamic extension (6): T'' = u_T
+        T_new = self.T + self.Ts * self.T_dot + 0.5 * self.Ts**2 * u_T
+        self.T_dot += self.Ts * u_T
+        sat = False
+        if T_new >= self.T_max or T_new <= self.T_min:
+            T_new = min(max(T_new, self.T_min), self.T_max)
+            self.T_dot, sat = 0.0, True
+        self.T = T_new
+
+        d = self.diagnostics
+        d.sigma_hat, d.z_tilde, d.thrust_vector_d, d.position_error, d.saturated = (
+            sigma_hat[:3],
+            z_tilde,
+            T_d,
+            z_x,
+            sat,
+        )
+        rates = self._clamp_rates(np.array([cmd[0], cmd[1], reference.yaw_rate]))
+        return RateThrustSetpoint(body_rates=rates, thrust_n=self.T, torque_nm=tau)

@@ -1,0 +1,101 @@
+"""L1 adaptive elements: the low-pass filters C^(s), the state predictor (58) and the piecewise-constant
+adaptation law (61)-(64), all discretised exactly for a sampling period Ts.
+
+The adaptive estimate is held constant over each period (61), so a zero-order-hold discretisation of the
+filters and of the predictor is exact, not an approximation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .lti import zoh
+
+
+class ThrustFilter:
+    """C^_v(s) = kappa^_v d_v(s) (1 + d_v(s) kappa^_v)^-1 of (17), one copy per NED axis.
+
+    With d_v(s) = n / (s^3 + a2 s^2 + a1 s + a0) this is the 3rd-order low-pass
+    kappa^_v n / (s^3 + a2 s^2 + a1 s + a0 + kappa^_v n). Its state is [y, y', y''] per axis with
+    y = C^_v sigma^ (companion form), so T_d = -y / kappa^_v (16), T_d' = -y' / kappa^_v (24) and
+    T_d'' = -y'' / kappa^_v (the s^2 C^_v term of (30)) are read off the state.
+
+    Attributes: Ad (3, 3), Bd (3, 1): the exact ZOH discretisation; state (3, 3): rows y, y', y'', columns
+    the axes N, E, D.
+    """
+
+    def __init__(self, kappa_v_hat: float, num: float, den: tuple[float, float, float], Ts: float):
+        a2, a1, a0 = den
+        b = kappa_v_hat * num
+        self.A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-(a0 + b), -a1, -a2]])
+        self.B = np.array([[0.0], [0.0], [b]])
+        self.dc_gain = b / (a0 + b)
+        self.Ad, self.Bd = zoh(self.A, self.B, Ts)
+        self._bd = self.Bd[:, 0].copy()
+        self.state = np.zeros((3, 3))
+
+    def set_steady(self, u: np.ndarray) -> None:
+        """Put the filter at rest with constant input u (3,): y = DC gain * u, y' = y'' = 0."""
+        self.state = np.zeros((3, 3))
+        self.state[0] = self.dc_gain * np.asarray(u, dtype=float)
+
+    def step(self, u: np.ndarray) -> None:
+        """Advance one period with the input u (3,) held."""
+        self.state = self.Ad @ self.state + np.outer(self._bd, u)
+
+    def poles(self) -> np.ndarray:
+        return np.linalg.eigvals(self.A)
+
+
+class TorqueFilter:
+    """C^_w(s) = kappa^_w d_w(s) (I + d_w(s) kappa^_w)^-1 of (36) with d_w(s) = d / s:
+    q' = -d kappa^_w q + d kappa^_w u, output q = C^_w sigma^_w (3,)."""
+
+    def __init__(self, kappa_omega_hat: np.ndarray, d: float, Ts: float):
+        K = d * np.asarray(kappa_omega_hat, dtype=float)
+        self.A = -K
+        self.B = K
+        self.Ad, self.Bd = zoh(self.A, self.B, Ts)
+        self.state = np.zeros(3)
+
+    def step(self, u: np.ndarray) -> None:
+        self.state = self.Ad @ self.state + self.Bd @ u
+
+    def poles(self) -> np.ndarray:
+        return np.linalg.eigvals(self.A)
+
+
+class PiecewiseConstantAdaptation:
+    """State predictor (58) and adaptation law (61)-(64) for a diagonal A_e = B'AB.
+
+    The predictor propagates z^' = A_e z^ + w with w held over a period, exactly:
+    z^(i+1) = e^{A_e Ts} z^(i) + Phi(Ts) w(i), Phi(Ts) = A_e^-1 (e^{A_e Ts} - I) (63).
+    The law sets sigma^(iTs) = -Phi^-1(Ts) e^{A_e Ts} z~(iTs) (62), (64) with z~ = z^ - z.
+
+    a_e: (n,) diagonal of A_e (all negative). ``w`` passed to :meth:`propagate` must already contain
+    sigma^ (the predictor's input is the model part plus sigma^).
+    """
+
+    def __init__(self, a_e: np.ndarray, Ts: float):
+        a = np.asarray(a_e, dtype=float)
+        if np.any(a >= 0):
+            raise ValueError("A_e must be Hurwitz (negative diagonal)")
+        self.a_e = a
+        self.Ts = float(Ts)
+        self.expA = np.exp(a * Ts)  # e^{A_e Ts}
+        self.phi = (self.expA - 1.0) / a  # Phi(Ts) (63)
+        self.gain = -self.expA / self.phi  # -Phi^-1 e^{A_e Ts} (62), (64)
+        self.bias_correction = 1.0 / self.expA  # e^{-A_e Ts}: see NOTES-paper.md
+        self.z_hat = np.zeros(a.shape)
+
+    def reset(self, z: np.ndarray) -> None:
+        self.z_hat = np.array(z, dtype=float)
+
+    def estimate(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(sigma^, z~) at this sample from the measured z (n,)."""
+        z_tilde = self.z_hat - z
+        return self.gain * z_tilde, z_tilde  # (62)-(64)
+
+    def propagate(self, w: np.ndarray) -> None:
+        """z^ <- e^{A_e Ts} z^ + Phi w: the predictor (58) over one period with w held."""
+        self.z_hat = self.expA * self.z_hat + self.phi * w

@@ -1,0 +1,259 @@
+"""Reference trajectories x_T in C^4 with derivatives up to the 4th (the paper needs x_T in C^4).
+
+Every trajectory is a pure function of time: ``sample(t) -> Reference`` (NED, metres, relative to the
+mission origin), with ``duration`` in seconds. Past ``duration`` a trajectory holds its final point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from math import comb
+from typing import Protocol
+
+import numpy as np
+from scipy.linalg import expm
+
+from .types import Reference
+
+
+class Trajectory(Protocol):
+    duration: float
+
+    def sample(self, t: float) -> Reference: ...
+
+
+def _filter_matrix(order: int, bandwidth: float) -> np.ndarray:
+    """Companion matrix of omega^n / (s + omega)^n with state [x, x', ..., x^(n-1)]."""
+    A = np.zeros((order, order))
+    A[:-1, 1:] = np.eye(order - 1)
+    # (s + w)^n = sum_k C(n, k) w^(n-k) s^k
+    A[-1, :] = [-comb(order, k) * bandwidth ** (order - k) for k in range(order)]
+    return A
+
+
+@dataclass
+class SetpointTrajectory:
+    """Set points x_C smoothed by an n-th order critically damped filter omega^n / (s + omega)^n.
+
+    This is Section IV's "desired trajectory x_T in C^4 by way of a linear filter". Each axis is filtered
+    separately; the filter starts at rest at the first set point. Evaluation is exact (matrix exponential
+    from the last set-point change), so ``sample`` may be called at any t in any order.
+
+    setpoints: list of (t_s, (3,) position m), times strictly increasing, the first at t = 0.
+    bandwidth: omega in rad/s; order: n >= 5 so that x, ..., x^(4) are continuous.
+    start: (3,) where the filter rests at t = 0 (default: the first set point).
+    """
+
+    setpoints: list[tuple[float, np.ndarray]]
+    bandwidth: float = 2.0
+    order: int = 5
+    duration: float = 10.0
+    yaw_rate: float = 0.0
+    start: np.ndarray | None = None
+    _times: np.ndarray = field(init=False, repr=False)
+    _targets: np.ndarray = field(init=False, repr=False)
+    _starts: list[np.ndarray] = field(init=False, repr=False)
+    _A: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.order < 5:
+            raise ValueError(f"order must be >= 5 for a C^4 reference, got {self.order}")
+        if not self.bandwidth > 0:
+            raise ValueError(f"bandwidth must be positive, got {self.bandwidth}")
+        if not self.setpoints:
+            raise ValueError("at least one set point is needed")
+        times = np.array([float(t) for t, _ in self.setpoints])
+        if times[0] != 0.0 or np.any(np.diff(times) <= 0):
+            raise ValueError("set-point times must start at 0 and increase strictly")
+        self._times = times
+        self._targets = np.array([np.asarray(p, dtype=float).reshape(3) for _, p in self.setpoints])
+        self._A = _filter_matrix(self.order, self.bandwidth)
+        # filter state (order x 3) at each set-point change; rest at the first set point
+        s = np.zeros((self.order, 3))
+        s[0] = self._targets[0] if self.start is None else np.asarray(self.start, dtype=float).reshape(3)
+        starts = [s]
+        for k in range(1, len(times)):
+            s = self._propagate(starts[-1], self._targets[k - 1], times[k] - times[k - 1])
+            starts.append(s)
+        self._starts = starts
+
+    def _propagate(self, s0: np.ndarray, target: np.ndarray, dt: float) -> np.ndarray:
+        # the equilibrium for a constant input x_C is [x_C, 0, ..., 0]
+        e = s0.copy()
+        e[0] -= target
+        e = expm(self._A * dt) @ e
+        e[0] += target
+        return e
+
+    def sample(self, t: float) -> Reference:
+        t = max(0.0, float(t))
+        k = int(np.searchsorted(self._times, t, side="right") - 1)
+        s = self._propagate(self._starts[k], self._targets[k], t - self._times[k])
+        return Reference(s[0], s[1], s[2], s[3], s[4], yaw_rate=self.yaw_rate)
+
+
+def _smoothstep_c3(u: float) -> tuple[float, float, float, float, float]:
+    """h(u) = 35u^4 - 84u^5 + 70u^6 - 20u^7 on [0, 1] and its integral and first 3 derivatives.
+
+    Returns (H, h, h', h'', h''') with H(u) = int_0^u h. h rises from 0 to 1 with h', h'', h''' zero at
+    both ends, so a rate ramped by h keeps the 4th derivative of the path bounded.
+    """
+    u = min(max(u, 0.0), 1.0)
+    H = 7 * u**5 - 14 * u**6 + 10 * u**7 - 2.5 * u**8
+    h = 35 * u**4 - 84 * u**5 + 70 * u**6 - 20 * u**7
+    h1 = 140 * u**3 - 420 * u**4 + 420 * u**5 - 140 * u**6
+    h2 = 420 * u**2 - 1680 * u**3 + 2100 * u**4 - 840 * u**5
+    h3 = 840 * u - 5040 * u**2 + 8400 * u**3 - 4200 * u**4
+    return H, h, h1, h2, h3
+
+
+@dataclass
+class _PhaseProfile:
+    """theta(t): rate omega ramped up over ramp_s from rest, cruised, and ramped down to rest at duration."""
+
+    omega: float
+    duration: float
+    ramp_s: float
+
+    def __post_init__(self) -> None:
+        if not (self.ramp_s > 0 and self.duration >= 2 * self.ramp_s):
+            raise ValueError("duration must be at least twice the ramp time, and the ramp positive")
+
+    def derivatives(self, t: float) -> np.ndarray:
+        """[theta, theta', theta'', theta''', theta''''] at t (rad, rad/s, ...)."""
+        w, Tr, Tf = self.omega, self.ramp_s, self.duration
+        t = min(max(t, 0.0), Tf)
+        cruise = Tf - 2 * Tr
+        if t < Tr:
+            H, h, h1, h2, h3 = _smoothstep_c3(t / Tr)
+            return np.array([w * Tr * H, w * h, w * h1 / Tr, w * h2 / Tr**2, w * h3 / Tr**3])
+        theta_up = w * Tr * 0.5  # int_0^1 h = 1/2
+        if t <= Tr + cruise:
+            return np.array([theta_up + w * (t - Tr), w, 0.0, 0.0, 0.0])
+        # ramp down: mirror image of the ramp up
+        r = Tf - t
+        H, h, h1, h2, h3 = _smoothstep_c3(r / Tr)
+        total = 2 * theta_up + w * cruise
+        return np.array([total - w * Tr * H, w * h, -w * h1 / Tr, w * h2 / Tr**2, -w * h3 / Tr**3])
+
+
+def _chain(p: list[np.ndarray], th: np.ndarray) -> list[np.ndarray]:
+    """Faa di Bruno up to order 4: derivatives of p(theta(t)) from d^k p / d theta^k and theta^(k)."""
+    t1, t2, t3, t4 = th[1], th[2], th[3], th[4]
+    d1 = p[1] * t1
+    d2 = p[2] * t1**2 + p[1] * t2
+    d3 = p[3] * t1**3 + 3 * p[2] * t1 * t2 + p[1] * t3
+    d4 = p[4] * t1**4 + 6 * p[3] * t1**2 * t2 + p[2] * (3 * t2**2 + 4 * t1 * t3) + p[1] * t4
+    return [p[0], d1, d2, d3, d4]
+
+
+@dataclass
+class CircleTrajectory:
+    """Horizontal circle of ``radius`` (m) flown ``laps`` times in ``period`` s per lap, at depth ``z`` (m, NED).
+
+    Starts and ends at rest at the origin (the centre is at (-radius, 0)); the angular rate is ramped in and
+    out over ``ramp_s`` with a C^3 smoothstep so that all derivatives up to the 4th are continuous.
+    """
+
+    radius: float = 1.0
+    period: float = 8.0
+    laps: float = 2.0
+    z: float = 0.0
+    ramp_s: float = 3.0
+    yaw_rate: float = 0.0
+    duration: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        if not (self.radius > 0 and self.period > 0 and self.laps > 0):
+            raise ValueError("radius, period and laps must be positive")
+        omega = 2 * np.pi / self.period
+        # total angle = omega * (duration - ramp) must equal 2 pi laps
+        self.duration = 2 * np.pi * self.laps / omega + self.ramp_s
+        self._phase = _PhaseProfile(omega, self.duration, self.ramp_s)
+
+    def sample(self, t: float) -> Reference:
+        th = self._phase.derivatives(t)
+        r, c = self.radius, np.array([-self.radius, 0.0, self.z])
+        p = []
+        for k in range(5):
+            a = th[0] + k * np.pi / 2
+            p.append(np.array([r * np.cos(a), r * np.sin(a), 0.0]))
+        p[0] = p[0] + c
+        d = _chain(p, th)
+        return Reference(d[0], d[1], d[2], d[3], d[4], yaw_rate=self.yaw_rate)
+
+
+@dataclass
+class FigureEightTrajectory:
+    """Figure eight (lemniscate of Gerono): x = a sin(theta), y = (b/2) sin(2 theta), at depth z.
+
+    ``period`` s per loop, ``laps`` loops, ramped in and out like :class:`CircleTrajectory`; starts and ends
+    at rest at the origin.
+    """
+
+    length: float = 2.0  # a: half-extent along x (m)
+    width: float = 1.0  # b: half-extent along y (m)
+    period: float = 10.0
+    laps: float = 2.0
+    z: float = 0.0
+    ramp_s: float = 3.0
+    yaw_rate: float = 0.0
+    duration: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        if not (self.length > 0 and self.width > 0 and self.period > 0 and self.laps > 0):
+            raise ValueError("length, width, period and laps must be positive")
+        omega = 2 * np.pi / self.period
+        self.duration = 2 * np.pi * self.laps / omega + self.ramp_s
+        self._phase = _PhaseProfile(omega, self.duration, self.ramp_s)
+
+    def sample(self, t: float) -> Reference:
+        th = self._phase.derivatives(t)
+        a, b = self.length, self.width
+        p = []
+        for k in range(5):
+            p.append(
+                np.array(
+                    [a * np.sin(th[0] + k * np.pi / 2), 0.5 * b * 2**k * np.sin(2 * th[0] + k * np.pi / 2), 0.0]
+                )
+            )
+        p[0] = p[0] + np.array([0.0, 0.0, self.z])
+        d = _chain(p, th)
+        return Reference(d[0], d[1], d[2], d[3], d[4], yaw_rate=self.yaw_rate)
+
+
+@dataclass
+class ShiftedTrajectory:
+    """Another trajectory delayed by ``t0`` s and offset by ``offset`` m (holding its start before t0)."""
+
+    inner: Trajectory
+    t0: float = 0.0
+    offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    @property
+    def duration(self) -> float:
+        return self.t0 + self.inner.duration
+
+    def sample(self, t: float) -> Reference:
+        r = self.inner.sample(max(0.0, t - self.t0))
+        r.position = r.position + self.offset
+        return r
+
+
+def smooth_move(start, end, duration: float) -> SetpointTrajectory:
+    """A C^4 point-to-point move (used for take-off and landing legs): a set point filtered so that it
+    arrives within 0.4 % at ``duration`` (bandwidth 13 / duration for the 5th-order filter)."""
+    start = np.asarray(start, dtype=float)
+    end = np.asarray(end, dtype=float)
+    bw = 13.0 / max(duration, 1e-3)
+    return SetpointTrajectory([(0.0, end)], bandwidth=bw, duration=duration, start=start)
+
+
+__all__ = [
+    "CircleTrajectory",
+    "FigureEightTrajectory",
+    "SetpointTrajectory",
+    "ShiftedTrajectory",
+    "Trajectory",
+    "smooth_move",
+]

@@ -1,0 +1,457 @@
+"""Mission and vehicle files: YAML schema, validation with field-named errors, and the controller factory.
+
+A *mission* says what to fly (trajectory, controller, gains, rate, limits, take-off/landing, design
+inputs) and which plant to simulate by default; a *vehicle* file says what the companion knows about the
+airframe (nominal mass, inertia, drag, thrust model, thrust range). One mission flies different airframes.
+
+Errors are :class:`MissionError` with the field path, the bad value and what was expected.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from .control.backstepping import L1OffboardController, L1OnboardController
+from .control.baselines import PX4CascadedController
+from .control.params import ControllerConfig, L1Gains, NominalModel
+from .control.trajectory import CircleTrajectory, FigureEightTrajectory, SetpointTrajectory, Trajectory
+
+VEHICLE_DIR = Path(__file__).resolve().parent / "vehicles"
+MISSION_DIR = Path(__file__).resolve().parents[1] / "missions"
+
+CONTROLLERS = ("l1", "l1-paper", "l1-onboard", "backstepping", "pid")
+
+
+class MissionError(ValueError):
+    """A mission or vehicle file is wrong. ``field`` is the dotted path of the offending entry."""
+
+    def __init__(self, field: str, message: str, source: str | None = None):
+        self.field = field
+        self.source = source
+        where = f"{source}: " if source else ""
+        super().__init__(f"{where}{field}: {message}")
+
+
+# -- validation helpers ----------------------------------------------------------------------------------
+class _Node:
+    """A mapping being read, which remembers its path and complains about unknown keys."""
+
+    def __init__(self, data: Any, path: str, source: str | None):
+        if not isinstance(data, dict):
+            raise MissionError(path or "(top level)", f"expected a mapping, got {_show(data)}", source)
+        self.data, self.path, self.source = data, path, source
+        self.used: set[str] = set()
+
+    def _p(self, key: str) -> str:
+        return f"{self.path}.{key}" if self.path else key
+
+    def err(self, key: str, msg: str) -> MissionError:
+        return MissionError(self._p(key), msg, self.source)
+
+    def has(self, key: str) -> bool:
+        return key in self.data
+
+    def raw(self, key: str, default: Any = ...) -> Any:
+        self.used.add(key)
+        if key not in self.data:
+            if default is ...:
+                raise self.err(key, "is required")
+            return default
+        return self.data[key]
+
+    def node(self, key: str, required: bool = False) -> _Node:
+        v = self.raw(key, ... if required else {})
+        return _Node(v if v is not None else {}, self._p(key), self.source)
+
+    def number(self, key: str, default: Any = ..., *, min: float | None = None, max: float | None = None,
+               strict_min: bool = False, negative: bool = False) -> float:
+        v = self.raw(key, default)
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise self.err(key, f"expected a number, got {_show(v)}")
+        v = float(v)
+        if not np.isfinite(v):
+            raise self.err(key, f"expected a finite number, got {v}")
+        if negative and not v < 0:
+            raise self.err(key, f"expected a negative number (a Hurwitz gain), got {v}")
+        if min is not None and (v < min or (strict_min and v == min)):
+            raise self.err(key, f"expected a number {'>' if strict_min else '>='} {min}, got {v}")
+        if max is not None and v > max:
+            raise self.err(key, f"expected a number <= {max}, got {v}")
+        return v
+
+    def integer(self, key: str, default: Any = ..., *, min: int | None = None) -> int:
+        v = self.raw(key, default)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.err(key, f"expected an integer, got {_show(v)}")
+        if min is not None and v < min:
+            raise self.err(key, f"expected an integer >= {min}, got {v}")
+        return v
+
+    def boolean(self, key: str, default: Any = ...) -> bool:
+        v = self.raw(key, default)
+        if not isinstance(v, bool):
+            raise self.err(key, f"expected true or false, got {_show(v)}")
+        return v
+
+    def string(self, key: str, default: Any = ..., choices: tuple[str, ...] | None = None) -> str:
+        v = self.raw(key, default)
+        if not isinstance(v, str):
+            raise self.err(key, f"expected a string, got {_show(v)}")
+        if choices is not None and v not in choices:
+            raise self.err(key, f"expected one of {', '.join(choices)}, got {v!r}")
+        return v
+
+    def vector(self, key: str, n: int = 3, default: Any = ...) -> np.ndarray:
+        v = self.raw(key, default)
+        return _vector(v, n, self._p(key), self.source)
+
+    def done(self) -> None:
+        extra = sorted(set(self.data) - self.used)
+        if extra:
+            raise self.err(extra[0], f"unknown field (known here: {', '.join(sorted(self.used)) or 'none'})")
+
+
+def _vector(v: Any, n: int, path: str, source: str | None) -> np.ndarray:
+    ok = isinstance(v, list | tuple) and len(v) == n
+    ok = ok and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
+    if not ok or not np.all(np.isfinite(np.asarray(v, dtype=float))):
+        raise MissionError(path, f"expected a list of {n} finite numbers, got {_show(v)}", source)
+    return np.asarray(v, dtype=float)
+
+
+def _show(v: Any) -> str:
+    s = repr(v)
+    return s if len(s) < 60 else s[:57] + "..."
+
+
+def _read_yaml(path: Path) -> Any:
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise MissionError("(file)", f"cannot read {path}: {e.strerror or e}") from e
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise MissionError("(file)", f"not valid YAML{where}: {getattr(e, 'problem', e)}", str(path)) from e
+
+
+# -- vehicle files --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ThrustModel:
+    """Newtons <-> PX4's normalized thrust (0..1), the mapping used only at the MAVLink edge.
+
+    kind "linear": thrust_n = thrust_max_n * u.
+    kind "px4_quadratic": PX4's THR_MDL_FAC curve, thrust_n = thrust_max_n * (f u^2 + (1 - f) u).
+    kind "hover": linear through the measured hover point: thrust_n = (m^ g / hover_normalized) * u.
+    """
+
+    kind: str = "linear"
+    thrust_max_n: float = 20.0
+    thr_mdl_fac: float = 0.0
+    hover_normalized: float = 0.5
+
+    def full_scale_n(self, hover_thrust_n: float) -> float:
+        if self.kind == "hover":
+            return hover_thrust_n / self.hover_normalized
+        return self.thrust_max_n
+
+    def to_normalized(self, thrust_n: float, hover_thrust_n: float) -> float:
+        """Thrust in N -> 0..1 (clipped). NaN maps to 0 (no thrust), never to a NaN setpoint."""
+        if not np.isfinite(thrust_n):
+            return 0.0
+        r = min(max(thrust_n / self.full_scale_n(hover_thrust_n), 0.0), 1.0)
+        f = self.thr_mdl_fac if self.kind == "px4_quadratic" else 0.0
+        if f <= 0.0:
+            return r
+        # solve f u^2 + (1 - f) u = r for u in [0, 1]
+        b = (1.0 - f) / (2.0 * f)
+        return float(min(max(-b + np.sqrt(b * b + r / f), 0.0), 1.0))
+
+    def to_newtons(self, u: float, hover_thrust_n: float) -> float:
+        u = min(max(float(u), 0.0), 1.0)
+        f = self.thr_mdl_fac if self.kind == "px4_quadratic" else 0.0
+        return self.full_scale_n(hover_thrust_n) * (f * u * u + (1.0 - f) * u)
+
+
+@dataclass(frozen=True)
+class VehicleModel:
+    """What the companion computer knows about the airframe."""
+
+    name: str
+    nominal: NominalModel
+    thrust_model: ThrustModel
+    description: str = ""
+
+
+def load_vehicle(name_or_path: str | Path) -> VehicleModel:
+    """A vehicle by name (offboard/vehicles/NAME.yaml) or from a YAML file."""
+    p = Path(name_or_path)
+    if not p.suffix:
+        p = VEHICLE_DIR / f"{name_or_path}.yaml"
+        if not p.exists():
+            known = ", ".join(sorted(x.stem for x in VEHICLE_DIR.glob("*.yaml")))
+            raise MissionError("vehicle", f"no vehicle named {str(name_or_path)!r} (known: {known})")
+    data = _read_yaml(p)
+    return parse_vehicle(data, str(p))
+
+
+def parse_vehicle(data: Any, source: str | None = None) -> VehicleModel:
+    n = _Node(data, "", source)
+    name = n.string("name")
+    desc = n.string("description", "")
+    mass = n.number("mass_kg", min=0.0, strict_min=True)
+    inertia = n.vector("inertia")
+    if np.any(inertia <= 0):
+        raise n.err("inertia", f"expected 3 positive principal moments (kg m^2), got {inertia.tolist()}")
+    drag = n.vector("drag_accel_per_mps", default=[0.0, 0.0, 0.0])
+    if np.any(drag < 0):
+        raise n.err("drag_accel_per_mps", f"expected non-negative coefficients, got {drag.tolist()}")
+    g = n.number("gravity", 9.81, min=0.0, strict_min=True)
+    t_min = n.number("thrust_min_n", min=0.0, strict_min=True)
+    t_max = n.number("thrust_max_n", min=0.0, strict_min=True)
+    if t_max <= t_min:
+        raise n.err("thrust_max_n", f"expected more than thrust_min_n = {t_min}, got {t_max}")
+    tm = n.node("thrust_model", required=True)
+    kind = tm.string("type", choices=("linear", "px4_quadratic", "hover"))
+    model = ThrustModel(
+        kind=kind,
+        thrust_max_n=tm.number("thrust_max_n", 20.0 if kind == "hover" else ..., min=0.0, strict_min=True),
+        thr_mdl_fac=tm.number("thr_mdl_fac", 0.0, min=0.0, max=1.0),
+        hover_normalized=tm.number("hover_normalized", 0.5, min=0.05, max=0.95),
+    )
+    tm.done()
+    n.done()
+    nominal = NominalModel(
+        mass_kg=mass,
+        inertia=tuple(inertia.tolist()),
+        drag_accel_per_mps=tuple(drag.tolist()),
+        gravity=g,
+        thrust_min_n=t_min,
+        thrust_max_n=t_max,
+    )
+    if nominal.hover_thrust_n >= t_max:
+        raise MissionError("thrust_max_n", f"{t_max} N cannot hover the nominal {mass} kg", source)
+    return VehicleModel(name=name, nominal=nominal, thrust_model=model, description=desc)
+
+
+# -- missions -------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DesignInputs:
+    """The L1 design constants of Section III-C/G (Table I's values by default)."""
+
+    rho_0: float = 0.3
+    rho_r: float = 16.4
+    L_rho_r: float = 4.8
+    b: float = 13.6
+    gamma0_bar: float = 0.01
+    beta: float = 1e-4
+    gamma1_bar: float = 0.172
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Safety limits the daemon enforces (and the simulation reports against)."""
+
+    max_tilt_deg: float = 45.0
+    max_body_rate_rad_s: float = 6.0
+    geofence_min: np.ndarray = field(default_factory=lambda: np.array([-50.0, -50.0, -30.0]))
+    geofence_max: np.ndarray = field(default_factory=lambda: np.array([50.0, 50.0, 1.0]))
+
+
+@dataclass(frozen=True)
+class FlightPlan:
+    """Take-off and landing legs flown by the daemon around the mission trajectory."""
+
+    takeoff_altitude_m: float = 1.0  # climb above the arming position before the mission starts
+    takeoff_duration_s: float = 4.0
+    settle_s: float = 1.0
+    land_speed_m_s: float = 0.5
+    prestream_s: float = 1.5
+
+
+@dataclass(frozen=True)
+class Mission:
+    name: str
+    description: str
+    trajectory: Trajectory
+    rate_hz: float
+    controller: str
+    scenario: str
+    vehicle: VehicleModel
+    gains: L1Gains
+    design: DesignInputs
+    limits: Limits
+    flight: FlightPlan
+    source: str | None = None
+
+    def controller_config(self, rate_hz: float | None = None) -> ControllerConfig:
+        gains = replace(self.gains, max_body_rate=min(self.gains.max_body_rate, self.limits.max_body_rate_rad_s))
+        return ControllerConfig(nominal=self.vehicle.nominal, gains=gains, rate_hz=rate_hz or self.rate_hz)
+
+    def build_controller(self, name: str | None = None, rate_hz: float | None = None):
+        return build_controller(name or self.controller, self.controller_config(rate_hz))
+
+    def with_vehicle(self, vehicle: VehicleModel) -> Mission:
+        return replace(self, vehicle=vehicle)
+
+
+def build_controller(name: str, config: ControllerConfig):
+    """A controller by name: l1 | l1-paper | l1-onboard | backstepping | pid."""
+    if name == "l1":
+        return L1OffboardController(replace(config, gains=replace(config.gains, adaptive=True)))
+    if name == "l1-paper":
+        g = replace(config.gains, adaptive=True, bias_compensation=False)
+        c = L1OffboardController(replace(config, gains=g))
+        c.name = "l1-paper"
+        return c
+    if name == "l1-onboard":
+        return L1OnboardController(config)
+    if name == "backstepping":
+        c = L1OffboardController(replace(config, gains=replace(config.gains, adaptive=False)))
+        c.name = "backstepping"
+        return c
+    if name == "pid":
+        return PX4CascadedController(config)
+    raise MissionError("controller", f"expected one of {', '.join(CONTROLLERS)}, got {name!r}")
+
+
+def resolve_mission_path(name_or_path: str | Path) -> Path:
+    p = Path(name_or_path)
+    if p.exists() or p.suffix:
+        return p
+    cand = MISSION_DIR / f"{name_or_path}.yaml"
+    return cand if cand.exists() else p
+
+
+def load(path: str | Path, vehicle: str | Path | None = None) -> Mission:
+    """Load and validate a mission file (a path, or a name in missions/). ``vehicle`` overrides the
+    mission's vehicle (a name in offboard/vehicles/ or a YAML path)."""
+    p = resolve_mission_path(path)
+    data = _read_yaml(p)
+    return parse_mission(data, str(p), vehicle_override=vehicle)
+
+
+def parse_mission(data: Any, source: str | None = None, vehicle_override: str | Path | None = None) -> Mission:
+    n = _Node(data, "", source)
+    name = n.string("name")
+    desc = n.string("description", "")
+    rate = n.number("rate_hz", 250.0, min=1.0, max=2000.0)
+    ctrl = n.string("controller", "l1", choices=CONTROLLERS)
+    scenario = n.string("scenario", "paper_table1")
+    veh_name = n.string("vehicle", "paper")
+    vehicle = load_vehicle(vehicle_override if vehicle_override is not None else veh_name)
+    gains = _parse_gains(n.node("gains"))
+    trajectory = _parse_trajectory(n.node("trajectory", required=True))
+    design = _parse_dataclass(n.node("design"), DesignInputs)
+    limits = _parse_limits(n.node("limits"))
+    flight = _parse_dataclass(n.node("flight"), FlightPlan)
+    n.done()
+    return Mission(name, desc, trajectory, rate, ctrl, scenario, vehicle, gains, design, limits, flight, source)
+
+
+def _parse_gains(n: _Node) -> L1Gains:
+    d = L1Gains()
+    kw: dict[str, Any] = {}
+    for k in ("A_x", "A_v", "A_t", "A_r", "a_wz"):
+        kw[k] = n.number(k, getattr(d, k), negative=True)
+    kw["dv_num"] = n.number("dv_num", d.dv_num, min=0.0, strict_min=True)
+    den = n.raw("dv_den", list(d.dv_den))
+    kw["dv_den"] = tuple(_vector(den, 3, n._p("dv_den"), n.source).tolist())
+    if any(x < 0 for x in kw["dv_den"]):
+        raise n.err("dv_den", f"expected non-negative coefficients [a2, a1, a0], got {list(kw['dv_den'])}")
+    kw["d_omega"] = n.number("d_omega", d.d_omega, min=0.0, strict_min=True)
+    kw["bias_compensation"] = n.boolean("bias_compensation", d.bias_compensation)
+    kw["max_body_rate"] = n.number("max_body_rate", d.max_body_rate, min=0.0, strict_min=True)
+    n.done()
+    return L1Gains(**kw)
+
+
+def _parse_dataclass(n: _Node, cls):
+    d = cls()
+    kw = {}
+    for f in cls.__dataclass_fields__:
+        kw[f] = n.number(f, getattr(d, f), min=0.0)
+    n.done()
+    return cls(**kw)
+
+
+def _parse_limits(n: _Node) -> Limits:
+    d = Limits()
+    tilt = n.number("max_tilt_deg", d.max_tilt_deg, min=1.0, max=89.0)
+    rate = n.number("max_body_rate_rad_s", d.max_body_rate_rad_s, min=0.0, strict_min=True)
+    geo = n.node("geofence")
+    gmin = geo.vector("min", default=d.geofence_min.tolist())
+    gmax = geo.vector("max", default=d.geofence_max.tolist())
+    if np.any(gmax <= gmin):
+        raise geo.err("max", f"expected every entry larger than geofence.min {gmin.tolist()}, got {gmax.tolist()}")
+    geo.done()
+    n.done()
+    return Limits(tilt, rate, gmin, gmax)
+
+
+def _parse_trajectory(n: _Node) -> Trajectory:
+    kind = n.string("type", choices=("setpoints", "hover", "circle", "figure8"))
+    yaw_rate = n.number("yaw_rate", 0.0, min=-3.0, max=3.0)
+    try:
+        if kind in ("setpoints", "hover"):
+            f = n.node("filter")
+            bw = f.number("bandwidth_rad_s", 2.0, min=0.0, strict_min=True)
+            order = f.integer("order", 5, min=5)
+            f.done()
+            if kind == "hover":
+                pos = n.vector("position", default=[0.0, 0.0, 0.0])
+                dur = n.number("duration_s", min=0.0, strict_min=True)
+                n.done()
+                return SetpointTrajectory([(0.0, pos)], bw, order, dur, yaw_rate)
+            raw = n.raw("setpoints")
+            if not isinstance(raw, list) or not raw:
+                raise n.err("setpoints", f"expected a non-empty list of {{t, position}}, got {_show(raw)}")
+            sps = []
+            for i, item in enumerate(raw):
+                sp = _Node(item, n._p(f"setpoints[{i}]"), n.source)
+                t = sp.number("t", min=0.0)
+                pos = sp.vector("position")
+                sp.done()
+                if sps and t <= sps[-1][0]:
+                    raise sp.err("t", f"expected a time after the previous set point ({sps[-1][0]} s), got {t}")
+                if not sps and t != 0.0:
+                    raise sp.err("t", f"the first set point must be at t = 0, got {t}")
+                sps.append((t, pos))
+            dur = n.number("duration_s", min=0.0, strict_min=True)
+            if dur < sps[-1][0]:
+                raise n.err("duration_s", f"expected at least the last set-point time {sps[-1][0]}, got {dur}")
+            n.done()
+            return SetpointTrajectory(sps, bw, order, dur, yaw_rate)
+        if kind == "circle":
+            t = CircleTrajectory(
+                radius=n.number("radius_m", 1.0, min=0.0, strict_min=True),
+                period=n.number("period_s", 8.0, min=0.5),
+                laps=n.number("laps", 2.0, min=0.0, strict_min=True),
+                z=n.number("z_m", 0.0),
+                ramp_s=n.number("ramp_s", 3.0, min=0.1),
+                yaw_rate=yaw_rate,
+            )
+            n.done()
+            return t
+        t = FigureEightTrajectory(
+            length=n.number("length_m", 2.0, min=0.0, strict_min=True),
+            width=n.number("width_m", 1.0, min=0.0, strict_min=True),
+            period=n.number("period_s", 10.0, min=0.5),
+            laps=n.number("laps", 2.0, min=0.0, strict_min=True),
+            z=n.number("z_m", 0.0),
+            ramp_s=n.number("ramp_s", 3.0, min=0.1),
+            yaw_rate=yaw_rate,
+        )
+        n.done()
+        return t
+    except ValueError as e:
+        if isinstance(e, MissionError):
+            raise
+        raise MissionError(n.path, str(e), n.source) from e
