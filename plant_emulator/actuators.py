@@ -37,7 +37,7 @@ def motor_command_from_rel(r: float, fac: float) -> float:
     r is clipped to [0, 1]; fac in [0, 1] (0: linear).
     """
     r = min(max(float(r), 0.0), 1.0)
-    if fac <= 1e-12:
+    if fac <= 1e-12 or r == 0.0:
         return r
     b = 1.0 - fac
     # Numerically stable root of fac u^2 + b u - r = 0 (u >= 0).

@@ -457,6 +457,7 @@ def _parse_wind(f: _Fields) -> WindParams:
     w = f.sub("wind")
     mean = w.vec("mean_mps", 0.0)
     sigma = w.vec("gust_sigma_mps", 0.0, lo=0.0)
+    w.used.update(("gust_time_constant_s", "gust_length_scale_m", "gust_reference_speed_mps"))
     has_tau = w.has("gust_time_constant_s")
     has_l = w.has("gust_length_scale_m")
     if has_tau and has_l:

@@ -344,9 +344,14 @@ class Vehicle:
         """v_dot (3,) m/s^2 NED at the current state and held inputs (zero while landed)."""
         if self._landed:
             return np.zeros(3)
+        t = self.t
+        if self._mass_changes:
+            self._apply_mass_changes(t)  # what the next step will use anyway
         body = self._body
         body.thrust_cmd = self._thrust_cmd
-        return np.array(body.acceleration(self.t, self._s))
+        mw, gv = self._mean_wind, self._gust.value
+        body.wind = [mw[0] + gv[0], mw[1] + gv[1], mw[2] + gv[2]]
+        return np.array(body.acceleration(t, self._s))
 
     def measure(self) -> Measurement:
         """Sensor read-out at the current time, with the scenario's seeded noise (exact when
