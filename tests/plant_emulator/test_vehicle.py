@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as hst
 
 from plant_emulator.dynamics import quat_to_rotmat
 from plant_emulator.scenario import load_scenario
@@ -398,3 +400,48 @@ def test_paper_rate_at_physics_rates():
         veh.advance(0.5)
         assert veh.t == pytest.approx(0.5)
         assert veh.state.body_rates[0] == pytest.approx(0.4, abs=0.01)
+
+
+# --- more ground / presets ----------------------------------------------------------------------------
+
+
+def test_lift_off_time_with_motor_lag():
+    """From idle on the ground, a thrust step Tc lifts off when eta T(t) = m g: t* = -tau ln(1 - m g / Tc)."""
+    sc = load_scenario("px4_sih_quadx", overrides={"sensors": {"enabled": False}})
+    veh = Vehicle(sc)
+    tc = 15.0
+    veh.command_rates([0.0, 0.0, 0.0], tc)
+    t_star = -0.05 * math.log(1.0 - sc.hover_thrust_n / tc)
+    while veh.landed:
+        veh.advance(0.001)
+        assert veh.t < 1.0
+    assert veh.t == pytest.approx(t_star, abs=0.0021)
+
+
+@pytest.mark.parametrize("name", ["paper_table1", "paper_table1_kv_true", "paper_table1_ground", "px4_sih_quadx",
+                                  "gusty_sih"])
+def test_every_preset_flies(name):
+    sc = load_scenario(name)
+    veh = Vehicle(sc)
+    veh.command_rates([0.0, 0.0, 0.0], 1.2 * sc.hover_thrust_n)
+    veh.advance(1.0)
+    st = veh.state
+    assert not veh.landed and st.position[2] < 0.0
+    assert all(np.all(np.isfinite(x)) for x in (st.position, st.velocity, st.quaternion, st.body_rates))
+    m = veh.measure()
+    assert np.all(np.isfinite(m.specific_force_body)) and m.t == veh.t
+
+
+@settings(max_examples=8, deadline=None)
+@given(hst.lists(hst.tuples(hst.floats(0.0, 20.0), hst.floats(-3.0, 3.0), hst.floats(0.05, 0.6)), min_size=1,
+                 max_size=6))
+def test_random_flights_never_go_below_ground(segments):
+    sc = load_scenario("px4_sih_quadx")
+    veh = Vehicle(sc)
+    for thrust, roll_rate, dur in segments:
+        veh.command_rates([roll_rate, 0.0, 0.0], thrust)
+        for _ in range(max(1, round(dur / 0.02))):
+            veh.advance(0.02)
+            s = veh.state
+            assert s.position[2] <= 0.0
+            assert np.all(np.isfinite(s.position)) and np.all(np.isfinite(s.quaternion))
