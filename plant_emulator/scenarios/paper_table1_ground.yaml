@@ -8,7 +8,7 @@ description: >-
   Table I true plant: m = 0.45 kg, J = diag(6.8, 6.8, 11.2)e-3, drag 0.36 v (acceleration),
   kappa_v = 0.78 kappa_v_hat (eta = 0.624), kappa_omega_ij = r_ij kappa_hat_ii, time-varying zeta_v and
   zeta_omega; starts LANDED on the ground at z = 0 with PX4-EKF-like sensor noise (for MAVLink take-offs).
-seed: 0                       # seeds gusts and sensor noise (none here)
+seed: 0                       # seeds the sensor noise (and gusts, none here)
 
 mass_kg: 0.45                 # m = 0.8 m_hat, m_hat = 0.5625 kg
 inertia: [6.8e-3, 6.8e-3, 11.2e-3]   # kg m^2, diagonal (J = 1.4 J_hat)
