@@ -6,8 +6,8 @@
 name: paper_table1_kv_true
 description: >-
   Table I true plant with kappa_v = 1/m (eta = 1, hover 4.41 N) instead of the printed
-  0.78 kappa_v_hat: m = 0.45 kg, J = diag(6.8, 6.8, 11.2)e-3, drag 0.36 v (acceleration), kappa_omega_ij = r_ij kappa_hat_ii, time-varying zeta_v and
-  zeta_omega; in the air at the origin, no wind, no ground, no sensor noise.
+  0.78 kappa_v_hat: m = 0.45 kg, J = diag(6.8, 6.8, 11.2)e-3, drag 0.36 v (acceleration),
+  kappa_omega_ij = r_ij kappa_hat_ii, time-varying zeta_v and zeta_omega; in the air at the origin, no wind, no ground, no sensor noise.
 seed: 0                       # seeds gusts and sensor noise (none here)
 
 mass_kg: 0.45                 # m = 0.8 m_hat, m_hat = 0.5625 kg
