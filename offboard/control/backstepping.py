@@ -100,8 +100,32 @@ class _BacksteppingBase:
         self.T = T
         return T, sat
 
+    @staticmethod
+    def _seed_predictor(z: np.ndarray, sigma0: np.ndarray, adapt: PiecewiseConstantAdaptation,
+                        compensate: bool) -> np.ndarray:
+        """Start the predictor in the steady state of a constant sigma0: z~ = -Phi sigma0 (if the filter
+        is fed e^{-A_e Ts} sigma^) so that the first estimate is the one the law settles at, and a plant
+        that matches the nominal model stays exactly in equilibrium. Returns that first sigma^."""
+        z_tilde = -adapt.phi * sigma0 if compensate else -adapt.phi * sigma0 / adapt.expA
+        adapt.reset(z + z_tilde)
+        return adapt.gain * z_tilde
+
     def _clamp_rates(self, w: np.ndarray) -> np.ndarray:
         return np.clip(w, -self.max_rate, self.max_rate)
+
+    def _bad_input(self, state: VehicleState, reference: Reference) -> bool:
+        r = reference
+        ok = state.is_finite() and all(
+            np.all(np.isfinite(x)) for x in (r.position, r.velocity, r.acceleration, r.jerk, r.snap)
+        )
+        return not (ok and np.isfinite(r.yaw_rate))
+
+    def _hold(self) -> RateThrustSetpoint:
+        """Output for an input that cannot be used (NaN, zero quaternion): level the rates, keep the last
+        thrust, leave every internal state untouched. The caller's safety logic decides what to do next."""
+        self.diagnostics.saturated = True
+        torque = np.zeros(3) if isinstance(self, L1OnboardController) else None
+        return RateThrustSetpoint(body_rates=np.zeros(3), thrust_n=self.T, torque_nm=torque)
 
 
 class L1OffboardController(_BacksteppingBase):
@@ -132,16 +156,18 @@ class L1OffboardController(_BacksteppingBase):
         z_x, z_v, vd_dot = self._errors(state, ref)
         sigma0 = self._sigma_v_nominal(state, z_x, z_v, vd_dot)
         sigma0 = _finite_or(sigma0, self.g * E_Z)
-        self.sigma_hat = sigma0
         self.filter_v.set_steady(sigma0)
         R = quat_to_rotmat(state.attitude) if state.is_finite() else np.eye(3)
         T_d = -self.filter_v.state[0] / self.kv
         # thrust magnitude whose vector best matches T_d along the current body z
         self.T = float(np.clip(-T_d @ R[:, 2], self.T_min, self.T_max))
-        self.adapt.reset(z_v if np.all(np.isfinite(z_v)) else np.zeros(3))
+        z_v = z_v if np.all(np.isfinite(z_v)) else np.zeros(3)
+        self.sigma_hat = self._seed_predictor(z_v, sigma0, self.adapt, self.compensate)
         self._initialised = True
 
     def update(self, state: VehicleState, reference: Reference) -> RateThrustSetpoint:
+        if self._bad_input(state, reference):
+            return self._hold()
         if not self._initialised:
             self.reset(state, reference)
         R = quat_to_rotmat(state.attitude)
@@ -233,11 +259,14 @@ class L1OnboardController(_BacksteppingBase):
         z_r = np.array([state.body_rates[0] - cmd[0], state.body_rates[1] - cmd[1], self.T_dot - cmd[2]])
         z_wz = state.body_rates[2] - ref.yaw_rate
         z_p = np.concatenate([z_v, z_r[:2], [z_wz]])
-        self.adapt.reset(np.where(np.isfinite(z_p), z_p, 0.0))
-        self.sigma_hat = np.concatenate([sigma0, np.zeros(3)])
+        sigma0_p = np.concatenate([sigma0, np.zeros(3)])
+        self.sigma_hat = self._seed_predictor(np.where(np.isfinite(z_p), z_p, 0.0), sigma0_p, self.adapt,
+                                              self.compensate)
         self._initialised = True
 
     def update(self, state: VehicleState, reference: Reference) -> RateThrustSetpoint:
+        if self._bad_input(state, reference):
+            return self._hold()
         if not self._initialised:
             self.reset(state, reference)
         R = quat_to_rotmat(state.attitude)

@@ -68,6 +68,11 @@ class PX4CascadedController:
         self._initialised = True
 
     def update(self, state: VehicleState, reference: Reference) -> RateThrustSetpoint:
+        if not (state.is_finite() and np.all(np.isfinite(reference.position)) and np.all(
+                np.isfinite(reference.velocity)) and np.all(np.isfinite(reference.acceleration))
+                and np.isfinite(reference.yaw_rate)):
+            self.diagnostics.saturated = True
+            return RateThrustSetpoint(body_rates=np.zeros(3), thrust_n=self.m_hat * self.g)
         if not self._initialised:
             self.reset(state, reference)
         k = self.gains

@@ -1,0 +1,121 @@
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from offboard.control.backstepping import L1OffboardController, L1OnboardController, m_inverse, m_matrix
+from offboard.control.baselines import PX4CascadedController
+from offboard.control.params import ControllerConfig, L1Gains
+from offboard.control.types import Reference, VehicleState, quat_to_rotmat, skew
+
+finite = st.floats(-50, 50, allow_nan=False, allow_infinity=False)
+vec3 = st.lists(finite, min_size=3, max_size=3)
+quat = st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(lambda q: np.linalg.norm(q) > 0.05)
+
+
+@given(quat, st.floats(0.1, 30.0))
+@settings(max_examples=60, deadline=None)
+def test_m_times_m_inverse_is_identity(q, T):
+    R = quat_to_rotmat(q)
+    assert np.allclose(m_matrix(R, T) @ m_inverse(R, T), np.eye(3), atol=1e-10)
+    assert np.allclose(m_inverse(R, T) @ m_matrix(R, T), np.eye(3), atol=1e-10)
+
+
+def test_thrust_vector_kinematics_match_m():
+    """T_vec = -T R e_z evolves as T_vec' = M(R, T) [w_x, w_y, T']' (the sign convention of the notes)."""
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        q = rng.normal(size=4)
+        R = quat_to_rotmat(q)
+        w = rng.normal(size=3)
+        T, T_dot, h = 5.0 + rng.random(), rng.normal(), 1e-6
+        R2 = R @ (np.eye(3) + skew(w) * h + skew(w) @ skew(w) * h * h / 2)  # R' = R [w]x  (3)
+        num = (-(T + T_dot * h) * R2[:, 2] - (-T * R[:, 2])) / h
+        assert np.allclose(num, m_matrix(R, T) @ [w[0], w[1], T_dot], atol=1e-4)
+
+
+def _hover_state(t=0.0, pos=(0, 0, 0)):
+    return VehicleState(t, pos, [0, 0, 0], [1, 0, 0, 0], [0, 0, 0], [0, 0, 0])
+
+
+@pytest.mark.parametrize("cls", [L1OffboardController, L1OnboardController, PX4CascadedController])
+def test_nominal_hover_equilibrium(cls):
+    """At rest on the reference, in the nominal model's equilibrium, nothing moves: zero rates and
+    the nominal hover thrust, over many steps."""
+    cfg = ControllerConfig(rate_hz=250.0 if cls is not L1OnboardController else 1000.0)
+    c = cls(cfg)
+    ref = Reference.hold([0, 0, 0])
+    c.reset(_hover_state(), ref)
+    for k in range(500):
+        sp = c.update(_hover_state(k * cfg.Ts), ref)
+        assert np.allclose(sp.body_rates, 0.0, atol=1e-9)
+        assert sp.thrust_n == pytest.approx(cfg.nominal.hover_thrust_n, rel=1e-9)
+        if sp.torque_nm is not None:
+            assert np.allclose(sp.torque_nm, 0.0, atol=1e-9)
+
+
+def test_position_error_commands_the_right_direction():
+    """Vehicle north of and below its reference: it must pitch forward... i.e. tilt the thrust toward
+    -x (pitch up, positive pitch rate in FRD) and increase thrust to climb."""
+    c = L1OffboardController(ControllerConfig())
+    ref = Reference.hold([0, 0, 0])
+    c.reset(_hover_state(), ref)
+    for k in range(5):
+        sp = c.update(_hover_state(k * 0.004, pos=(0.5, 0.0, 0.3)), ref)
+    assert sp.body_rates[1] > 0  # pitch up: thrust tilts backwards (toward -x)
+    assert abs(sp.body_rates[0]) < 1e-9
+    assert sp.thrust_n > ControllerConfig().nominal.hover_thrust_n
+
+
+def _random_state(draw_vals):
+    p, v, a, w, q = draw_vals
+    return VehicleState(0.0, p, v, q, w, a)
+
+
+@pytest.mark.parametrize("cls", [L1OffboardController, L1OnboardController, PX4CascadedController])
+@given(data=st.data())
+@settings(max_examples=40, deadline=None)
+def test_finite_bounded_output_for_any_finite_input(cls, data):
+    gains = L1Gains(max_body_rate=4.0)
+    cfg = ControllerConfig(gains=gains, rate_hz=data.draw(st.sampled_from([50.0, 250.0, 1000.0])))
+    c = cls(cfg)
+    for k in range(data.draw(st.integers(1, 12))):
+        s = _random_state([data.draw(vec3), data.draw(vec3), data.draw(vec3), data.draw(vec3), data.draw(quat)])
+        s.t = k * cfg.Ts
+        r = Reference(data.draw(vec3), data.draw(vec3), data.draw(vec3), data.draw(vec3), data.draw(vec3),
+                      yaw_rate=data.draw(st.floats(-2, 2)))
+        sp = c.update(s, r)
+        assert sp.is_finite()
+        assert cfg.nominal.thrust_min_n - 1e-9 <= sp.thrust_n <= cfg.nominal.thrust_max_n + 1e-9
+        assert np.all(np.abs(sp.body_rates) <= max(4.0, 3.84) + 1e-9)
+
+
+@pytest.mark.parametrize("cls", [L1OffboardController, L1OnboardController, PX4CascadedController])
+def test_nan_input_gives_safe_output_and_keeps_state(cls):
+    c = cls(ControllerConfig())
+    ref = Reference.hold([0, 0, 0])
+    c.reset(_hover_state(), ref)
+    T0 = c.update(_hover_state(), ref).thrust_n
+    bad = VehicleState(0.004, [np.nan, 0, 0], [0, 0, 0])
+    sp = c.update(bad, ref)
+    assert sp.is_finite() and np.allclose(sp.body_rates, 0)
+    sp = c.update(_hover_state(0.008), Reference.hold([np.inf, 0, 0]))
+    assert sp.is_finite()
+    sp = c.update(_hover_state(0.012), ref)
+    assert sp.thrust_n == pytest.approx(T0, rel=1e-6)
+
+
+def test_thrust_saturation_has_no_windup():
+    """Asked for far more thrust than T_max for a while, the law sits at T_max and comes off it at once
+    when the demand reverses (no integrator wind-up)."""
+    cfg = ControllerConfig()
+    c = L1OffboardController(cfg)
+    ref = Reference.hold([0, 0, 0])
+    c.reset(_hover_state(), ref)
+    for k in range(400):  # 1.6 s far below the reference, falling
+        sp = c.update(VehicleState(k * 0.004, [0, 0, 20.0], [0, 0, 5.0], [1, 0, 0, 0]), ref)
+    assert sp.thrust_n == pytest.approx(cfg.nominal.thrust_max_n)
+    # now far above and climbing: thrust must start dropping on the next step
+    sp2 = c.update(VehicleState(1.6, [0, 0, -20.0], [0, 0, -5.0], [1, 0, 0, 0]), ref)
+    sp3 = c.update(VehicleState(1.604, [0, 0, -20.0], [0, 0, -5.0], [1, 0, 0, 0]), ref)
+    assert sp3.thrust_n < sp2.thrust_n <= cfg.nominal.thrust_max_n
