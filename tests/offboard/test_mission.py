@@ -1,0 +1,129 @@
+import copy
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from offboard import mission
+from offboard.control.backstepping import L1OffboardController, L1OnboardController
+from offboard.control.baselines import PX4CascadedController
+from offboard.mission import MissionError, ThrustModel
+
+FIG3 = Path("missions/paper_fig3.yaml")
+BASE = yaml.safe_load(FIG3.read_text())
+
+
+def test_paper_fig3_loads_with_table1_values():
+    m = mission.load(FIG3)
+    assert m.name == "paper_fig3" and m.scenario == "paper_table1" and m.rate_hz == 250
+    assert m.trajectory.duration == 25.0
+    assert np.allclose(m.trajectory.sample(25.0).position, [2, 0, -2], atol=1e-4)
+    g = m.gains
+    assert (g.A_x, g.A_v, g.A_t, g.A_r, g.a_wz) == (-1, -3, -30, -60, -3)
+    assert m.vehicle.nominal.mass_kg == pytest.approx(0.5625)
+    assert m.design.rho_r == 16.4
+
+
+def test_every_mission_file_loads():
+    files = sorted(Path("missions").glob("*.yaml"))
+    assert files
+    for f in files:
+        m = mission.load(f)
+        assert m.trajectory.duration > 0
+
+
+def test_controller_factory():
+    m = mission.load(FIG3)
+    assert isinstance(m.build_controller("l1"), L1OffboardController)
+    assert m.build_controller("l1-paper").config.gains.bias_compensation is False
+    assert m.build_controller("backstepping").config.gains.adaptive is False
+    assert isinstance(m.build_controller("l1-onboard", 1000), L1OnboardController)
+    assert isinstance(m.build_controller("pid"), PX4CascadedController)
+    assert m.build_controller("l1", 50).config.rate_hz == 50
+    with pytest.raises(MissionError, match="controller"):
+        m.build_controller("lqr")
+
+
+def _broken(path, value):
+    data = copy.deepcopy(BASE)
+    node = data
+    for k in path[:-1]:
+        node = node[k]
+    if value is KeyError:
+        del node[path[-1]]
+    else:
+        node[path[-1]] = value
+    return data
+
+
+@pytest.mark.parametrize(
+    "path, value, field, words",
+    [
+        (("gains", "A_t"), 30.0, "gains.A_t", "negative"),
+        (("gains", "A_v"), "fast", "gains.A_v", "number"),
+        (("gains", "dv_den"), [1, 2], "gains.dv_den", "3 finite numbers"),
+        (("rate_hz",), 0.0, "rate_hz", ">= 1"),
+        (("controller",), "lqr", "controller", "one of"),
+        (("trajectory", "type"), "spiral", "trajectory.type", "one of"),
+        (("trajectory", "setpoints"), [], "trajectory.setpoints", "non-empty"),
+        (("trajectory", "duration_s"), 5.0, "trajectory.duration_s", "last set-point time"),
+        (("trajectory", "filter", "order"), 3, "trajectory.filter.order", ">= 5"),
+        (("trajectory", "filter", "bandwith_rad_s"), 2.0, "trajectory.filter.bandwith_rad_s", "unknown field"),
+        (("limits", "geofence", "max"), [10, 10, -20], "limits.geofence.max", "larger"),
+        (("name",), KeyError, "name", "required"),
+        (("vehicle",), "blimp", "vehicle", "no vehicle named"),
+    ],
+)
+def test_bad_missions_name_the_field(path, value, field, words):
+    with pytest.raises(MissionError) as e:
+        mission.parse_mission(_broken(path, value), "test.yaml")
+    assert e.value.field == field
+    assert words in str(e.value)
+
+
+def test_bad_setpoint_entry_names_the_index():
+    data = _broken(("trajectory", "setpoints"), [{"t": 0, "position": [0, 0, 0]}, {"t": 0, "position": [1, 1]}])
+    with pytest.raises(MissionError) as e:
+        mission.parse_mission(data)
+    assert e.value.field == "trajectory.setpoints[1].position"
+
+
+def test_broken_yaml_and_missing_file(tmp_path):
+    p = tmp_path / "bad.yaml"
+    p.write_text("name: x\ntrajectory: [unclosed\n")
+    with pytest.raises(MissionError, match="not valid YAML at line"):
+        mission.load(p)
+    with pytest.raises(MissionError, match="cannot read"):
+        mission.load(tmp_path / "nope.yaml")
+    p.write_text("- just\n- a list\n")
+    with pytest.raises(MissionError, match="expected a mapping"):
+        mission.load(p)
+
+
+def test_vehicle_files_and_override(tmp_path):
+    sih = mission.load_vehicle("px4_sih_quadx")
+    assert sih.nominal.mass_kg == 1.0 and sih.thrust_model.thrust_max_n == 20.0
+    m = mission.load(FIG3, vehicle="px4_sih_quadx")
+    assert m.vehicle.name == "px4_sih_quadx"
+    assert m.controller_config().nominal.hover_thrust_n == pytest.approx(9.81)
+    bad = yaml.safe_load(Path("offboard/vehicles/paper.yaml").read_text())
+    bad["inertia"] = [0.01, -0.01, 0.02]
+    with pytest.raises(MissionError, match="inertia"):
+        mission.parse_vehicle(bad)
+    bad = yaml.safe_load(Path("offboard/vehicles/paper.yaml").read_text())
+    bad["thrust_max_n"] = 3.0
+    with pytest.raises(MissionError, match="thrust_max_n"):
+        mission.parse_vehicle(bad)
+
+
+def test_thrust_models_roundtrip():
+    hover = 9.81
+    for tm in (ThrustModel("linear", 20.0), ThrustModel("px4_quadratic", 20.0, 0.3), ThrustModel("hover", 20.0, 0.0, 0.45)):
+        for t in (0.0, 2.0, 9.81, 15.0):
+            u = tm.to_normalized(t, hover)
+            assert 0.0 <= u <= 1.0
+            assert tm.to_newtons(u, hover) == pytest.approx(t, abs=1e-9)
+    assert ThrustModel("hover", hover_normalized=0.45).to_normalized(hover, hover) == pytest.approx(0.45)
+    assert ThrustModel().to_normalized(float("nan"), hover) == 0.0
+    assert ThrustModel().to_normalized(1e9, hover) == 1.0
