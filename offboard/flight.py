@@ -1,0 +1,1023 @@
+"""The flight session: from the first heartbeat to disarmed on the ground, with PX4's rules.
+
+Flow (each step logged as an event; every phase after the stream request answers each attitude sample
+with exactly one SET_ATTITUDE_TARGET, which also keeps a lockstep emulator's clock running):
+
+1. **connect**: wait for the autopilot's heartbeat (its system/component IDs; others are ignored).
+2. **streams**: MAV_CMD_SET_MESSAGE_INTERVAL for ATTITUDE_QUATERNION, LOCAL_POSITION_NED (or ODOMETRY),
+   HIGHRES_IMU and EXTENDED_SYS_STATE at the control rate.
+3. **preflight**: telemetry must be fresh (position no older than the stale limit, vehicle clock), finite
+   and sane (unit quaternion, at rest), the vehicle disarmed and not in the air, for 0.3 s.
+4. **prestream**: neutral setpoints (zero rates, zero thrust) for ``max(1 s, flight.prestream_s)`` of
+   vehicle time. The delivered telemetry rate is measured here; if PX4 delivers a rate more than 10 %
+   off the request, the controller is built for the delivered rate (and the log says so).
+5. **offboard**: DO_SET_MODE (param1 = 1, param2 = 6); wait for a heartbeat showing OFFBOARD.
+6. **arming**: COMPONENT_ARM_DISARM, retried while TEMPORARILY_REJECTED (bounded by ``arm_timeout_s``).
+7. **takeoff**: the home position is the position at arming (LOCAL_POSITION_NED z is not 0 on the ground
+   in SITL); the mission origin is home raised by ``flight.takeoff_altitude_m``. The same controller flies
+   a C^4 climb (``smooth_move``) to the trajectory's first point, then holds it ``flight.settle_s``.
+8. **mission**: the trajectory, positions relative to the mission origin, sampled on the vehicle clock.
+9. **land**: a vertical descent at ``flight.land_speed_m_s`` (C^4 speed ramp) that continues below the
+   ground; touchdown is EXTENDED_SYS_STATE ON_GROUND, or the vehicle stopped (|v_z| < 0.2 m/s) within
+   0.5 m of home height while the reference is 0.25 m below it, for 0.3 s.
+10. **touchdown**: thrust ramped to zero over 0.5 s (zero rates), then **disarm** (retried while PX4
+    says "not landed"), done when the ACK or the heartbeat says disarmed.
+
+Safety (the daemon never sends a setpoint computed from stale or non-finite data):
+
+* Watchdog: a tick whose position sample is older than ``stale_limit_s`` (vehicle clock; default
+  ``max(0.1 s, 5 periods)``), a vehicle-time gap between ticks above it, or no tick for that long (wall
+  clock) while armed -> stop commanding and ask PX4 for the safe mode (Hold = AUTO/LOITER by default,
+  ``--safe-action land`` for AUTO/LAND; Land during the landing phases), with the reason logged.
+* Limits from the mission: tilt above ``limits.max_tilt_deg``, a measured body rate above
+  ``limits.max_body_rate_rad_s``, a position outside the geofence box (relative to home), a non-finite
+  state or controller output -> the same safe action. Commanded rates are clamped to the rate limit and
+  thrust to the vehicle's [thrust_min_n, thrust_max_n] (the controllers already stay inside).
+* SIGINT/SIGTERM: a controlled landing from where the reference is (hold 1 s, then descend); a second
+  signal: stop commanding and ask for Hold.
+* PX4 leaving OFFBOARD by itself (RC takeover, failsafe) or disarming in the air: stop commanding at
+  once and report; the daemon never requests a mode back (never fights the pilot).
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from enum import IntEnum, StrEnum
+
+import numpy as np
+
+from .control.trajectory import smooth_move
+from .control.types import RateThrustSetpoint, Reference, VehicleState
+from .flightlog import FlightLog, SummaryAccumulator
+from .link import (
+    HOLD,
+    LAND,
+    OFFBOARD,
+    LandedState,
+    LinkConfig,
+    LinkError,
+    MavLink,
+    NoVehicleError,
+    PendingCommand,
+    PX4Mode,
+    Tick,
+    result_name,
+)
+from .mission import Mission
+
+__all__ = [
+    "DescentTrajectory",
+    "ExitCode",
+    "FlightResult",
+    "FlightSession",
+    "Phase",
+    "SessionConfig",
+    "StatusInfo",
+]
+
+
+class ExitCode(IntEnum):
+    """Process exit codes of ``offboard fly`` (documented in the README)."""
+
+    OK = 0  # mission flown, landed and disarmed
+    ERROR = 1  # unexpected internal error
+    BAD_MISSION = 2  # mission/vehicle/scenario file refused; nothing was sent
+    NO_VEHICLE = 3  # no autopilot heartbeat, link could not be opened, or telemetry never became valid
+    REFUSED = 4  # PX4 refused OFFBOARD or arming, or pre-flight checks failed (armed / in the air)
+    FAILSAFE = 5  # aborted in flight: watchdog, limits, NaN, PX4 left OFFBOARD, disarmed in the air
+    INTERRUPTED = 6  # SIGINT/SIGTERM: landed after the first signal, or Hold after the second
+
+
+class Phase(StrEnum):
+    CONNECT = "connect"
+    STREAMS = "streams"
+    PREFLIGHT = "preflight"
+    PRESTREAM = "prestream"
+    OFFBOARD = "offboard"
+    ARMING = "arming"
+    TAKEOFF = "takeoff"
+    MISSION = "mission"
+    LAND = "land"
+    TOUCHDOWN = "touchdown"
+    DISARM = "disarm"
+    DONE = "done"
+    ABORT = "abort"  # stopped commanding after a failsafe; waiting for PX4 to confirm the safe mode
+
+
+_PRE_ARM = (Phase.CONNECT, Phase.STREAMS, Phase.PREFLIGHT, Phase.PRESTREAM, Phase.OFFBOARD, Phase.ARMING)
+_CLOSED_LOOP = (Phase.TAKEOFF, Phase.MISSION, Phase.LAND)
+_ARMED = (Phase.TAKEOFF, Phase.MISSION, Phase.LAND, Phase.TOUCHDOWN, Phase.DISARM)
+
+
+@dataclass
+class SessionConfig:
+    """Knobs of a flight session (the mission supplies the rest).
+
+    rate_hz / controller: override the mission's. safe_action: "hold" or "land" (what the daemon asks
+    PX4 for on a failsafe in the air). stale_limit_s: watchdog limit (None: max(0.1 s, 5 periods)).
+    prestream: False sends nothing before asking for OFFBOARD (for tests: PX4 must refuse).
+    """
+
+    rate_hz: float | None = None
+    controller: str | None = None
+    safe_action: str = "hold"
+    stale_limit_s: float | None = None
+    heartbeat_timeout_s: float = 10.0
+    telemetry_timeout_s: float = 10.0
+    preflight_good_s: float = 0.3
+    offboard_confirm_timeout_s: float = 3.5
+    offboard_retries: int = 3
+    arm_timeout_s: float = 30.0
+    arm_retry_period_s: float = 1.0
+    heartbeat_lost_s: float = 3.5
+    touchdown_ramp_s: float = 0.5
+    disarm_timeout_s: float = 15.0
+    abort_linger_s: float = 3.0
+    rate_tolerance: float = 0.10
+    prestream: bool = True
+    install_signal_handlers: bool = True
+    status_period_s: float = 0.25
+
+    def __post_init__(self) -> None:
+        if self.safe_action not in ("hold", "land"):
+            raise ValueError(f"safe_action must be 'hold' or 'land', got {self.safe_action!r}")
+
+
+@dataclass
+class StatusInfo:
+    """What the live status line shows."""
+
+    phase: str
+    mode: str
+    armed: bool
+    t: float
+    error_m: float | None
+    rate_hz: float | None
+    setpoints: int
+    note: str = ""
+
+
+@dataclass
+class FlightResult:
+    exit_code: ExitCode
+    reason: str
+    summary: dict = field(default_factory=dict)
+    log_dir: str | None = None
+
+
+# --------------------------------------------------------------------------------------------------
+# Reference legs around the mission (pure)
+# --------------------------------------------------------------------------------------------------
+
+# smootherstep of order 9: s(0) = 0, s(1) = 1, derivatives 1..4 vanish at both ends (C^4 joins)
+_S = np.polynomial.Polynomial([0, 0, 0, 0, 0, 126, -420, 540, -315, 70])
+_S_INT = _S.integ()
+_S_D = [_S.deriv(k) for k in (1, 2, 3)]
+
+
+@dataclass
+class DescentTrajectory:
+    """A vertical descent from rest at ``start``: the speed ramps from 0 to ``speed`` (m/s, down) with a
+    C^4 profile over ``ramp_s``, then stays constant until z reaches ``floor_z`` (NED, below the
+    ground, so that the vehicle touches down while the reference still descends), where it stops."""
+
+    start: np.ndarray
+    speed: float
+    floor_z: float
+    ramp_s: float = 1.0
+    hold_s: float = 0.0  # hold at ``start`` first (after an interrupt)
+
+    def sample(self, t: float) -> Reference:
+        p = np.array(self.start, dtype=float)
+        t = t - self.hold_s
+        if t <= 0.0:
+            return Reference(position=p)
+        v, Ta = self.speed, self.ramp_s
+        if t < Ta:
+            tau = t / Ta
+            dz = v * Ta * float(_S_INT(tau))
+            vel = v * float(_S(tau))
+            acc = v * float(_S_D[0](tau)) / Ta
+            jerk = v * float(_S_D[1](tau)) / Ta**2
+            snap = v * float(_S_D[2](tau)) / Ta**3
+        else:
+            dz = v * Ta * 0.5 + v * (t - Ta)
+            vel, acc, jerk, snap = v, 0.0, 0.0, 0.0
+        z = p[2] + dz
+        if z >= self.floor_z:
+            p[2] = self.floor_z
+            return Reference(position=p)
+        p[2] = z
+        e = np.array([0.0, 0.0, 1.0])
+        return Reference(position=p, velocity=vel * e, acceleration=acc * e, jerk=jerk * e, snap=snap * e)
+
+    @property
+    def duration(self) -> float:
+        dist = max(0.0, self.floor_z - float(self.start[2]))
+        return self.hold_s + self.ramp_s + max(0.0, dist - self.speed * self.ramp_s * 0.5) / self.speed
+
+
+def tilt_deg(state: VehicleState) -> float:
+    """Angle between body z and NED z (deg)."""
+    R = state.rotation
+    return math.degrees(math.acos(max(-1.0, min(1.0, float(R[2, 2])))))
+
+
+# --------------------------------------------------------------------------------------------------
+# The session
+# --------------------------------------------------------------------------------------------------
+
+
+class FlightSession:
+    """Flies one mission on one vehicle. ``run()`` returns a :class:`FlightResult`; it never raises for
+    flight problems (they become exit codes), only for programming errors.
+
+    Args:
+        mission: the loaded mission (with the vehicle model).
+        link_config: how to reach the autopilot.
+        config: session knobs.
+        log: where to write the per-flight log (None: no files).
+        on_event: called with each event line (for the console).
+        on_status: called with a :class:`StatusInfo` every ``status_period_s`` (wall clock).
+        meta: extra keys for the summary (scenario, URL...).
+    """
+
+    def __init__(self, mission: Mission, link_config: LinkConfig | None = None,
+                 config: SessionConfig | None = None, log: FlightLog | None = None,
+                 on_event: Callable[[str], None] | None = None,
+                 on_status: Callable[[StatusInfo], None] | None = None,
+                 meta: dict | None = None) -> None:
+        self.mission = mission
+        self.link_config = link_config or LinkConfig()
+        self.cfg = config or SessionConfig()
+        self.log = log
+        self.on_event = on_event
+        self.on_status = on_status
+        self.meta = dict(meta or {})
+        self.rate_requested = float(self.cfg.rate_hz or mission.rate_hz)
+        self.rate_hz = self.rate_requested
+        self.controller_name = self.cfg.controller or mission.controller
+        self.period = 1.0 / self.rate_hz
+        self.stale_limit = self.cfg.stale_limit_s or max(0.1, 5.0 / self.rate_hz)
+        nom = mission.vehicle.nominal
+        self.hover_n = nom.hover_thrust_n
+        self.thrust_min, self.thrust_max = nom.thrust_min_n, nom.thrust_max_n
+        self.thrust_model = mission.vehicle.thrust_model
+        self.max_rate = float(mission.limits.max_body_rate_rad_s)
+        self.max_tilt = float(mission.limits.max_tilt_deg)
+        self.geo_min = np.asarray(mission.limits.geofence_min, dtype=float)
+        self.geo_max = np.asarray(mission.limits.geofence_max, dtype=float)
+        self.acc = SummaryAccumulator(gravity=nom.gravity, mass_hat_kg=nom.mass_kg)
+        self.controller = None
+        self.link: MavLink | None = None
+        self.phase = Phase.CONNECT
+        self.phase_t0 = math.nan  # vehicle time the phase began
+        self.phase_wall0 = time.perf_counter()
+        self.phase_times: dict[str, float] = {}
+        self._interrupts = 0
+        self._interrupt_handled = 0
+        self._stop_commanding = False
+        self._finished = False
+        self._result: FlightResult | None = None
+        self._exit_on_done = ExitCode.OK
+        self._reason_on_done = "mission flown and landed"
+        self._failsafe: str | None = None
+        self._completed = False
+        self._mission_done = False
+        self._pending: PendingCommand | None = None
+        self._attempts = 0
+        self._offboard_seen = False
+        self._armed_seen = False
+        self._hb_seq_mark = 0
+        self._deadline = math.inf  # wall-clock deadline of the current waiting step
+        self._next_try = 0.0
+        self._good_since: float | None = None
+        self._prestream_t0: float | None = None
+        self._last_tick_rx = -math.inf
+        self._last_t: float | None = None
+        self.home: np.ndarray | None = None
+        self.origin: np.ndarray | None = None
+        self._ref_traj = None
+        self._ref_t0 = 0.0
+        self._mission_t0 = 0.0
+        self._last_ref: Reference | None = None
+        self._last_sp = RateThrustSetpoint(np.zeros(3), 0.0)
+        self._touch_since: float | None = None
+        self._ramp_from = 0.0
+        self._land_deadline = math.inf
+        self._status_next = 0.0
+        self._rate_window: deque[float] = deque(maxlen=256)
+        self._last_err: float | None = None
+        self._flight_t0: float | None = None
+        self._flight_t1: float | None = None
+        self._old_handlers: dict[int, object] = {}
+        self._t_now = math.nan
+        self._why_not_ready = ""
+        self._retry_at: float | None = None
+        self._takeoff_end = math.inf
+        self._abort_code = ExitCode.FAILSAFE
+        self._abort_reason = ""
+        self._abort_mode = HOLD
+
+    # ---- public ------------------------------------------------------------------------------
+
+    def request_stop(self) -> None:
+        """What SIGINT/SIGTERM do: the first call lands, the second asks for Hold. Thread-safe."""
+        self._interrupts += 1
+
+    def run(self) -> FlightResult:
+        self._install_signals()
+        try:
+            try:
+                link = MavLink(self.link_config, on_statustext=self._on_statustext)
+                link.open()
+            except LinkError as e:
+                return self._finish_now(ExitCode.NO_VEHICLE, str(e))
+            self.link = link
+            try:
+                self._run(link)
+            finally:
+                link.close()
+            assert self._result is not None
+            return self._result
+        finally:
+            self._restore_signals()
+            if self.log is not None:
+                self.log.close()
+
+    # ---- plumbing ----------------------------------------------------------------------------
+
+    def _install_signals(self) -> None:
+        if not self.cfg.install_signal_handlers or threading.current_thread() is not threading.main_thread():
+            return
+
+        def handler(signum, _frame) -> None:
+            self.request_stop()
+
+        for s in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._old_handlers[s] = signal.signal(s, handler)
+            except (ValueError, OSError):
+                pass
+
+    def _restore_signals(self) -> None:
+        for s, h in self._old_handlers.items():
+            try:
+                signal.signal(s, h)
+            except (ValueError, OSError, TypeError):
+                pass
+        self._old_handlers.clear()
+
+    def _event(self, text: str) -> None:
+        t = self._t_now if math.isfinite(self._t_now) else None
+        if self.log is not None:
+            self.log.event(text, t)
+        if self.on_event is not None:
+            self.on_event(text)
+
+    def _on_statustext(self, severity: int, text: str) -> None:
+        self._event(f"PX4[{severity}]: {text}")
+
+    def _set_phase(self, phase: Phase, note: str = "") -> None:
+        if phase == self.phase:
+            return
+        self.phase = phase
+        self.phase_t0 = self._t_now
+        self.phase_wall0 = time.perf_counter()
+        if math.isfinite(self._t_now):
+            self.phase_times.setdefault(phase.value, self._t_now)
+        self._event(f"phase {phase.value}" + (f": {note}" if note else ""))
+
+    def _mode_name(self) -> str:
+        return self.link.status.mode.name if self.link is not None and self.link.status.heartbeats else "-"
+
+    def _finish_now(self, code: ExitCode, reason: str) -> FlightResult:
+        self._event(f"exit {int(code)} ({code.name}): {reason}")
+        self._result = FlightResult(code, reason, self._summary(code, reason),
+                                    str(self.log.directory) if self.log is not None else None)
+        if self.log is not None:
+            self.log.write_summary(self._result.summary)
+        self._finished = True
+        return self._result
+
+    def _summary(self, code: ExitCode, reason: str) -> dict:
+        s: dict = {
+            "mission": self.mission.name,
+            "vehicle": self.mission.vehicle.name,
+            "controller": self.controller_name,
+            "rate_hz": self.rate_hz,
+            "rate_hz_requested": self.rate_requested,
+        }
+        s.update(self.meta)
+        s.update(self.acc.result())
+        link = self.link
+        s.update({
+            "completed": self._completed,
+            "failsafe": self._failsafe,
+            "exit_code": int(code),
+            "exit_name": code.name,
+            "reason": reason,
+            "setpoints_sent": link.stats.setpoints_sent if link is not None else 0,
+            "stale_limit_s": self.stale_limit,
+            "flight_time_s": (self._flight_t1 - self._flight_t0)
+            if self._flight_t0 is not None and self._flight_t1 is not None else None,
+            "phase_times_s": dict(self.phase_times),
+            "home_ned": self.home.tolist() if self.home is not None else None,
+            "origin_ned": self.origin.tolist() if self.origin is not None else None,
+        })
+        if link is not None:
+            s["link"] = asdict(link.stats)
+            s["delivered_rates_hz"] = {k: _r(link.delivered_rate_hz(k)) for k in
+                                       ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "ODOMETRY", "HIGHRES_IMU")
+                                       if math.isfinite(link.delivered_rate_hz(k))}
+        return s
+
+    # ---- main loop ---------------------------------------------------------------------------
+
+    def _run(self, link: MavLink) -> None:
+        cfg = self.cfg
+        self._event(f"connecting {self.link_config.url} (mission {self.mission.name}, vehicle "
+                    f"{self.mission.vehicle.name}, controller {self.controller_name} at {self.rate_hz:g} Hz)")
+        try:
+            st = link.wait_heartbeat(cfg.heartbeat_timeout_s)
+        except NoVehicleError as e:
+            self._finish_now(ExitCode.NO_VEHICLE, str(e))
+            return
+        sysid, compid = link.target
+        self._event(f"autopilot {sysid}/{compid}: autopilot type {st.autopilot}, vehicle type {st.mav_type}, "
+                    f"mode {st.mode.name}, {'armed' if st.armed else 'disarmed'}")
+        if not st.is_px4:
+            self._finish_now(ExitCode.REFUSED, f"autopilot type {st.autopilot} is not PX4 (MAV_AUTOPILOT_PX4 = 12)")
+            return
+        if self._interrupts:
+            self._finish_now(ExitCode.INTERRUPTED, "interrupted before take-off; nothing flown")
+            return
+
+        self._set_phase(Phase.STREAMS)
+        answer = None if not cfg.prestream else (lambda tick: self._send_neutral(tick))
+        results = link.request_streams(self.rate_hz, on_tick=answer)
+        for name, res in results.items():
+            self._event(f"SET_MESSAGE_INTERVAL {name} {self.rate_hz:g} Hz -> {res.name}")
+        self._set_phase(Phase.PREFLIGHT)
+        self._deadline = time.perf_counter() + cfg.telemetry_timeout_s
+
+        self._last_tick_rx = time.perf_counter()
+        while not self._finished:
+            tick = link.poll(self._poll_timeout())
+            try:
+                if tick is not None:
+                    self._t_now = tick.t
+                    self._last_tick_rx = tick.rx
+                self._check_interrupts()
+                if not self._finished:
+                    self._check_status()
+                if not self._finished:
+                    if tick is None:
+                        self._on_silence()
+                    else:
+                        self._on_tick(tick)
+                if not self._finished:
+                    self._check_deadlines()
+                self._maybe_status()
+            except Exception as e:  # a bug must not leave the vehicle on its last setpoint
+                import traceback
+
+                self._event("internal error: " + "".join(traceback.format_exception_only(e)).strip())
+                if self.log is not None:
+                    self.log.event(traceback.format_exc())
+                if self.phase in _ARMED and not self._stop_commanding:
+                    self._abort(f"internal error: {e!r}")
+                    self._abort_code = ExitCode.ERROR
+                else:
+                    self._finish_now(ExitCode.ERROR, f"internal error: {e!r}")
+
+    def _poll_timeout(self) -> float:
+        if self.phase in _ARMED and not self._stop_commanding:
+            remaining = self._last_tick_rx + self.stale_limit - time.perf_counter()
+            return min(0.02, max(0.0005, remaining))
+        return 0.02
+
+    # ---- checks ------------------------------------------------------------------------------
+
+    def _check_interrupts(self) -> None:
+        n = self._interrupts
+        if n <= self._interrupt_handled:
+            return
+        self._interrupt_handled = n
+        if self.phase in _PRE_ARM:
+            self._event("signal: stopping before take-off")
+            self._finish_now(ExitCode.INTERRUPTED, "interrupted before take-off; nothing flown")
+            return
+        if self.phase == Phase.ABORT:
+            return
+        self._exit_on_done = ExitCode.INTERRUPTED
+        if n >= 2:
+            self._abort("second signal: Hold", ExitCode.INTERRUPTED, failsafe=False)
+            return
+        self._reason_on_done = "interrupted by a signal: landed"
+        if self.phase in (Phase.TAKEOFF, Phase.MISSION):
+            self._event("signal: controlled landing (a second signal asks PX4 for Hold)")
+            start = self._last_ref.position if self._last_ref is not None else np.zeros(3)
+            self._start_landing(start, hold_s=1.0)
+        else:
+            self._event("signal: already landing")
+
+    def _check_status(self) -> None:
+        """Mode and armed changes from the heartbeat; heartbeat loss."""
+        link = self.link
+        st = link.status
+        if self.phase == Phase.ABORT:
+            if time.perf_counter() - self.phase_wall0 > self.cfg.abort_linger_s or (
+                    self._pending is not None and self._pending.done and st.heartbeat_seq > self._hb_seq_mark):
+                self._linger_done()
+            return
+        if self._offboard_seen and st.mode != OFFBOARD and st.heartbeat_seq > self._hb_seq_mark:
+            if self.phase in _PRE_ARM:
+                self._stop(ExitCode.REFUSED, f"PX4 left OFFBOARD before arming (now {st.mode.name})")
+            elif self.phase in (Phase.TOUCHDOWN, Phase.DISARM) and not st.armed:
+                self._landed_done()
+            else:
+                self._stop(ExitCode.FAILSAFE, f"PX4 left OFFBOARD by itself (now {st.mode.name}: RC takeover or "
+                           "PX4 failsafe); stopped commanding")
+            return
+        if self.phase in _ARMED and self._armed_seen and not st.armed:
+            if self.phase in (Phase.TOUCHDOWN, Phase.DISARM):
+                self._landed_done()
+            else:
+                self._stop(ExitCode.FAILSAFE, "vehicle disarmed in the air (kill switch or PX4 failsafe)")
+            return
+        if self.phase in _ARMED and time.perf_counter() - st.heartbeat_rx > self.cfg.heartbeat_lost_s:
+            self._abort(f"no heartbeat for {time.perf_counter() - st.heartbeat_rx:.1f} s")
+
+    def _on_silence(self) -> None:
+        """No tick within the poll timeout."""
+        now = time.perf_counter()
+        quiet = now - self._last_tick_rx
+        if self.phase in _ARMED and not self._stop_commanding:
+            if quiet > self.stale_limit:
+                self._abort(f"telemetry stale: no attitude sample for {quiet * 1e3:.0f} ms (limit "
+                            f"{self.stale_limit * 1e3:.0f} ms)")
+        elif self.phase in _PRE_ARM and quiet > self.cfg.telemetry_timeout_s:
+            self._finish_now(ExitCode.NO_VEHICLE, f"no attitude telemetry for {quiet:.1f} s during "
+                             f"{self.phase.value}")
+
+    def _check_deadlines(self) -> None:
+        """Bounded waits of the pre-arm steps (wall clock)."""
+        if time.perf_counter() <= self._deadline or self._stop_commanding:
+            return
+        if self.phase == Phase.PREFLIGHT:
+            self._finish_now(ExitCode.NO_VEHICLE, f"telemetry not valid within {self.cfg.telemetry_timeout_s:g} s: "
+                             f"{self._why_not_ready or 'no attitude/position samples'}")
+        elif self.phase == Phase.OFFBOARD:
+            self._refused(f"OFFBOARD not confirmed by the heartbeat (mode {self._mode_name()})")
+        elif self.phase == Phase.ARMING:
+            self._refused(f"arming not accepted within {self.cfg.arm_timeout_s:g} s{self._last_px4_text()}")
+        elif self.phase == Phase.DISARM:
+            self._abort("could not disarm after landing", mode=LAND)
+
+    def _preflight_ok(self, tick: Tick) -> bool:
+        s = tick.state
+        why = ""
+        if s is None:
+            why = "no LOCAL_POSITION_NED/ODOMETRY sample yet"
+        elif tick.position_age_s > self.stale_limit:
+            why = f"position sample {tick.position_age_s * 1e3:.0f} ms old"
+        elif not s.is_finite():
+            why = "non-finite state"
+        elif float(np.linalg.norm(s.velocity)) > 0.5:
+            why = f"vehicle moving ({np.linalg.norm(s.velocity):.2f} m/s)"
+        elif s.acceleration is not None and float(np.linalg.norm(s.acceleration)) > 3.0:
+            why = f"acceleration {np.linalg.norm(s.acceleration):.1f} m/s^2 at rest (IMU or attitude wrong)"
+        elif tilt_deg(s) > 30.0:
+            why = f"tilted {tilt_deg(s):.0f} deg on the ground"
+        self._why_not_ready = why
+        return not why
+
+    # ---- per tick ----------------------------------------------------------------------------
+
+    def _missed(self, tick: Tick) -> None:
+        gap = tick.gap_s
+        missed = tick.superseded
+        if math.isfinite(gap) and gap > 1.5 * self.period:
+            missed += max(0, int(round(gap / self.period)) - 1)
+        self.acc.missed_periods += missed
+
+    def _on_tick(self, tick: Tick) -> None:
+        phase = self.phase
+        if self._stop_commanding:
+            return
+        if phase in _ARMED:
+            self._missed(tick)
+            if math.isfinite(tick.gap_s) and tick.gap_s > self.stale_limit:
+                self._abort(f"telemetry gap of {tick.gap_s * 1e3:.0f} ms (vehicle clock; limit "
+                            f"{self.stale_limit * 1e3:.0f} ms)")
+                return
+            if tick.state is None or tick.position_age_s > self.stale_limit:
+                self._abort(f"telemetry stale: position sample {tick.position_age_s * 1e3:.0f} ms old (limit "
+                            f"{self.stale_limit * 1e3:.0f} ms)")
+                return
+            if not tick.state.is_finite():
+                self._abort("non-finite state (NaN/inf in telemetry)")
+                return
+            if phase in _CLOSED_LOOP:
+                self._closed_loop(tick)
+            else:
+                self._touchdown_tick(tick)
+            return
+        # pre-arm phases: neutral setpoints, sequencing
+        if phase == Phase.PREFLIGHT:
+            if self._preflight_ok(tick):
+                if self._good_since is None:
+                    self._good_since = tick.t
+                st = self.link.status
+                if st.armed:
+                    self._refused("vehicle already armed: refusing to take over")
+                    return
+                if st.landed_state == LandedState.IN_AIR:
+                    self._refused("vehicle reports IN_AIR: refusing to take off from the air")
+                    return
+                if tick.t - self._good_since >= self.cfg.preflight_good_s:
+                    self.link.reset_rate_counters()
+                    self._prestream_t0 = tick.t
+                    self._set_phase(Phase.PRESTREAM, f"{max(1.0, self.mission.flight.prestream_s):g} s of "
+                                    "neutral setpoints" if self.cfg.prestream else "(skipped)")
+            else:
+                self._good_since = None
+        if self.cfg.prestream or phase in (Phase.OFFBOARD, Phase.ARMING) and self._offboard_seen:
+            self._send_neutral(tick)
+        if phase == Phase.PRESTREAM:
+            need = max(1.0, self.mission.flight.prestream_s) if self.cfg.prestream else 0.0
+            if tick.t - self._prestream_t0 >= need:
+                self._check_rate()
+                self._request_offboard()
+        elif phase == Phase.OFFBOARD:
+            self._offboard_step()
+        elif phase == Phase.ARMING:
+            self._arming_step(tick)
+
+    def _send_neutral(self, tick: Tick) -> None:
+        t_sent = self.link.send_rates_thrust((0.0, 0.0, 0.0), 0.0)
+        self.acc.step(tick.t, t_sent - tick.rx)
+        if self.log is not None:
+            s = tick.state
+            self.log.row(self._row(tick, s, None, None, 0.0, 0.0, t_sent - tick.rx))
+
+    # ---- pre-arm sequencing ------------------------------------------------------------------
+
+    def _check_rate(self) -> None:
+        delivered = self.link.delivered_rate_hz("ATTITUDE_QUATERNION")
+        pos_name = "ODOMETRY" if self.link_config.position_source == "odometry" else "LOCAL_POSITION_NED"
+        pos_rate = self.link.delivered_rate_hz(pos_name)
+        self._event(f"delivered rates: ATTITUDE_QUATERNION {delivered:.1f} Hz, {pos_name} {pos_rate:.1f} Hz "
+                    f"(asked {self.rate_requested:g} Hz)")
+        rate = self.rate_requested
+        if math.isfinite(delivered) and abs(delivered - rate) > self.cfg.rate_tolerance * rate:
+            rate = float(round(delivered))
+            self._event(f"controller built for the delivered {rate:g} Hz instead of {self.rate_requested:g} Hz")
+        self.rate_hz = rate
+        self.period = 1.0 / rate
+        if self.cfg.stale_limit_s is None:
+            self.stale_limit = max(0.1, 5.0 / rate)
+        self.controller = self.mission.build_controller(self.controller_name, rate)
+
+    def _request_offboard(self) -> None:
+        self._attempts += 1
+        self._pending = self.link.set_mode_async(OFFBOARD)
+        self._set_phase(Phase.OFFBOARD, "DO_SET_MODE OFFBOARD (param1 = 1, param2 = 6)")
+        self._deadline = time.perf_counter() + self.cfg.offboard_confirm_timeout_s + 5.0
+
+    def _offboard_step(self) -> None:
+        pc = self._pending
+        st = self.link.status
+        if pc is not None:
+            if not pc.done:
+                return
+            res = pc.result
+            self._pending = None
+            self._event(f"DO_SET_MODE OFFBOARD -> {res.name} ({res.attempts} attempt(s))")
+            if res.accepted:
+                self._hb_seq_mark = st.heartbeat_seq
+                self._deadline = time.perf_counter() + self.cfg.offboard_confirm_timeout_s
+            elif res.result == 1 and self._attempts < self.cfg.offboard_retries:  # TEMPORARILY_REJECTED
+                self._retry_at = time.perf_counter() + 0.5
+                return
+            else:
+                self._refused(f"PX4 refused OFFBOARD: {res.name}{self._last_px4_text()}")
+                return
+        if self._retry_at is not None:
+            if time.perf_counter() >= self._retry_at:
+                self._retry_at = None
+                self._request_offboard()
+            return
+        if st.mode == OFFBOARD and st.heartbeat_seq > self._hb_seq_mark:
+            self._offboard_seen = True
+            self._hb_seq_mark = st.heartbeat_seq
+            self._attempts = 0
+            self._arm()
+
+    def _arm(self) -> None:
+        self._attempts += 1
+        self._pending = self.link.arm_async(True)
+        if self.phase != Phase.ARMING:
+            self._set_phase(Phase.ARMING, "COMPONENT_ARM_DISARM 1")
+            self._deadline = time.perf_counter() + self.cfg.arm_timeout_s
+
+    def _arming_step(self, tick: Tick) -> None:
+        pc = self._pending
+        if pc is None:
+            if time.perf_counter() >= self._next_try:
+                self._arm()
+            return
+        if not pc.done:
+            return
+        res = pc.result
+        self._pending = None
+        if res.accepted:
+            self._event(f"ARM -> ACCEPTED ({self._attempts} request(s))")
+            self._start_takeoff(tick)
+        elif res.result == 1 or res.result is None:  # TEMPORARILY_REJECTED (estimator not ready...) / no ACK
+            if self._attempts == 1 or self._attempts % 5 == 0:
+                self._event(f"ARM -> {res.name}{self._last_px4_text()}; retrying")
+            self._next_try = time.perf_counter() + self.cfg.arm_retry_period_s
+        else:
+            self._refused(f"PX4 refused arming: {res.name}{self._last_px4_text()}")
+
+    def _last_px4_text(self) -> str:
+        if self.link is not None and self.link.statustext:
+            return f" (PX4: {self.link.statustext[-1][1]})"
+        return ""
+
+    def _refused(self, reason: str) -> None:
+        self._stop(ExitCode.REFUSED, reason)
+
+    # ---- flight legs -------------------------------------------------------------------------
+
+    def _start_takeoff(self, tick: Tick) -> None:
+        s = tick.state
+        fp = self.mission.flight
+        self.home = np.array(s.position, dtype=float)
+        self.origin = self.home + np.array([0.0, 0.0, -fp.takeoff_altitude_m])
+        self._flight_t0 = tick.t
+        home_mf = self.home - self.origin
+        first = self.mission.trajectory.sample(0.0).position
+        self._ref_traj = smooth_move(home_mf, first, max(0.5, fp.takeoff_duration_s))
+        self._ref_t0 = tick.t
+        self._takeoff_end = tick.t + max(0.5, fp.takeoff_duration_s) + fp.settle_s
+        self._armed_seen = False
+        self._hb_seq_mark = self.link.status.heartbeat_seq
+        sm = self._mission_frame(s)
+        ref = self._ref_traj.sample(0.0)
+        self.controller.reset(sm, ref)
+        self._set_phase(Phase.TAKEOFF, f"home {np.round(self.home, 3).tolist()} m NED; climbing "
+                        f"{fp.takeoff_altitude_m:g} m in {fp.takeoff_duration_s:g} s")
+
+    def _start_landing(self, start: np.ndarray, hold_s: float = 0.0) -> None:
+        fp = self.mission.flight
+        home_mf = self.home - self.origin
+        self._ref_traj = DescentTrajectory(start=np.array(start, dtype=float), speed=max(0.1, fp.land_speed_m_s),
+                                           floor_z=float(home_mf[2]) + 1.0, ramp_s=1.0, hold_s=hold_s)
+        self._ref_t0 = self._t_now
+        self._touch_since = None
+        self._land_deadline = self._t_now + self._ref_traj.duration + 15.0
+        self._set_phase(Phase.LAND, f"descending at {fp.land_speed_m_s:g} m/s")
+
+    def _mission_frame(self, s: VehicleState) -> VehicleState:
+        return VehicleState(t=s.t, position=s.position - self.origin, velocity=s.velocity, attitude=s.attitude,
+                            body_rates=s.body_rates, acceleration=s.acceleration)
+
+    def _reference(self, t: float) -> Reference:
+        phase = self.phase
+        if phase == Phase.TAKEOFF:
+            if t >= self._takeoff_end:
+                self._mission_t0 = t
+                self._set_phase(Phase.MISSION, f"{self.mission.trajectory.duration:g} s")
+                return self.mission.trajectory.sample(0.0)
+            return self._ref_traj.sample(t - self._ref_t0)
+        if phase == Phase.MISSION:
+            tm = t - self._mission_t0
+            if tm >= self.mission.trajectory.duration:
+                self._mission_done = True
+                end = self.mission.trajectory.sample(self.mission.trajectory.duration).position
+                self._start_landing(end)
+                return self._ref_traj.sample(0.0)
+            return self.mission.trajectory.sample(tm)
+        return self._ref_traj.sample(t - self._ref_t0)
+
+    def _limits_violation(self, s: VehicleState) -> str:
+        tilt = tilt_deg(s)
+        if tilt > self.max_tilt:
+            return f"tilt {tilt:.1f} deg > limits.max_tilt_deg {self.max_tilt:g}"
+        w = float(np.max(np.abs(s.body_rates)))
+        if w > self.max_rate:
+            return f"body rate {w:.2f} rad/s > limits.max_body_rate_rad_s {self.max_rate:g}"
+        rel = s.position - self.home
+        if np.any(rel < self.geo_min) or np.any(rel > self.geo_max):
+            return (f"position {np.round(rel, 2).tolist()} m (from home) outside the geofence "
+                    f"{self.geo_min.tolist()}..{self.geo_max.tolist()}")
+        return ""
+
+    def _closed_loop(self, tick: Tick) -> None:
+        s = tick.state
+        why = self._limits_violation(s)
+        if why:
+            self._abort(f"limit: {why}")
+            return
+        t = tick.t
+        in_mission = self.phase == Phase.MISSION
+        ref = self._reference(t)
+        sm = self._mission_frame(s)
+        try:
+            sp = self.controller.update(sm, ref)
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError) as e:
+            self._abort(f"controller error: {e}")
+            return
+        if not sp.is_finite():
+            self._abort("controller output not finite (NaN/inf): stopped commanding")
+            return
+        rates = np.clip(sp.body_rates, -self.max_rate, self.max_rate)
+        thrust_n = min(max(float(sp.thrust_n), self.thrust_min), self.thrust_max)
+        u = self.thrust_model.to_normalized(thrust_n, self.hover_n)
+        t_sent = self.link.send_rates_thrust(rates, u)
+        latency = t_sent - tick.rx
+        # --- after the setpoint is out: bookkeeping
+        self._last_sp = RateThrustSetpoint(rates, thrust_n)
+        self._last_ref = ref
+        self.acc.step(t, latency)
+        self._rate_window.append(t)
+        d = getattr(self.controller, "diagnostics", None)
+        err_vec = sm.position - ref.position
+        err = float(np.linalg.norm(err_vec))
+        self._last_err = err
+        sigma = d.sigma_hat if d is not None and d.sigma_hat is not None else np.zeros(3)
+        zt = float(np.max(np.abs(d.z_tilde))) if d is not None and d.z_tilde is not None and len(d.z_tilde) else 0.0
+        if in_mission and self.phase == Phase.MISSION:
+            self.acc.mission_step(t - self._mission_t0, err_vec, thrust_n, u, rates, sigma, zt)
+        if self.log is not None:
+            self.log.row(self._row(tick, sm, ref, rates, thrust_n, u, latency, sigma, zt, err))
+        if not self._armed_seen and self.link.status.armed and self.link.status.heartbeat_seq > self._hb_seq_mark:
+            self._armed_seen = True
+        if self.phase == Phase.LAND:
+            self._detect_touchdown(sm, ref, t)
+
+    def _detect_touchdown(self, sm: VehicleState, ref: Reference, t: float) -> None:
+        st = self.link.status
+        home_z = float((self.home - self.origin)[2])
+        agl = home_z - float(sm.position[2])
+        blocked = abs(float(sm.velocity[2])) < 0.2 and float(ref.position[2]) - float(sm.position[2]) > 0.25
+        on_ground = st.landed_state == LandedState.ON_GROUND and t - self.phase_t0 > 0.5
+        if on_ground or (blocked and agl < 0.5):
+            if self._touch_since is None:
+                self._touch_since = t
+            if on_ground or t - self._touch_since >= 0.3:
+                how = "EXTENDED_SYS_STATE ON_GROUND" if on_ground else "stopped on the ground"
+                self._ramp_from = self._last_sp.thrust_n
+                self._set_phase(Phase.TOUCHDOWN, f"{how} ({agl:+.2f} m from home height); cutting thrust")
+                return
+        else:
+            self._touch_since = None
+        if t > self._land_deadline:
+            self._abort("no touchdown within the expected landing time", mode=LAND)
+
+    def _touchdown_tick(self, tick: Tick) -> None:
+        t = tick.t
+        ramp = self.cfg.touchdown_ramp_s
+        x = (t - self.phase_t0) / ramp if ramp > 0 else 1.0
+        thrust_n = self._ramp_from * max(0.0, 1.0 - x)
+        u = self.thrust_model.to_normalized(thrust_n, self.hover_n) if thrust_n > 0 else 0.0
+        t_sent = self.link.send_rates_thrust((0.0, 0.0, 0.0), u)
+        self.acc.step(t, t_sent - tick.rx)
+        self._rate_window.append(t)
+        if self.log is not None:
+            sm = self._mission_frame(tick.state)
+            self.log.row(self._row(tick, sm, self._last_ref, np.zeros(3), thrust_n, u, t_sent - tick.rx))
+        if not self._armed_seen and self.link.status.armed and self.link.status.heartbeat_seq > self._hb_seq_mark:
+            self._armed_seen = True
+        if self.phase == Phase.TOUCHDOWN and x >= 1.0:
+            self._set_phase(Phase.DISARM, "waiting for PX4's landed state, then disarming")
+            self._deadline = time.perf_counter() + self.cfg.disarm_timeout_s
+            self._pending = None
+            self._next_try = 0.0
+            self._attempts = 0
+        elif self.phase == Phase.DISARM:
+            self._disarm_step()
+
+    def _disarm_step(self) -> None:
+        st = self.link.status
+        now = time.perf_counter()
+        pc = self._pending
+        if pc is not None and pc.done:
+            res = pc.result
+            self._pending = None
+            if res.accepted:
+                self._event(f"DISARM -> ACCEPTED ({self._attempts} request(s))")
+                self._landed_done()
+                return
+            if self._attempts == 1 or self._attempts % 5 == 0:
+                self._event(f"DISARM -> {res.name}{self._last_px4_text()}; retrying")
+            self._next_try = now + 0.5
+        ready = st.landed_state in (LandedState.ON_GROUND, LandedState.UNDEFINED) or \
+            now - self.phase_wall0 > 4.0
+        if self._pending is None and ready and now >= self._next_try:
+            self._attempts += 1
+            self._pending = self.link.arm_async(False)
+
+    def _landed_done(self) -> None:
+        self._flight_t1 = self._t_now
+        self._completed = self._mission_done
+        self._stop_commanding = True
+        self._set_phase(Phase.DONE, "disarmed on the ground")
+        code = self._exit_on_done
+        reason = self._reason_on_done if self._mission_done or code != ExitCode.OK else "landed"
+        self._finish_now(code, reason)
+
+    # ---- stopping ----------------------------------------------------------------------------
+
+    def _safe_mode(self) -> PX4Mode:
+        if self.phase in (Phase.LAND, Phase.TOUCHDOWN, Phase.DISARM):
+            return LAND
+        return LAND if self.cfg.safe_action == "land" else HOLD
+
+    def _abort(self, reason: str, code: ExitCode = ExitCode.FAILSAFE, failsafe: bool = True,
+               mode: PX4Mode | None = None) -> None:
+        """Stop commanding now and ask PX4 for the safe mode; finish once PX4 confirms (or after a linger)."""
+        if self._stop_commanding:
+            return
+        mode = mode or (HOLD if not failsafe else self._safe_mode())
+        self._stop_commanding = True
+        if failsafe:
+            self._failsafe = reason
+        self._abort_code, self._abort_reason = code, reason
+        self._event(f"{'FAILSAFE' if failsafe else 'STOP'}: {reason}; stopped commanding, asking PX4 for "
+                    f"{mode.name}")
+        self._abort_mode = mode
+        self._pending = self.link.set_mode_async(mode)
+        self._hb_seq_mark = self.link.status.heartbeat_seq
+        self._flight_t1 = self._t_now
+        self._set_phase(Phase.ABORT)
+
+    def _linger_done(self) -> None:
+        pc = self._pending
+        res = pc.result if pc is not None else None
+        st = self.link.status
+        ack = result_name(res.result) if res is not None else "no answer yet"
+        self._event(f"DO_SET_MODE {self._abort_mode.name} -> {ack}; PX4 mode now {st.mode.name}, "
+                    f"{'armed' if st.armed else 'disarmed'}")
+        self._finish_now(self._abort_code, f"{self._abort_reason} (PX4 -> {self._abort_mode.name}: {ack})")
+
+    def _stop(self, code: ExitCode, reason: str) -> None:
+        """Stop commanding without asking for a mode (PX4 or the pilot is in charge, or nothing flew)."""
+        self._stop_commanding = True
+        if code == ExitCode.FAILSAFE:
+            self._failsafe = reason
+        if self.phase in _ARMED:
+            self._flight_t1 = self._t_now
+        self._event(("FAILSAFE: " if code == ExitCode.FAILSAFE else "") + reason)
+        self._finish_now(code, reason)
+
+    # ---- status and log ----------------------------------------------------------------------
+
+    def _achieved_rate(self) -> float | None:
+        w = self._rate_window
+        if len(w) < 2 or w[-1] <= w[0]:
+            return None
+        return (len(w) - 1) / (w[-1] - w[0])
+
+    def _maybe_status(self) -> None:
+        if self.on_status is None:
+            return
+        now = time.perf_counter()
+        if now < self._status_next:
+            return
+        self._status_next = now + self.cfg.status_period_s
+        st = self.link.status
+        self.on_status(StatusInfo(self.phase.value, st.mode.name if st.heartbeats else "-", st.armed,
+                                  self._t_now, self._last_err, self._achieved_rate(), self.link.stats.setpoints_sent))
+
+    def _row(self, tick: Tick, s: VehicleState | None, ref: Reference | None, rates, thrust_n: float,
+             u: float | None, latency: float, sigma=None, zt=None, err=None) -> list:
+        st = self.link.status
+        tm = (tick.t - self._mission_t0) if self.phase == Phase.MISSION else None
+        row: list = [tick.t, tm, self.phase.value, st.mode.name if st.heartbeats else "", st.armed]
+        if s is not None:
+            row += [*s.position.tolist(), *s.velocity.tolist(), *s.attitude.tolist(), *s.body_rates.tolist()]
+            row += s.acceleration.tolist() if s.acceleration is not None else [None] * 3
+        else:
+            row += [None] * 16
+        if ref is not None:
+            row += [*ref.position.tolist(), *ref.velocity.tolist()]
+        else:
+            row += [None] * 6
+        row += [*(rates.tolist() if rates is not None else [0.0, 0.0, 0.0]), thrust_n, u]
+        row += [*(sigma.tolist() if sigma is not None else [None] * 3), zt, err, latency * 1e3,
+                tick.position_age_s * 1e3 if math.isfinite(tick.position_age_s) else None]
+        return row
+
+
+def _r(x: float) -> float | None:
+    return round(float(x), 2) if math.isfinite(x) else None

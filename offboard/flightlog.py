@@ -1,0 +1,273 @@
+"""Per-flight logs: a CSV of every control step, an event log and the summary JSON (stdlib only).
+
+Layout of one flight's directory (``<root>/<YYYYmmdd-HHMMSS>-<mission>[-N]/``):
+
+``flight.csv``
+    One row per control step (see :data:`CSV_COLUMNS`), flushed at least every ``flush_interval_s``
+    (1 s) so that a crash loses at most a second. Times are the vehicle's clock. Positions are NED
+    metres in the *mission frame*: the origin is the arming position raised by the take-off altitude,
+    so the reference columns are the mission's own coordinates (``ref_*``), and ``err_m`` is
+    ``|position - reference|``. Empty cells mean "not available" (e.g. no IMU sample, no setpoint sent).
+``events.log``
+    One line per event (phase changes, commands and their results, PX4 status texts, failsafes):
+    ``<wall ISO time> t=<vehicle s> <text>``, flushed on every line.
+``summary.json``
+    Written at the end by :meth:`FlightLog.write_summary` (see :class:`SummaryAccumulator`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+SUMMARY_SKIP_S = 0.5  # error figures over t >= 0.5 s of the mission, as in offboard.simulate
+
+CSV_COLUMNS: tuple[str, ...] = (
+    "t",  # vehicle time, s
+    "t_mission",  # s since the mission trajectory started (empty outside the mission phase)
+    "phase",  # prestream | takeoff | mission | land | touchdown | ...
+    "mode",  # PX4 mode name from the heartbeat (e.g. OFFBOARD, AUTO.LOITER)
+    "armed",  # 0 / 1
+    "x", "y", "z",  # m NED, mission frame
+    "vx", "vy", "vz",  # m/s NED
+    "qw", "qx", "qy", "qz",  # attitude body FRD -> NED
+    "p", "q", "r",  # measured body rates rad/s FRD
+    "ax", "ay", "az",  # m/s^2 NED from HIGHRES_IMU (R f + g e_z)
+    "ref_x", "ref_y", "ref_z",  # reference position, mission frame
+    "ref_vx", "ref_vy", "ref_vz",  # reference velocity
+    "sp_p", "sp_q", "sp_r",  # commanded body rates rad/s FRD
+    "thrust_n",  # commanded collective thrust, N
+    "thrust_norm",  # the same through the vehicle's thrust model, 0..1 (what went on the wire)
+    "sigma_x", "sigma_y", "sigma_z",  # sigma_hat_v, m/s^2
+    "z_tilde",  # max |z~| of the predictor
+    "err_m",  # |position - reference|
+    "latency_ms",  # telemetry received -> setpoint sent, wall clock
+    "pos_age_ms",  # age of the position sample at this step, vehicle clock
+)  # fmt: skip
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "1" if v else "0"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        return f"{v:.6g}"
+    return str(v).replace(",", ";")
+
+
+def unique_dir(root: Path, name: str) -> Path:
+    """``root/<timestamp>-<name>``, suffixed ``-2``, ``-3``... if it exists; created."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in name) or "flight"
+    base = root / f"{stamp}-{safe}"
+    p, k = base, 1
+    while True:
+        try:
+            p.mkdir(parents=True, exist_ok=False)
+            return p
+        except FileExistsError:
+            k += 1
+            p = base.with_name(f"{base.name}-{k}")
+
+
+class FlightLog:
+    """Writes one flight's directory. Use as a context manager; safe to use after a failure."""
+
+    def __init__(self, root: str | os.PathLike, name: str = "flight", flush_interval_s: float = 1.0,
+                 directory: str | os.PathLike | None = None) -> None:
+        self.directory = Path(directory) if directory is not None else unique_dir(Path(root), name)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self.csv_path = self.directory / "flight.csv"
+        self.events_path = self.directory / "events.log"
+        self.summary_path = self.directory / "summary.json"
+        self.flush_interval_s = flush_interval_s
+        self._csv = open(self.csv_path, "w", buffering=1 << 16, newline="")
+        self._csv.write(",".join(CSV_COLUMNS) + "\n")
+        self._events = open(self.events_path, "w", buffering=1)
+        self._last_flush = time.monotonic()
+        self.rows = 0
+        self.closed = False
+
+    def row(self, values: Sequence) -> None:
+        """One control step; ``values`` in :data:`CSV_COLUMNS` order (``None`` = empty cell)."""
+        if self.closed:
+            return
+        self._csv.write(",".join(map(_fmt, values)) + "\n")
+        self.rows += 1
+        now = time.monotonic()
+        if now - self._last_flush >= self.flush_interval_s:
+            self._csv.flush()
+            self._last_flush = now
+
+    def flush(self) -> None:
+        if not self.closed:
+            self._csv.flush()
+            self._events.flush()
+            self._last_flush = time.monotonic()
+
+    def event(self, text: str, t_vehicle: float | None = None) -> None:
+        if self.closed:
+            return
+        stamp = time.strftime("%Y-%m-%dT%H:%M:%S") + f".{int(time.time() * 1000) % 1000:03d}"
+        tv = f"{t_vehicle:.3f}" if t_vehicle is not None and math.isfinite(t_vehicle) else "-"
+        self._events.write(f"{stamp} t={tv} {text}\n")
+
+    def write_summary(self, summary: dict) -> Path:
+        tmp = self.summary_path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
+        os.replace(tmp, self.summary_path)
+        return self.summary_path
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        for f in (self._csv, self._events):
+            try:
+                f.flush()
+                os.fsync(f.fileno())
+            except OSError:
+                pass
+            f.close()
+
+    def __enter__(self) -> FlightLog:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _json_default(o):
+    if hasattr(o, "tolist"):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    return str(o)
+
+
+def percentile(sorted_values: Sequence[float], q: float) -> float | None:
+    """Linear-interpolated percentile (q in 0..100) of already sorted values; None if empty."""
+    n = len(sorted_values)
+    if n == 0:
+        return None
+    if n == 1:
+        return float(sorted_values[0])
+    pos = (n - 1) * q / 100.0
+    lo = int(math.floor(pos))
+    hi = min(lo + 1, n - 1)
+    frac = pos - lo
+    return float(sorted_values[lo] * (1.0 - frac) + sorted_values[hi] * frac)
+
+
+def _norm(v: Iterable[float]) -> float:
+    return math.sqrt(sum(x * x for x in v))
+
+
+def _clean(x: float | None) -> float | None:
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+@dataclass
+class SummaryAccumulator:
+    """Accumulates the summary figures step by step (no history kept except latencies).
+
+    The control-core keys (``rms_position_error_m``, ``max_position_error_m`` over ``t_mission >= 0.5 s``;
+    ``max_thrust_n``, ``max_body_rate_rad_s``, ``max_sigma_v`` (largest |sigma_hat|), ``max_z_tilde`` over
+    the mission) match ``offboard simulate``'s. The thrust-mismatch figures say how much the adaptation
+    absorbed: in hover sigma_hat_z balances kappa_hat T, so ``mean(sigma_hat_z) - g`` (m/s^2) is the
+    acceleration the nominal thrust model got wrong, ``* m_hat`` the newtons, and the ratio to g the
+    fraction of the nominal hover thrust.
+    """
+
+    gravity: float = 9.81
+    mass_hat_kg: float = 1.0
+    skip_s: float = SUMMARY_SKIP_S
+    n_err: int = 0
+    sum_err2: float = 0.0
+    max_err: float = 0.0
+    n_mission: int = 0
+    max_thrust_n: float = 0.0
+    max_body_rate: float = 0.0
+    max_sigma: float = 0.0
+    max_z_tilde: float = 0.0
+    sum_sigma_z: float = 0.0
+    sum_thrust_norm: float = 0.0
+    sum_thrust_n: float = 0.0
+    latencies_s: list[float] = field(default_factory=list)
+    t_first: float | None = None
+    t_last: float | None = None
+    steps: int = 0  # control steps with a setpoint sent (all phases)
+    missed_periods: int = 0
+
+    def step(self, t: float, latency_s: float | None) -> None:
+        """Any control step that sent a setpoint (all phases): rate and latency figures."""
+        if self.t_first is None:
+            self.t_first = t
+        self.t_last = t
+        self.steps += 1
+        if latency_s is not None and math.isfinite(latency_s):
+            self.latencies_s.append(latency_s)
+
+    def mission_step(self, t_mission: float, error: Sequence[float], thrust_n: float, thrust_norm: float,
+                     body_rates: Sequence[float], sigma_hat: Sequence[float], z_tilde: float) -> None:
+        """A step of the mission phase: tracking and controller figures."""
+        self.n_mission += 1
+        self.max_thrust_n = max(self.max_thrust_n, float(thrust_n))
+        self.max_body_rate = max(self.max_body_rate, max(abs(float(w)) for w in body_rates))
+        self.max_sigma = max(self.max_sigma, _norm(sigma_hat))
+        self.max_z_tilde = max(self.max_z_tilde, abs(float(z_tilde)))
+        self.sum_sigma_z += float(sigma_hat[2])
+        self.sum_thrust_norm += float(thrust_norm)
+        self.sum_thrust_n += float(thrust_n)
+        if t_mission >= self.skip_s:
+            e = _norm(error)
+            self.n_err += 1
+            self.sum_err2 += e * e
+            self.max_err = max(self.max_err, e)
+
+    def result(self) -> dict:
+        lat = sorted(self.latencies_s)
+        span = (self.t_last - self.t_first) if self.t_first is not None and self.t_last is not None else 0.0
+        rate = (self.steps - 1) / span if span > 0 and self.steps > 1 else None
+        out = {
+            "rms_position_error_m": _clean(math.sqrt(self.sum_err2 / self.n_err)) if self.n_err else None,
+            "max_position_error_m": _clean(self.max_err) if self.n_err else None,
+            "max_thrust_n": _clean(self.max_thrust_n) if self.n_mission else None,
+            "max_body_rate_rad_s": _clean(self.max_body_rate) if self.n_mission else None,
+            "max_sigma_v": _clean(self.max_sigma) if self.n_mission else None,
+            "max_z_tilde": _clean(self.max_z_tilde) if self.n_mission else None,
+            "rate_hz_achieved": _clean(rate),
+            "loop_latency_p50_ms": _clean(percentile(lat, 50) * 1e3) if lat else None,
+            "loop_latency_p99_ms": _clean(percentile(lat, 99) * 1e3) if lat else None,
+            "loop_latency_max_ms": _clean(lat[-1] * 1e3) if lat else None,
+            "control_steps": self.steps,
+            "missed_periods": self.missed_periods,
+            "missed_period_share": (self.missed_periods / (self.steps + self.missed_periods))
+            if (self.steps + self.missed_periods) else None,
+            "mission_steps": self.n_mission,
+        }
+        if self.n_mission:
+            mean_sz = self.sum_sigma_z / self.n_mission
+            absorbed = mean_sz - self.gravity
+            out.update({
+                "sigma_z_mean_mps2": _clean(mean_sz),
+                "thrust_mismatch_absorbed_mps2": _clean(absorbed),
+                "thrust_mismatch_absorbed_n": _clean(absorbed * self.mass_hat_kg),
+                "thrust_mismatch_absorbed_fraction": _clean(absorbed / self.gravity),
+                "thrust_mean_n": _clean(self.sum_thrust_n / self.n_mission),
+                "thrust_normalized_mean": _clean(self.sum_thrust_norm / self.n_mission),
+            })
+        return out

@@ -1,0 +1,1025 @@
+"""The daemon's MAVLink edge: the only module on the daemon side that imports pymavlink.
+
+It is deliberately thin. It opens a connection by URL (as pymavlink spells them), finds the autopilot
+by its heartbeat, asks for telemetry streams, turns telemetry into :class:`VehicleState` dataclasses on
+the vehicle's clock, and sends commands (with COMMAND_ACK handling and retries) and
+SET_ATTITUDE_TARGET body-rate + normalized-thrust setpoints. Everything above it sees SI units and PX4
+frames (NED world, FRD body, quaternion ``(w, x, y, z)`` body -> NED).
+
+URLs: ``udpin:0.0.0.0:14540`` (PX4 SITL's offboard link; listens, sends nothing until the vehicle has
+sent), ``udpout:HOST:PORT``, ``tcp:HOST:PORT``, ``tcpin:HOST:PORT``, serial ``/dev/ttyUSB0:921600``
+(or ``/dev/ttyUSB0`` with the baud rate given separately).
+
+The control tick is the arrival of a new ATTITUDE_QUATERNION: :meth:`MavLink.poll` returns a
+:class:`Tick` for it, with the state assembled from the newest position/velocity and IMU samples and
+their ages in vehicle time, so that the caller can refuse stale data. Receiving never blocks without a
+timeout; a malformed frame or a sample with NaN/inf in a field that is used is dropped and counted.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import select
+import socket
+import struct
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+os.environ["MAVLINK20"] = "1"  # must precede the pymavlink import (MAVLink 2 framing)
+
+from pymavlink import mavutil  # noqa: E402
+
+from .control.types import GRAVITY, VehicleState, quat_to_rotmat  # noqa: E402
+
+if getattr(mavutil.mavlink, "WIRE_PROTOCOL_VERSION", "1.0") != "2.0":  # imported earlier without MAVLINK20
+    mavutil.set_dialect(mavutil.current_dialect)
+
+mavlink = mavutil.mavlink
+
+__all__ = [
+    "CommandResult",
+    "LandedState",
+    "LinkConfig",
+    "LinkError",
+    "LinkStats",
+    "MavLink",
+    "NoVehicleError",
+    "PX4Mode",
+    "PendingCommand",
+    "SigningConfig",
+    "Tick",
+    "VehicleStatus",
+    "decode_px4_custom_mode",
+    "encode_px4_custom_mode",
+    "result_name",
+    "state_from_samples",
+]
+
+
+# --------------------------------------------------------------------------------------------------
+# PX4 modes and MAVLink enums
+# --------------------------------------------------------------------------------------------------
+
+MAIN_MODE_NAMES = {
+    1: "MANUAL",
+    2: "ALTCTL",
+    3: "POSCTL",
+    4: "AUTO",
+    5: "ACRO",
+    6: "OFFBOARD",
+    7: "STABILIZED",
+    8: "RATTITUDE",
+    9: "SIMPLE",
+    10: "TERMINATION",
+}
+AUTO_SUB_MODE_NAMES = {
+    1: "READY",
+    2: "TAKEOFF",
+    3: "LOITER",
+    4: "MISSION",
+    5: "RTL",
+    6: "LAND",
+    7: "RTGS",
+    8: "FOLLOW_TARGET",
+    9: "PRECLAND",
+    10: "VTOL_TAKEOFF",
+}
+
+
+@dataclass(frozen=True)
+class PX4Mode:
+    """A PX4 flight mode: main mode and sub mode (sub mode only meaningful for AUTO)."""
+
+    main: int
+    sub: int = 0
+
+    @property
+    def name(self) -> str:
+        main = MAIN_MODE_NAMES.get(self.main, f"MAIN{self.main}")
+        if self.main == 4:
+            return f"{main}.{AUTO_SUB_MODE_NAMES.get(self.sub, f'SUB{self.sub}')}"
+        return main
+
+    def __str__(self) -> str:
+        return self.name
+
+
+OFFBOARD = PX4Mode(6, 0)
+HOLD = PX4Mode(4, 3)  # AUTO / LOITER
+LAND = PX4Mode(4, 6)  # AUTO / LAND
+POSCTL = PX4Mode(3, 0)
+
+
+def decode_px4_custom_mode(custom_mode: int) -> PX4Mode:
+    """PX4's HEARTBEAT custom_mode ``{uint16 reserved; uint8 main_mode; uint8 sub_mode}``."""
+    custom_mode = int(custom_mode) & 0xFFFFFFFF
+    return PX4Mode((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
+
+
+def encode_px4_custom_mode(mode: PX4Mode) -> int:
+    """Inverse of :func:`decode_px4_custom_mode`."""
+    return ((mode.main & 0xFF) << 16) | ((mode.sub & 0xFF) << 24)
+
+
+class LandedState(IntEnum):
+    """MAV_LANDED_STATE."""
+
+    UNDEFINED = 0
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+def result_name(result: int | None) -> str:
+    """MAV_RESULT code -> name without prefix (``None`` -> ``"TIMEOUT"``)."""
+    if result is None:
+        return "TIMEOUT"
+    entry = mavlink.enums.get("MAV_RESULT", {}).get(int(result))
+    if entry is None:
+        return f"RESULT_{int(result)}"
+    return entry.name.removeprefix("MAV_RESULT_")
+
+
+def command_name(command: int) -> str:
+    entry = mavlink.enums.get("MAV_CMD", {}).get(int(command))
+    return entry.name if entry is not None else f"MAV_CMD_{int(command)}"
+
+
+# --------------------------------------------------------------------------------------------------
+# Configuration
+# --------------------------------------------------------------------------------------------------
+
+
+class LinkError(RuntimeError):
+    """The link could not be opened or used."""
+
+
+class NoVehicleError(LinkError):
+    """No autopilot heartbeat within the timeout."""
+
+
+@dataclass(frozen=True)
+class SigningConfig:
+    """MAVLink 2 message signing.
+
+    key: the 32-byte secret. link_id: our link id (0..255). sign_outgoing: sign what we send.
+    accept_unsigned: message names accepted unsigned (PX4 keeps heartbeats and a few others unsigned);
+    ``None`` accepts every unsigned message (signing outgoing only).
+    """
+
+    key: bytes
+    link_id: int = 0
+    sign_outgoing: bool = True
+    accept_unsigned: frozenset[str] | None = frozenset({"HEARTBEAT", "RADIO_STATUS"})
+
+    def __post_init__(self) -> None:
+        if len(self.key) != 32:
+            raise ValueError(f"signing key must be 32 bytes, got {len(self.key)}")
+
+    @staticmethod
+    def from_text(text: str, **kw) -> SigningConfig:
+        """A key from 64 hex digits, or else the SHA-256 of a passphrase (MAVProxy's convention)."""
+        text = text.strip()
+        try:
+            key = bytes.fromhex(text)
+            if len(key) == 32:
+                return SigningConfig(key=key, **kw)
+        except ValueError:
+            pass
+        import hashlib
+
+        return SigningConfig(key=hashlib.sha256(text.encode()).digest(), **kw)
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """How to reach the autopilot and who we are on the link.
+
+    url: pymavlink connection string. baud: for serial URLs without ``:BAUD``.
+    source_system / source_component: our IDs (companion computer: the vehicle's system id and
+        MAV_COMP_ID_ONBOARD_COMPUTER = 191).
+    target_system: the autopilot's system id, 0 = the first autopilot heartbeat heard.
+    target_component: the autopilot's component id (MAV_COMP_ID_AUTOPILOT1 = 1).
+    command_timeout_s / command_retries: per-attempt ACK timeout and retries after the first attempt.
+    rcvbuf_bytes: socket receive buffer asked for (the kernel may cap it).
+    gravity: g used in acceleration = R f + g e_z.
+    position_source: ``"local_position_ned"`` or ``"odometry"``.
+    """
+
+    url: str = "udpin:0.0.0.0:14540"
+    baud: int = 921600
+    source_system: int = 1
+    source_component: int = 191
+    target_system: int = 0
+    target_component: int = 1
+    heartbeat_period_s: float = 1.0
+    command_timeout_s: float = 0.5
+    command_retries: int = 3
+    rcvbuf_bytes: int = 4 * 1024 * 1024
+    gravity: float = GRAVITY
+    position_source: str = "local_position_ned"
+    extrapolate_position_max_s: float = 0.05
+    signing: SigningConfig | None = None
+
+    def __post_init__(self) -> None:
+        if self.position_source not in ("local_position_ned", "odometry"):
+            raise ValueError(
+                f"position_source must be local_position_ned or odometry, got {self.position_source!r}"
+            )
+
+
+# --------------------------------------------------------------------------------------------------
+# Telemetry samples and state assembly (pure; tested without sockets)
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class AttitudeSample:
+    t: float  # s, vehicle clock
+    q: np.ndarray  # (w, x, y, z) body FRD -> NED
+    rates: np.ndarray  # rad/s FRD
+    rx: float  # perf_counter() at reception
+
+
+@dataclass
+class PositionSample:
+    t: float
+    position: np.ndarray  # m NED
+    velocity: np.ndarray  # m/s NED
+    rx: float
+
+
+@dataclass
+class ImuSample:
+    t: float
+    specific_force: np.ndarray  # m/s^2 body FRD (about -g on z at rest)
+    gyro: np.ndarray  # rad/s
+    rx: float
+
+
+def state_from_samples(
+    att: AttitudeSample,
+    pos: PositionSample,
+    imu: ImuSample | None,
+    gravity: float = GRAVITY,
+    extrapolate_max_s: float = 0.05,
+) -> VehicleState:
+    """Assemble the controller's state at the attitude sample's time.
+
+    The position is carried forward with the velocity over its age (position samples come at a lower
+    rate than attitude on PX4), up to ``extrapolate_max_s``. The acceleration is the body specific
+    force rotated to NED plus gravity: ``a = R f + g e_z`` (``None`` without an IMU sample).
+    """
+    age = att.t - pos.t
+    position = pos.position
+    if 0.0 < age <= extrapolate_max_s:
+        position = position + pos.velocity * age
+    acc = None
+    if imu is not None:
+        R = quat_to_rotmat(att.q)
+        acc = R @ imu.specific_force
+        acc[2] += gravity
+    return VehicleState(
+        t=att.t,
+        position=position,
+        velocity=pos.velocity,
+        attitude=att.q,
+        body_rates=att.rates,
+        acceleration=acc,
+    )
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+# --------------------------------------------------------------------------------------------------
+# Status, ticks, commands
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class VehicleStatus:
+    """What the heartbeat and EXTENDED_SYS_STATE say (updated as they arrive)."""
+
+    system: int = 0
+    component: int = 0
+    autopilot: int = 0
+    mav_type: int = 0
+    base_mode: int = 0
+    custom_mode: int = 0
+    system_status: int = 0
+    mode: PX4Mode = PX4Mode(0, 0)
+    armed: bool = False
+    landed_state: LandedState = LandedState.UNDEFINED
+    heartbeat_rx: float = -math.inf  # perf_counter of the last heartbeat
+    heartbeats: int = 0
+    ext_state_rx: float = -math.inf
+    heartbeat_seq: int = 0  # increments per heartbeat, to tell "a heartbeat newer than X"
+
+    @property
+    def is_px4(self) -> bool:
+        return self.autopilot == mavlink.MAV_AUTOPILOT_PX4
+
+
+@dataclass
+class Tick:
+    """A new attitude sample: one control period.
+
+    state: the assembled state, or ``None`` when no position sample has arrived yet.
+    t: vehicle time (s) of the attitude sample. rx: perf_counter() when it was read.
+    position_age_s / imu_age_s: vehicle-time age of the samples used (inf when missing).
+    gap_s: vehicle time since the previous tick (nan for the first).
+    superseded: older attitude samples dropped in the same read (we were behind).
+    """
+
+    state: VehicleState | None
+    t: float
+    rx: float
+    position_age_s: float
+    imu_age_s: float
+    gap_s: float
+    superseded: int = 0
+
+
+@dataclass
+class CommandResult:
+    """Outcome of a command: the last COMMAND_ACK result (``None`` = no ACK after all retries)."""
+
+    command: int
+    result: int | None
+    attempts: int
+    result_param2: int = 0
+    elapsed_s: float = 0.0
+
+    @property
+    def accepted(self) -> bool:
+        return self.result == mavlink.MAV_RESULT_ACCEPTED
+
+    @property
+    def name(self) -> str:
+        return result_name(self.result)
+
+    def describe(self) -> str:
+        return f"{command_name(self.command)} -> {self.name} after {self.attempts} attempt(s)"
+
+
+@dataclass
+class PendingCommand:
+    """A COMMAND_LONG in flight; :meth:`MavLink.poll` advances it (ACKs, timeouts, retries)."""
+
+    command: int
+    params: tuple[float, ...]
+    timeout_s: float
+    retries: int
+    attempts: int = 0
+    sent_at: float = 0.0
+    started_at: float = 0.0
+    result: CommandResult | None = None
+    in_progress: bool = False
+
+    @property
+    def done(self) -> bool:
+        return self.result is not None
+
+
+@dataclass
+class LinkStats:
+    """Counters (all since the link was opened)."""
+
+    messages: int = 0
+    bad_frames: int = 0
+    dropped_nonfinite: int = 0
+    dropped_duplicate: int = 0
+    foreign: int = 0  # messages from other systems/components
+    ticks: int = 0
+    superseded: int = 0
+    setpoints_sent: int = 0
+    commands_sent: int = 0
+    statustexts: int = 0
+
+
+# --------------------------------------------------------------------------------------------------
+# The link
+# --------------------------------------------------------------------------------------------------
+
+_SERIAL_PREFIXES = ("/dev/", "COM", "com")
+
+
+def _split_serial(url: str, baud: int) -> tuple[str, int]:
+    """``/dev/ttyUSB0:921600`` -> (device, baud)."""
+    if ":" in url:
+        dev, _, b = url.rpartition(":")
+        if b.isdigit():
+            return dev, int(b)
+    return url, baud
+
+
+class MavLink:
+    """A MAVLink connection to one PX4 autopilot, seen from the companion computer.
+
+    Use as a context manager. ``poll(timeout)`` is the only receive path: it reads what is available
+    (never blocking longer than the timeout), updates telemetry and status, advances pending commands
+    and sends our 1 Hz heartbeat, and returns a :class:`Tick` when a new attitude sample arrived.
+    """
+
+    TICK_MSG = "ATTITUDE_QUATERNION"
+
+    def __init__(
+        self, config: LinkConfig | None = None, on_statustext: Callable[[int, str], None] | None = None
+    ) -> None:
+        self.config = config or LinkConfig()
+        self.on_statustext = on_statustext
+        self.stats = LinkStats()
+        self.status = VehicleStatus()
+        self.statustext: deque[tuple[int, str]] = deque(maxlen=50)
+        self._conn = None
+        self._fd: int | None = None
+        self._sysid = self.config.target_system
+        self._compid = self.config.target_component
+        self._att: AttitudeSample | None = None
+        self._pos: PositionSample | None = None
+        self._imu: ImuSample | None = None
+        self._last_tick_t: float | None = None
+        self._pending: list[PendingCommand] = []
+        self._next_heartbeat = 0.0
+        self._boot = time.perf_counter()
+        self._rx_counts: dict[str, int] = {}
+        self._rx_first: dict[str, float] = {}  # vehicle time of first sample, for delivered-rate estimate
+        self._rx_last: dict[str, float] = {}
+        q = mavlink
+        self._handlers = {
+            q.MAVLINK_MSG_ID_HEARTBEAT: self._on_heartbeat,
+            q.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: self._on_attitude,
+            q.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._on_local_position,
+            q.MAVLINK_MSG_ID_ODOMETRY: self._on_odometry,
+            q.MAVLINK_MSG_ID_HIGHRES_IMU: self._on_imu,
+            q.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._on_ext_state,
+            q.MAVLINK_MSG_ID_COMMAND_ACK: self._on_command_ack,
+            q.MAVLINK_MSG_ID_STATUSTEXT: self._on_statustext,
+        }
+        self._new_tick: list[AttitudeSample] = []
+
+    # ---- lifecycle ---------------------------------------------------------------------------
+
+    def open(self) -> MavLink:
+        """Open the connection (binds/connects; sends nothing yet)."""
+        cfg = self.config
+        url = cfg.url
+        try:
+            if url.startswith(_SERIAL_PREFIXES) or url.startswith("serial:"):
+                dev, baud = _split_serial(url.removeprefix("serial:"), cfg.baud)
+                conn = mavutil.mavlink_connection(
+                    dev,
+                    baud=baud,
+                    source_system=cfg.source_system,
+                    source_component=cfg.source_component,
+                    autoreconnect=True,
+                )
+            else:
+                conn = mavutil.mavlink_connection(
+                    url, source_system=cfg.source_system, source_component=cfg.source_component
+                )
+        except (OSError, ValueError) as e:
+            raise LinkError(f"cannot open {url!r}: {e}") from e
+        self._conn = conn
+        sock = getattr(conn, "port", None)
+        if isinstance(sock, socket.socket):
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, int(cfg.rcvbuf_bytes))
+            except OSError:
+                pass
+        self._fd = getattr(conn, "fd", None)
+        if cfg.signing is not None:
+            self._setup_signing(cfg.signing)
+        return self
+
+    def _setup_signing(self, sc: SigningConfig) -> None:
+        accept = sc.accept_unsigned
+        if accept is None:
+
+            def allow(_mav, _msg_id) -> bool:
+                return True
+        else:
+            ids = {
+                getattr(mavlink, f"MAVLINK_MSG_ID_{n}")
+                for n in accept
+                if hasattr(mavlink, f"MAVLINK_MSG_ID_{n}")
+            }
+
+            def allow(_mav, msg_id) -> bool:
+                return msg_id in ids
+
+        self._conn.setup_signing(
+            sc.key, sign_outgoing=sc.sign_outgoing, allow_unsigned_callback=allow, link_id=sc.link_id
+        )
+
+    def close(self) -> None:
+        if self._conn is not None:
+            try:
+                self._conn.close()
+            except OSError:
+                pass
+            self._conn = None
+
+    def __enter__(self) -> MavLink:
+        if self._conn is None:
+            self.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def rcvbuf_bytes(self) -> int:
+        sock = getattr(self._conn, "port", None)
+        if isinstance(sock, socket.socket):
+            return sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+        return 0
+
+    @property
+    def target(self) -> tuple[int, int]:
+        return self._sysid, self._compid
+
+    # ---- receive -----------------------------------------------------------------------------
+
+    def _read_available(self) -> int:
+        """Parse everything that is readable now (non-blocking). Returns messages handled."""
+        conn = self._conn
+        n = 0
+        while True:
+            try:
+                msg = conn.recv_msg()
+            except (mavlink.MAVError, struct.error, ValueError, IndexError, TypeError):
+                self.stats.bad_frames += 1
+                continue
+            except OSError:
+                break
+            if msg is None:
+                break
+            n += 1
+            self._dispatch(msg)
+        return n
+
+    def _dispatch(self, msg) -> None:
+        msg_id = msg.get_msgId()
+        if msg_id < 0:  # BAD_DATA / unknown
+            self.stats.bad_frames += 1
+            return
+        self.stats.messages += 1
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT and self._sysid == 0:
+            if self._is_autopilot_heartbeat(msg):
+                self._sysid = src[0]
+        if src != (self._sysid, self._compid):
+            self.stats.foreign += 1
+            return
+        handler = self._handlers.get(msg_id)
+        if handler is not None:
+            try:
+                handler(msg)
+            except (ValueError, TypeError, AttributeError, IndexError):
+                self.stats.dropped_nonfinite += 1
+
+    def _is_autopilot_heartbeat(self, msg) -> bool:
+        if msg.get_srcComponent() != self._compid:
+            return False
+        if msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+            return False
+        return msg.type not in (
+            mavlink.MAV_TYPE_GCS,
+            mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+            mavlink.MAV_TYPE_GIMBAL,
+            mavlink.MAV_TYPE_ADSB,
+        )
+
+    def _count_rx(self, name: str, t: float) -> None:
+        c = self._rx_counts.get(name, 0)
+        if c == 0:
+            self._rx_first[name] = t
+        self._rx_counts[name] = c + 1
+        self._rx_last[name] = t
+
+    def _on_heartbeat(self, msg) -> None:
+        if not self._is_autopilot_heartbeat(msg):
+            return
+        s = self.status
+        s.system, s.component = msg.get_srcSystem(), msg.get_srcComponent()
+        s.autopilot, s.mav_type = msg.autopilot, msg.type
+        s.base_mode, s.custom_mode, s.system_status = msg.base_mode, msg.custom_mode, msg.system_status
+        s.mode = decode_px4_custom_mode(msg.custom_mode)
+        s.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        s.heartbeat_rx = time.perf_counter()
+        s.heartbeats += 1
+        s.heartbeat_seq += 1
+
+    def _on_ext_state(self, msg) -> None:
+        try:
+            self.status.landed_state = LandedState(int(msg.landed_state))
+        except ValueError:
+            self.status.landed_state = LandedState.UNDEFINED
+        self.status.ext_state_rx = time.perf_counter()
+
+    def _on_attitude(self, msg) -> None:
+        q = (msg.q1, msg.q2, msg.q3, msg.q4)
+        w = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
+        if not _finite(*q, *w) or not (0.5 < math.sqrt(sum(c * c for c in q)) < 1.5):
+            self.stats.dropped_nonfinite += 1
+            return
+        t = msg.time_boot_ms * 1e-3
+        last = self._att.t if self._att is not None else None
+        if self._new_tick:
+            last = self._new_tick[-1].t
+        if last is not None and t <= last:
+            self.stats.dropped_duplicate += 1
+            return
+        qa = np.array(q, dtype=float)
+        sample = AttitudeSample(
+            t=t, q=qa / np.linalg.norm(qa), rates=np.array(w, dtype=float), rx=time.perf_counter()
+        )
+        self._new_tick.append(sample)
+        self._count_rx(self.TICK_MSG, t)
+
+    def _accept_position(self, t: float, p, v, name: str) -> None:
+        if self._pos is not None and t <= self._pos.t:
+            self.stats.dropped_duplicate += 1
+            return
+        self._pos = PositionSample(
+            t=t, position=np.array(p, dtype=float), velocity=np.array(v, dtype=float), rx=time.perf_counter()
+        )
+        self._count_rx(name, t)
+
+    def _on_local_position(self, msg) -> None:
+        if self.config.position_source != "local_position_ned":
+            return
+        vals = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
+        if not _finite(*vals):
+            self.stats.dropped_nonfinite += 1
+            return
+        self._accept_position(msg.time_boot_ms * 1e-3, vals[:3], vals[3:], "LOCAL_POSITION_NED")
+
+    def _on_odometry(self, msg) -> None:
+        if self.config.position_source != "odometry":
+            return
+        vals = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
+        q = tuple(msg.q)
+        if not _finite(*vals):
+            self.stats.dropped_nonfinite += 1
+            return
+        v = np.array(vals[3:], dtype=float)
+        if msg.child_frame_id in (mavlink.MAV_FRAME_BODY_FRD, mavlink.MAV_FRAME_BODY_NED):
+            if not _finite(*q):
+                self.stats.dropped_nonfinite += 1
+                return
+            v = quat_to_rotmat(q) @ v
+        self._accept_position(msg.time_usec * 1e-6, vals[:3], v, "ODOMETRY")
+
+    def _on_imu(self, msg) -> None:
+        f = (msg.xacc, msg.yacc, msg.zacc)
+        g = (msg.xgyro, msg.ygyro, msg.zgyro)
+        if not _finite(*f):
+            self.stats.dropped_nonfinite += 1
+            return
+        t = msg.time_usec * 1e-6
+        if self._imu is not None and t <= self._imu.t:
+            self.stats.dropped_duplicate += 1
+            return
+        self._imu = ImuSample(
+            t=t,
+            specific_force=np.array(f, dtype=float),
+            gyro=np.array(g, dtype=float),
+            rx=time.perf_counter(),
+        )
+        self._count_rx("HIGHRES_IMU", t)
+
+    def _on_statustext(self, msg) -> None:
+        text = msg.text
+        if isinstance(text, bytes):
+            text = text.decode("utf-8", "replace")
+        text = str(text).rstrip("\x00")
+        self.statustext.append((int(msg.severity), text))
+        self.stats.statustexts += 1
+        if self.on_statustext is not None:
+            self.on_statustext(int(msg.severity), text)
+
+    def _on_command_ack(self, msg) -> None:
+        tgt_sys = getattr(msg, "target_system", 0)
+        if tgt_sys not in (0, self.config.source_system):
+            return
+        tgt_comp = getattr(msg, "target_component", 0)
+        if tgt_comp not in (0, self.config.source_component):
+            return
+        for pc in self._pending:
+            if pc.command == msg.command and not pc.done:
+                now = time.perf_counter()
+                if msg.result == mavlink.MAV_RESULT_IN_PROGRESS:
+                    pc.in_progress = True
+                    pc.sent_at = now  # extend the deadline while the vehicle works on it
+                    return
+                pc.result = CommandResult(
+                    pc.command,
+                    int(msg.result),
+                    pc.attempts,
+                    int(getattr(msg, "result_param2", 0) or 0),
+                    now - pc.started_at,
+                )
+                return
+
+    def _service(self) -> None:
+        """Heartbeat out and command retries (wall clock)."""
+        now = time.perf_counter()
+        if now >= self._next_heartbeat:
+            self._next_heartbeat = now + self.config.heartbeat_period_s
+            self.send_heartbeat()
+        if self._pending:
+            for pc in self._pending:
+                if pc.done:
+                    continue
+                if now - pc.sent_at >= pc.timeout_s:
+                    if pc.attempts > pc.retries:
+                        pc.result = CommandResult(pc.command, None, pc.attempts, 0, now - pc.started_at)
+                    else:
+                        self._send_command(pc)
+            self._pending = [pc for pc in self._pending if not pc.done]
+
+    def poll(self, timeout_s: float) -> Tick | None:
+        """Wait up to ``timeout_s`` for a new attitude sample, handling everything else that arrives.
+
+        Returns a :class:`Tick` as soon as one is available (after draining what is already readable,
+        so that the other samples of the same instant are included), else ``None`` at the timeout.
+        """
+        if self._conn is None:
+            raise LinkError("link is not open")
+        deadline = time.perf_counter() + max(0.0, timeout_s)
+        while True:
+            self._read_available()
+            self._service()
+            if self._new_tick:
+                return self._make_tick()
+            remaining = deadline - time.perf_counter()
+            if remaining <= 0:
+                return None
+            wait = min(remaining, max(0.0, self._next_heartbeat - time.perf_counter()), 0.05)
+            if self._pending:
+                wait = min(wait, 0.01)
+            if self._fd is not None:
+                try:
+                    select.select([self._fd], [], [], wait)
+                except (OSError, ValueError):
+                    time.sleep(wait)
+            else:
+                time.sleep(min(wait, 0.001))
+
+    def _make_tick(self) -> Tick:
+        samples = self._new_tick
+        att = samples[-1]
+        superseded = len(samples) - 1
+        self._new_tick = []
+        self._att = att
+        gap = att.t - self._last_tick_t if self._last_tick_t is not None else math.nan
+        self._last_tick_t = att.t
+        self.stats.ticks += 1
+        self.stats.superseded += superseded
+        pos, imu = self._pos, self._imu
+        pos_age = att.t - pos.t if pos is not None else math.inf
+        imu_age = math.inf
+        if imu is not None:
+            imu_age = att.t - imu.t
+            if abs(imu_age) > 3600.0:  # IMU stamped on another clock (UNIX time): fall back to wall age
+                imu_age = att.rx - imu.rx
+        state = None
+        if pos is not None:
+            state = state_from_samples(
+                att,
+                pos,
+                imu if math.isfinite(imu_age) else None,
+                self.config.gravity,
+                self.config.extrapolate_position_max_s,
+            )
+        return Tick(
+            state=state,
+            t=att.t,
+            rx=att.rx,
+            position_age_s=pos_age,
+            imu_age_s=imu_age,
+            gap_s=gap,
+            superseded=superseded,
+        )
+
+    def wait_heartbeat(self, timeout_s: float = 10.0) -> VehicleStatus:
+        """Block (polling) until the autopilot's heartbeat; raises :class:`NoVehicleError`."""
+        deadline = time.perf_counter() + timeout_s
+        while self.status.heartbeats == 0:
+            remaining = deadline - time.perf_counter()
+            if remaining <= 0:
+                raise NoVehicleError(f"no autopilot heartbeat on {self.config.url} within {timeout_s:.1f} s")
+            self.poll(min(remaining, 0.1))
+        return self.status
+
+    def delivered_rate_hz(self, name: str) -> float:
+        """Delivered rate of a stream in vehicle time (samples / span), nan if < 2 samples."""
+        c = self._rx_counts.get(name, 0)
+        if c < 2:
+            return math.nan
+        span = self._rx_last[name] - self._rx_first[name]
+        return (c - 1) / span if span > 0 else math.nan
+
+    def reset_rate_counters(self) -> None:
+        self._rx_counts.clear()
+        self._rx_first.clear()
+        self._rx_last.clear()
+
+    @property
+    def last_attitude_t(self) -> float | None:
+        return self._att.t if self._att is not None else None
+
+    @property
+    def last_rx(self) -> float:
+        """perf_counter() of the newest attitude sample (-inf if none)."""
+        return self._att.rx if self._att is not None else -math.inf
+
+    # ---- send --------------------------------------------------------------------------------
+
+    def _time_boot_ms(self) -> int:
+        return int((time.perf_counter() - self._boot) * 1000.0) & 0xFFFFFFFF
+
+    def send_heartbeat(self) -> None:
+        """Our heartbeat: an onboard controller, not an autopilot."""
+        try:
+            self._conn.mav.heartbeat_send(
+                mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                mavlink.MAV_AUTOPILOT_INVALID,
+                0,
+                0,
+                mavlink.MAV_STATE_ACTIVE,
+            )
+        except OSError:
+            pass
+
+    def send_rates_thrust(
+        self, body_rates: Sequence[float], thrust: float, ignore_yaw_rate: bool = False
+    ) -> float:
+        """SET_ATTITUDE_TARGET: body rates (rad/s, FRD) and normalized collective thrust 0..1.
+
+        type_mask 128 (ignore attitude; rates and thrust used), or 128|4 to leave yaw rate to PX4.
+        Returns perf_counter() after the send. Raises ``ValueError`` for non-finite values: a NaN is
+        never put on the wire.
+        """
+        r0, r1, r2 = (float(body_rates[0]), float(body_rates[1]), float(body_rates[2]))
+        thrust = float(thrust)
+        if not _finite(r0, r1, r2, thrust):
+            raise ValueError("non-finite setpoint")
+        thrust = min(1.0, max(0.0, thrust))
+        mask = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+        if ignore_yaw_rate:
+            mask |= mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+        try:
+            self._conn.mav.set_attitude_target_send(
+                self._time_boot_ms(),
+                self._sysid,
+                self._compid,
+                mask,
+                (1.0, 0.0, 0.0, 0.0),
+                r0,
+                r1,
+                r2,
+                thrust,
+                (0.0, 0.0, 0.0),
+            )
+        except OSError:
+            pass
+        self.stats.setpoints_sent += 1
+        return time.perf_counter()
+
+    def _send_command(self, pc: PendingCommand) -> None:
+        p = list(pc.params) + [0.0] * (7 - len(pc.params))
+        try:
+            self._conn.mav.command_long_send(
+                self._sysid, self._compid, pc.command, min(pc.attempts, 255), *p[:7]
+            )
+        except OSError:
+            pass
+        pc.attempts += 1
+        pc.sent_at = time.perf_counter()
+        self.stats.commands_sent += 1
+
+    def command_async(
+        self, command: int, *params: float, timeout_s: float | None = None, retries: int | None = None
+    ) -> PendingCommand:
+        """Send COMMAND_LONG now and track its ACK; :meth:`poll` retries it (confirmation 0, 1, 2, ...)."""
+        pc = PendingCommand(
+            command=int(command),
+            params=tuple(float(x) for x in params),
+            timeout_s=self.config.command_timeout_s if timeout_s is None else timeout_s,
+            retries=self.config.command_retries if retries is None else retries,
+        )
+        pc.started_at = time.perf_counter()
+        self._pending = [p for p in self._pending if p.command != pc.command]  # a newer one replaces it
+        self._pending.append(pc)
+        self._send_command(pc)
+        return pc
+
+    def command(
+        self,
+        command: int,
+        *params: float,
+        timeout_s: float | None = None,
+        retries: int | None = None,
+        on_tick: Callable[[Tick], None] | None = None,
+    ) -> CommandResult:
+        """Send a command and wait for its final ACK (or the retries to run out).
+
+        ``on_tick`` is called for every tick that arrives meanwhile (to keep a setpoint stream alive).
+        """
+        pc = self.command_async(command, *params, timeout_s=timeout_s, retries=retries)
+        while not pc.done:
+            tick = self.poll(0.01)
+            if tick is not None and on_tick is not None:
+                on_tick(tick)
+        assert pc.result is not None
+        return pc.result
+
+    # ---- convenience commands ----------------------------------------------------------------
+
+    def set_message_interval_async(self, message: str, rate_hz: float) -> PendingCommand:
+        msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{message}")
+        interval_us = 1e6 / rate_hz if rate_hz > 0 else -1.0
+        return self.command_async(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us, 0, 0, 0, 0, 0)
+
+    def request_streams(
+        self,
+        rate_hz: float,
+        messages: Iterable[str] | None = None,
+        on_tick: Callable[[Tick], None] | None = None,
+    ) -> dict[str, CommandResult]:
+        """MAV_CMD_SET_MESSAGE_INTERVAL for each telemetry message the daemon uses, one after the other."""
+        if messages is None:
+            pos = "ODOMETRY" if self.config.position_source == "odometry" else "LOCAL_POSITION_NED"
+            messages = ("ATTITUDE_QUATERNION", pos, "HIGHRES_IMU", "EXTENDED_SYS_STATE")
+        out = {}
+        for name in messages:
+            msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
+            out[name] = self.command(
+                mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz, 0, 0, 0, 0, 0, on_tick=on_tick
+            )
+        return out
+
+    def set_mode_async(self, mode: PX4Mode) -> PendingCommand:
+        """MAV_CMD_DO_SET_MODE: param1 = 1 (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), param2 main, param3 sub."""
+        return self.command_async(
+            mavlink.MAV_CMD_DO_SET_MODE,
+            float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
+            float(mode.main),
+            float(mode.sub),
+            0,
+            0,
+            0,
+            0,
+        )
+
+    def arm_async(self, arm: bool = True, force: bool = False) -> PendingCommand:
+        """MAV_CMD_COMPONENT_ARM_DISARM (param2 = 21196 forces; on PX4 it only forces a disarm)."""
+        return self.command_async(
+            mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+            1.0 if arm else 0.0,
+            21196.0 if force else 0.0,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
+
+    def cancel_commands(self) -> None:
+        self._pending = []
+
+    @property
+    def pending_commands(self) -> list[PendingCommand]:
+        return list(self._pending)
+
+
+def parse_mode_name(name: str) -> PX4Mode:
+    """``hold``/``loiter``, ``land``, ``offboard``, ``posctl``: PX4 modes by name (case-insensitive)."""
+    table = {
+        "hold": HOLD,
+        "loiter": HOLD,
+        "land": LAND,
+        "offboard": OFFBOARD,
+        "posctl": POSCTL,
+        "position": POSCTL,
+    }
+    try:
+        return table[name.strip().lower()]
+    except KeyError:
+        raise ValueError(f"unknown mode {name!r}; expected one of {sorted(table)}") from None
+
+
+def heartbeat_age_s(status: VehicleStatus) -> float:
+    return time.perf_counter() - status.heartbeat_rx
