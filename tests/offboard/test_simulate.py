@@ -37,11 +37,14 @@ def test_nonadaptive_baseline_is_ten_times_worse(fig3, onboard):
     assert 0.5 < nonad.summary["max_position_error_m"] < 1.2
 
 
-@pytest.mark.parametrize("rate, bound", [(250.0, 0.03), (50.0, 0.035)])
-def test_offboard_law_at_mavlink_rates(fig3, rate, bound):
-    """Rate + thrust through the plant's 1 kHz PID rate loop, one-sample command delay, Table I gains."""
-    r = simulate.run(fig3, controller="l1", rate_hz=rate, inner_loop="pid", delay_steps=1)
-    assert r.summary["delay_steps"] == 1
+@pytest.mark.parametrize("path, rate, bound", [(FIG3, 250.0, 0.03), ("missions/paper_fig3_50hz.yaml", 50.0, 0.035)])
+def test_offboard_law_at_mavlink_rates(path, rate, bound):
+    """Rate + thrust through the plant's 1 kHz PID rate loop, one-sample command delay; Table I gains at
+    250 Hz, A_t = -20 at 50 Hz (paper_fig3_50hz)."""
+    m = mission.load(path)
+    assert m.rate_hz == rate
+    r = simulate.run(m, controller="l1", inner_loop="pid", delay_steps=1)
+    assert r.summary["delay_steps"] == 1 and r.summary["rate_hz"] == rate
     assert r.summary["rms_position_error_m"] <= bound
     assert r.summary["max_position_error_m"] <= 0.10
 
