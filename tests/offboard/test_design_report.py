@@ -1,0 +1,159 @@
+"""``offboard design``: the report for a mission, the pre-arm check, and the sampled-data verdict against
+the in-process simulation (offboard.simulate with the plant_emulator physics)."""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from offboard import mission as missions
+from offboard import simulate
+from offboard.design import _verdict, design_report, format_report, preflight_check
+from plant_emulator.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+FIG3 = ROOT / "missions" / "paper_fig3.yaml"
+CALM = {"zeta_v": {"constant": [0, 0, 0], "sines": []}, "zeta_omega": {"constant": [0, 0, 0], "sines": []}}
+
+
+def hover_mission(A_t: float = -30.0, rate_hz: float = 50.0, duration: float = 10.0, **gains):
+    data = yaml.safe_load(FIG3.read_text())
+    data = copy.deepcopy(data)
+    data["trajectory"] = {"type": "hover", "position": [0.0, 0.0, 0.0], "duration_s": duration}
+    data["gains"] = {**data["gains"], "A_t": A_t, **gains}
+    data["rate_hz"] = rate_hz
+    return missions.parse_mission(data, source="test")
+
+
+@pytest.fixture(scope="module")
+def fig3():
+    return missions.load(FIG3)
+
+
+@pytest.fixture(scope="module")
+def report(fig3):
+    return design_report(fig3)
+
+
+def test_report_reproduces_table1_and_names_its_C(report):
+    a = report["analysis"]
+    assert report["scenario"] == "paper_table1" and report["controller"] == "l1" and report["rate_hz"] == 250
+    json.dumps(report, allow_nan=False)  # every figure is JSON-serialisable
+    nom, true = a["norms"]["nominal"], a["norms"]["true"]
+    assert nom["C_used"].startswith("C^") and true["C_used"].startswith("C (true")
+    assert nom["G"]["value"] == pytest.approx(0.1366, abs=0.001)
+    assert nom["HBf"]["value"] == pytest.approx(0.0365, abs=0.0005)
+    assert a["error_system"]["M_H_thrust_n"] == pytest.approx(7.07, abs=0.01)  # g / kappa_v of the scenario
+    assert true["G"]["value"] == pytest.approx(0.157, abs=0.001)
+    c = a["condition_53"]["nominal"]
+    assert -5e-4 < c["margin"] < -2e-4 and c["holds"] is False and c["rho_in_reading"] == "paper"
+    assert a["condition_53"]["true"]["margin"] < -0.015
+    assert a["bounds"]["nominal"]["rho"] == pytest.approx(16.572)
+    poles = np.array(a["filters"]["C_v_hat"]["poles"])
+    assert np.all((np.hypot(poles[:, 0], poles[:, 1]) > 26) & (np.hypot(poles[:, 0], poles[:, 1]) < 35.5))
+    assert a["filters"]["C_v_hat"]["bandwidth_sigma_max_rad_s"] == pytest.approx(16.1, abs=0.1)
+    assert a["sampling"]["Ts"] == pytest.approx(0.004)
+    assert a["hover_sag"]["compensated"] is True  # the mission sets gains.bias_compensation
+    loop = a["loop"]
+    assert loop["stable"] and loop["delay_steps"] == 1 and "PID" in loop["rate_loop"]
+    assert report["preflight"]["ok"]
+    assert any("(53)" in w for w in report["preflight"]["warnings"])  # a warning, not a refusal
+
+
+def test_terminal_table(report):
+    text = format_report(report)
+    for key in ("||G||_L1", "Condition (53)", "margin", "gamma_1 (65)", "C_v_hat", "bandwidth",
+                "Sampled-data offboard loop", "most negative stable A_t", "Pre-arm check: PASS"):
+        assert key in text, key
+    assert "C^ (nominal)" in text and "C (true kappa)" in text
+
+
+def test_report_without_scenario_is_nominal_only(fig3):
+    r = design_report(fig3, scenario="none", rate_hz=100)
+    a = r["analysis"]
+    assert r["scenario"] is None and set(a["norms"]) == {"nominal"}
+    assert "true" not in a["condition_53"]
+    assert a["error_system"]["M_H_thrust_n"] == pytest.approx(fig3.vehicle.nominal.hover_thrust_n)
+    assert a["loop"]["plant"] == "nominal model" and "first-order" in a["loop"]["rate_loop"]
+
+
+def test_cli_writes_json_and_exit_codes(tmp_path, capsys):
+    from offboard.cli import main
+
+    out = tmp_path / "design.json"
+    assert main(["design", str(FIG3), "--json", str(out), "--rate", "50"]) == 0
+    data = json.loads(out.read_text())
+    assert data["rate_hz"] == 50 and data["analysis"]["loop"]["stable"] is True
+    assert "L1 design report" in capsys.readouterr().out
+    # the pre-arm check would refuse: exit 2, report still printed
+    assert main(["design", str(FIG3), "--rate", "50", "--delay", "2"]) == 2
+    assert "REFUSE" in capsys.readouterr().out
+    # a bad mission: exit 1 with the error
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nrate_hz: -5\n")
+    assert main(["design", str(bad)]) == 1
+    assert "offboard design" in capsys.readouterr().err
+
+
+def test_preflight_rule(fig3):
+    ok = preflight_check(fig3, rate_hz=50)
+    assert ok.ok and not ok.reasons
+    assert any("boundary" in w for w in ok.warnings)  # A_t = -30 is within 15 % of the boundary at 50 Hz
+    bad = preflight_check(hover_mission(A_t=-45.0), rate_hz=50)
+    assert not bad.ok and "unstable" in bad.reasons[0] and "A_t must be in" in bad.reasons[0]
+    assert preflight_check(fig3, rate_hz=50, delay_steps=2).ok is False
+    # a non-Hurwitz A is refused (cannot come from valid negative gains: exercised on the rule itself)
+    rep = copy.deepcopy(ok.report)
+    rep["analysis"]["error_system"]["A_hurwitz"] = False
+    assert not _verdict(rep)["ok"]
+    # the paper-literal law at 50 Hz earns a sag warning
+    lit = preflight_check(fig3, rate_hz=50, controller="l1-paper")
+    assert lit.ok and any("low" in w for w in lit.warnings)
+
+
+def _late_oscillation(res, t_from: float = 5.0) -> tuple[float, float]:
+    late = res.t > t_from
+    return float(res.error[late].max()), float(res.body_rates[late, :2].std(axis=0).max())
+
+
+@pytest.mark.parametrize(
+    "A_t,delay,expect_stable",
+    [
+        (-20.0, 1, True),  # paper_fig3_50hz's choice
+        (-30.0, 1, True),  # Table I at 50 Hz, one-sample delay: stable, near the boundary (-35)
+        (-45.0, 1, False),
+        (-30.0, 2, False),  # NOTES-paper.md's "A_t = -30 is unstable at 50 Hz" needs two samples of delay
+    ],
+)
+def test_sampled_data_verdict_agrees_with_simulation(A_t, delay, expect_stable):
+    m = hover_mission(A_t=A_t, rate_hz=50.0)
+    rep = design_report(m, "paper_table1", 50.0, inner_loop="pid", delay_steps=delay)
+    loop = rep["analysis"]["loop"]
+    assert loop["stable"] is expect_stable
+    res = simulate.run(m, scenario="paper_table1", controller="l1", rate_hz=50.0, inner_loop="pid",
+                       delay_steps=delay)
+    err, rate_std = _late_oscillation(res)
+    if expect_stable:
+        # bounded, small: only the disturbance zeta_v of Table I moves the vehicle
+        assert not res.summary["diverged"] and err < 0.08 and rate_std < 1.0
+    else:
+        # the linear instability grows into a limit cycle held by the body-rate clamp (6 rad/s)
+        assert res.summary["diverged"] or (rate_std > 3.0 and err > 0.1)
+
+
+@pytest.mark.parametrize("rate", [50.0, 125.0])
+def test_predicted_hover_sag_matches_simulation(rate):
+    sc = load_scenario("paper_table1", overrides=CALM)
+    m = hover_mission(A_t=-20.0, rate_hz=rate, duration=12.0)
+    rep = design_report(m, sc, rate, controller="l1-paper")
+    sag = rep["analysis"]["hover_sag"]
+    assert not sag["compensated"]
+    lit = simulate.run(m, scenario=sc, controller="l1-paper", rate_hz=rate)
+    assert lit.position[-1, 2] == pytest.approx(sag["static_error_m"], rel=0.01)
+    comp = simulate.run(m, scenario=sc, controller="l1", rate_hz=rate)
+    assert abs(comp.position[-1, 2]) < 1e-3
