@@ -228,12 +228,14 @@ def _verdict(report: dict[str, Any]) -> dict[str, Any]:
                 "guaranteed"
             )
     for label, b in a["bounds"].items():
-        if not b["gamma1_ok"]:
-            g1 = b["gamma_1"]
+        which = "C^" if label == "nominal" else "C"
+        if b["gamma_1"] is None:
             warnings.append(
-                f"gamma_1 = {g1 if g1 is None else f'{g1:.4g}'} exceeds gamma1_bar with "
-                f"{'C^' if label == 'nominal' else 'C'} (65)"
+                f"(||G|| + ||H B_f||) L_rho_r = {b['loop_gain']:.4g} >= 1 with {which}: gamma_1 (65) and "
+                "gamma_2 (67) are unbounded"
             )
+        elif not b["gamma1_ok"]:
+            warnings.append(f"gamma_1 = {b['gamma_1']:.4g} exceeds gamma1_bar with {which} (65)")
     sag = a["hover_sag"]
     if not sag["compensated"] and sag["static_error_m"] is not None and sag["static_error_m"] > SAG_WARN_M:
         warnings.append(
@@ -388,7 +390,12 @@ def format_report(report: dict[str, Any]) -> str:
                 f"  axis {ax}: spectral radius {v['spectral_radius']:.5f} {'stable' if v['stable'] else 'UNSTABLE'}"
                 f"  (largest eigenvalues {top})"
             )
-        iv = ", ".join(f"[{lo:.2f}, {hi:.2f}]" for lo, hi in loop["A_t_stable_intervals"]) or "none"
+        edge = -loop["A_t_search_abs"][0]
+
+        def _hi(hi: float) -> str:
+            return f"{hi:.2f} (search limit)" if abs(hi - edge) < 1e-12 else f"{hi:.2f}"
+
+        iv = ", ".join(f"[{lo:.2f}, {_hi(hi)}]" for lo, hi in loop["A_t_stable_intervals"]) or "none"
         L.append(f"  A_t = {loop['A_t']:g}: {'STABLE' if loop['stable'] else 'UNSTABLE'}; stable A_t intervals {iv}")
         if loop["A_t_most_negative_stable"] is not None:
             L.append(f"  most negative stable A_t: {loop['A_t_most_negative_stable']:.2f} "

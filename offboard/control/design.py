@@ -937,6 +937,12 @@ def analyse(
     if loop:
         plant = plant or HoverPlant.nominal(nom)
         rate_loop = rate_loop or RateLoopModel()
+        ratio = config.Ts * rate_loop.hz
+        if rate_loop.kind == "pid" and abs(ratio - round(ratio)) > 1e-6:
+            notes.append(
+                f"the {rate_loop.hz:g} Hz rate loop does not divide the {config.rate_hz:g} Hz period: the loop model "
+                f"runs {max(1, round(ratio))} PID steps of Ts/{max(1, round(ratio))} per period (approximation)"
+            )
         ls = loop_stability(config, plant, rate_loop, delay_steps)
     return DesignAnalysis(
         config, inputs, es, source, ev, hurwitz, sup, norms, cond, bnds, filters, samp, sag, ls, notes
