@@ -1,0 +1,173 @@
+"""``plant-emulator``: run the PX4-like MAVLink plant emulator from the command line.
+
+    plant-emulator [--scenario NAME|FILE] [--lockstep | --speed X] [--bind HOST:PORT] [--peer HOST:PORT]
+                   [--seed N] [--physics-hz N] [--param NAME=VALUE ...] [--duration S]
+                   [--impairment FILE.yaml] [--ready-delay S] [--local-z-offset M] [--quiet]
+
+Defaults mimic PX4 SITL's onboard link: bound on 127.0.0.1:14580, sending to 127.0.0.1:14540 (and to
+whoever last sent to us). Prints a one-line live status (mode, armed, landed state, altitude, simulated
+time, real-time factor): rewritten in place on a terminal, one plain line per second otherwise.
+Ctrl-C or SIGTERM stops it cleanly (exit code 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .scenario import ScenarioError, list_scenarios
+from .wire import Impairment, parse_hostport
+
+_LANDED = {0: "undefined", 1: "on-ground", 2: "in-air", 3: "takeoff", 4: "landing"}
+
+
+def _parse_param(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    if not sep or not name.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    try:
+        return name.strip().upper(), float(value)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{name}: value {value!r} is not a number") from exc
+
+
+def _hostport(text: str) -> tuple[str, int]:
+    try:
+        return parse_hostport(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from exc
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="plant-emulator", description="PX4-like quadrotor on MAVLink (UDP).")
+    ap.add_argument("--scenario", default="px4_sih_quadx",
+                    help="preset name or YAML file (default px4_sih_quadx; --list-scenarios)")
+    ap.add_argument("--list-scenarios", action="store_true", help="print the preset names and exit")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--lockstep", action="store_true",
+                      help="lockstep: the clock stops after each ATTITUDE_QUATERNION until a SET_ATTITUDE_TARGET")
+    mode.add_argument("--speed", type=float, default=1.0, help="real-time speed factor (default 1)")
+    ap.add_argument("--bind", type=_hostport, default=("127.0.0.1", 14580), metavar="HOST:PORT",
+                    help="local UDP address (default 127.0.0.1:14580)")
+    ap.add_argument("--peer", default="127.0.0.1:14540", metavar="HOST:PORT",
+                    help="where to send until a client sends to us (default 127.0.0.1:14540; 'none': wait)")
+    ap.add_argument("--seed", type=int, default=0, help="random seed (sensor noise, gusts, link impairment)")
+    ap.add_argument("--physics-hz", type=float, default=1000.0, help="physics rate, Hz (default 1000)")
+    ap.add_argument("--param", type=_parse_param, action="append", default=[], metavar="NAME=VALUE",
+                    help="PX4 parameter override, repeatable (e.g. COM_OBL_RC_ACT=4)")
+    ap.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S simulated seconds")
+    ap.add_argument("--impairment", type=Path, default=None, metavar="FILE",
+                    help="YAML file with uplink/downlink/cuts/sensor_dropouts (see plant_emulator.wire)")
+    ap.add_argument("--ready-delay", type=float, default=1.0, metavar="S",
+                    help="simulated seconds until the estimator is ready (default 1)")
+    ap.add_argument("--local-z-offset", type=float, default=0.0, metavar="M",
+                    help="offset added to reported local z (PX4 SITL shows about +1 m; default 0)")
+    ap.add_argument("--status-hz", type=float, default=4.0, help="status line refresh rate on a terminal")
+    ap.add_argument("--quiet", action="store_true", help="no status output")
+    return ap
+
+
+def _status_line(srv: Any) -> str:
+    st = srv.status()
+    stats = srv.stats()
+    return (f"t={st.t:8.2f}s  {st.mode:<9} {'ARMED   ' if st.armed else 'disarmed'} "
+            f"{_LANDED.get(st.landed_state, '?'):<9} alt={st.altitude_m:7.2f}m  "
+            f"{'FAILSAFE ' if st.failsafe else ''}rtf={stats.rtf:5.1f}x")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``plant-emulator`` and ``python -m plant_emulator``. Returns the exit code."""
+    ap = build_parser()
+    a = ap.parse_args(argv)
+    if a.list_scenarios:
+        print("\n".join(list_scenarios()))
+        return 0
+    peer = None if str(a.peer).lower() in ("none", "") else _hostport(a.peer)
+    impairment = None
+    if a.impairment is not None:
+        try:
+            impairment = Impairment.from_dict(yaml.safe_load(a.impairment.read_text()) or {})
+        except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError) as exc:
+            print(f"plant-emulator: bad impairment file {a.impairment}: {exc}", file=sys.stderr)
+            return 2
+    from .server import EmulatorServer
+
+    try:
+        srv = EmulatorServer(scenario=a.scenario, bind=a.bind, peer=peer, lockstep=a.lockstep, speed=a.speed,
+                             seed=a.seed, physics_hz=a.physics_hz, impairment=impairment, params=dict(a.param),
+                             ready_delay_s=a.ready_delay, local_z_offset_m=a.local_z_offset)
+        srv.open()
+    except ScenarioError as exc:
+        print(f"plant-emulator: {exc}", file=sys.stderr)
+        return 2
+    except KeyError as exc:
+        print(f"plant-emulator: unknown parameter {exc}", file=sys.stderr)
+        return 2
+    except (ValueError, OSError) as exc:
+        print(f"plant-emulator: {exc}", file=sys.stderr)
+        return 2
+
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: Any) -> None:
+        stop.set()
+
+    old = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            old[sig] = signal.signal(sig, on_signal)
+        except ValueError:  # not the main thread
+            pass
+    tty = sys.stdout.isatty()
+    if not a.quiet:
+        ep = srv.endpoint
+        print(f"plant-emulator: scenario {srv.scenario.name}, {'lockstep' if a.lockstep else f'speed {a.speed:g}x'}, "
+              f"physics {a.physics_hz:g} Hz, listening on {ep.bound_address[0]}:{ep.bound_port}, "  # type: ignore[union-attr]
+              f"sending to {peer[0] + ':' + str(peer[1]) if peer else 'the first client'}", flush=True)
+    code = 0
+    srv.start()
+    try:
+        period = 1.0 / max(a.status_hz, 0.1) if tty else 1.0
+        next_print = time.monotonic()
+        while not stop.is_set():
+            if srv.error is not None:
+                print(f"\nplant-emulator: stopped by an error: {srv.error!r}", file=sys.stderr)
+                code = 1
+                break
+            if not srv.running:
+                break
+            if a.duration is not None and srv.sim_time >= a.duration - 1e-9:
+                break
+            now = time.monotonic()
+            if not a.quiet and now >= next_print:
+                line = _status_line(srv)
+                if tty:
+                    sys.stdout.write("\r" + line + "\x1b[K")
+                    sys.stdout.flush()
+                else:
+                    print(line, flush=True)
+                next_print = now + period
+            stop.wait(0.02)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        srv.stop()
+        for sig, h in old.items():
+            signal.signal(sig, h)
+        if not a.quiet:
+            if tty:
+                sys.stdout.write("\n")
+            print(f"plant-emulator: stopped at t={srv.sim_time:.2f}s", flush=True)
+    return code
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

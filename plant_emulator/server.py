@@ -1,0 +1,532 @@
+"""The MAVLink plant emulator: a :class:`~plant_emulator.vehicle.Vehicle`, the PX4 model of
+:mod:`plant_emulator.px4` and the wire of :mod:`plant_emulator.wire`, in one event loop.
+
+Usage (tests run it in a background thread)::
+
+    with EmulatorServer(bind=("127.0.0.1", 0), peer=None, lockstep=True) as srv:
+        port = srv.bound_port          # the client sends here (udpout:127.0.0.1:port)
+        ...
+        srv.status().mode, srv.sim_time
+
+Event loop
+----------
+Physics advances in whole steps of ``1/physics_hz`` from one event to the next; events are the
+autopilot's control ticks (250 Hz), telemetry due times, delayed packets of the impaired link, and
+lockstep sync points. At each event instant, in order: delayed uplink packets are handled, the
+autopilot ticks, telemetry due at that instant is sent (ATTITUDE_QUATERNION last), delayed downlink
+packets are sent. Received datagrams are read between events and handled at the current simulated time.
+
+Real-time mode: simulated time follows the wall clock times ``speed``.
+
+Lockstep contract (what a lockstep client may rely on)
+------------------------------------------------------
+1. Physics runs in steps of 1/physics_hz; telemetry is emitted when due in simulated time, with
+   simulated timestamps (time_boot_ms / time_usec).
+2. Every ATTITUDE_QUATERNION is the last message of its simulated instant. Right after one is
+   delivered to the socket (or dropped by the impairment), the simulated clock stops until a
+   SET_ATTITUDE_TARGET datagram arrives from the client (any: valid, invalid, wrongly addressed; it
+   releases the clock as soon as it is read, before any uplink impairment decides its fate), or until
+   a wall-clock timeout of one ATTITUDE_QUATERNION period (``lockstep_timeout_s`` overrides it). With
+   no controller answering, the simulation thus runs at about real time.
+3. While the clock is stopped, received setpoints take effect at the stopped instant: a client that
+   answers each ATTITUDE_QUATERNION sees no extra telemetry period of command delay. Uplink latency
+   of the impairment (simulated seconds) delays setpoints on purpose.
+4. With ATTITUDE_QUATERNION disabled, sync points fall every 20 ms of simulated time.
+5. A client runs one control step per ATTITUDE_QUATERNION, which it requests at its control rate
+   with MAV_CMD_SET_MESSAGE_INTERVAL.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+from .px4 import MSG_ATTITUDE_QUATERNION, MSG_SET_ATTITUDE_TARGET, Px4, Px4Config, Px4Status, crc_x25, mavlink
+from .scenario import Scenario, load_scenario
+from .vehicle import Vehicle
+from .wire import (
+    DirectionImpairment,
+    Impairment,
+    LockstepGate,
+    RealTimeClock,
+    SensorDropout,
+    UdpEndpoint,
+    Window,
+    make_channels,
+)
+
+__all__ = ["EmulatorServer", "ServerStats"]
+
+log = logging.getLogger("plant_emulator")
+
+_VIRTUAL_SYNC_S = 0.02
+
+_SAT_CLS = mavlink.MAVLink_set_attitude_target_message
+_SAT_ST = _SAT_CLS.unpacker
+_SAT_EXTRA = bytes((_SAT_CLS.crc_extra,))
+_SAT_ORDER = _SAT_CLS.ordered_fieldnames
+
+
+def fast_decode_set_attitude_target(d: bytes) -> Any | None:
+    """Decode a datagram that is exactly one unsigned MAVLink 2 SET_ATTITUDE_TARGET frame without
+    pymavlink's byte-wise parser (the lockstep hot path). Returns None for anything else (which then
+    goes through pymavlink) - including a bad CRC."""
+    n = len(d)
+    if n < 13 or d[0] != 0xFD or d[2] != 0 or n != 12 + d[1] or d[7] != 82 or d[8] or d[9]:
+        return None
+    plen = d[1]
+    if crc_x25(d[1:10 + plen] + _SAT_EXTRA) != (d[10 + plen] | d[11 + plen] << 8):
+        return None
+    size = _SAT_ST.size
+    payload = d[10:10 + plen]
+    if plen < size:
+        payload += bytes(size - plen)
+    elif plen > size:
+        payload = payload[:size]
+    v = _SAT_ST.unpack(payload)
+    # wire order: time_boot_ms, q[4], roll, pitch, yaw rate, thrust, target_system, target_component, type_mask
+    f = dict(zip(_SAT_ORDER, (v[0], list(v[1:5]), *v[5:])))
+    msg = _SAT_CLS(f["time_boot_ms"], f["target_system"], f["target_component"], f["type_mask"], f["q"],
+                   f["body_roll_rate"], f["body_pitch_rate"], f["body_yaw_rate"], f["thrust"])
+    msg._header = mavlink.MAVLink_header(82, 0, 0, plen, d[4], d[5], d[6])
+    return msg
+
+
+@dataclass(frozen=True)
+class ServerStats:
+    """Counters of a run.
+
+    sim_time_s / wall_time_s: since start; rtf: sim/wall; steps: physics steps; datagrams in/out;
+    rx_bad: undecodable datagrams or frames; lockstep_* : gate counters; overruns: real-time re-anchors.
+    uplink / downlink: ``ChannelStats`` as dicts.
+    """
+
+    sim_time_s: float
+    wall_time_s: float
+    rtf: float
+    steps: int
+    rx_datagrams: int
+    tx_datagrams: int
+    rx_messages: int
+    rx_bad: int
+    lockstep_waits: int
+    lockstep_answered: int
+    lockstep_timeouts: int
+    overruns: int
+    uplink: dict[str, int]
+    downlink: dict[str, int]
+
+
+class EmulatorServer:
+    """A PX4-like vehicle on a UDP MAVLink link.
+
+    Args:
+        scenario: preset name, YAML path or a :class:`Scenario`.
+        bind: local UDP address; port 0 picks a free port (:attr:`bound_port`).
+        peer: where telemetry goes until a client sends to us (then: to the last sender); ``None``:
+            wait for a client.
+        lockstep: lockstep mode (see the module docstring) instead of real time.
+        speed: real-time speed factor (ignored in lockstep).
+        seed: seed of the vehicle (gusts, sensor noise) and of the link impairment.
+        physics_hz: physics step rate; also the highest telemetry rate.
+        impairment: an :class:`Impairment`, or a mapping for :meth:`Impairment.from_dict`.
+        params: PX4 parameter overrides, e.g. ``{"COM_OBL_RC_ACT": 4}``.
+        rate_loop: the vehicle's rate loop (None: the scenario's choice).
+        ready_delay_s: simulated seconds until the emulated estimator is ready (arming possible).
+        local_z_offset_m: offset added to reported local z (PX4 SITL reports about +1 m at rest).
+        lockstep_timeout_s: wall-clock timeout of a lockstep sync point (None: one AQ period).
+        control_hz: rate of the autopilot model's loop.
+        pack_datagrams: send the messages of one instant in as few datagrams as possible (at most
+            ``max_datagram_bytes`` each), as PX4's UDP link does; False: one message per datagram.
+            Impairment (loss, duplication, delay) applies per datagram.
+    """
+
+    def __init__(self, scenario: str | Scenario = "px4_sih_quadx", bind: tuple[str, int] = ("127.0.0.1", 14580),
+                 peer: tuple[str, int] | None = ("127.0.0.1", 14540), lockstep: bool = False, speed: float = 1.0,
+                 seed: int = 0, physics_hz: float = 1000.0, impairment: Impairment | Mapping[str, Any] | None = None,
+                 params: Mapping[str, float] | None = None, rate_loop: str | None = None,
+                 ready_delay_s: float = 1.0, local_z_offset_m: float = 0.0,
+                 lockstep_timeout_s: float | None = None, control_hz: float = 250.0,
+                 pack_datagrams: bool = True, max_datagram_bytes: int = 1200) -> None:
+        self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+        self.physics_hz = float(physics_hz)
+        if not (math.isfinite(self.physics_hz) and self.physics_hz > 0):
+            raise ValueError(f"physics_hz must be positive, got {physics_hz!r}")
+        self.seed = int(seed)
+        self.vehicle = Vehicle(self.scenario, physics_hz=self.physics_hz, rate_loop=rate_loop, seed=self.seed)
+        if impairment is None:
+            impairment = Impairment()
+        elif not isinstance(impairment, Impairment):
+            impairment = Impairment.from_dict(impairment)
+        self.impairment: Impairment = impairment
+        cfg = Px4Config(ready_delay_s=float(ready_delay_s), local_z_offset_m=float(local_z_offset_m),
+                        control_hz=float(control_hz), max_stream_hz=self.physics_hz)
+        self.px4 = Px4(self.vehicle, params=params, config=cfg, stream_suppressed=self._stream_suppressed)
+        self._up, self._down = make_channels(self.impairment, self.seed)
+        self.bind = (bind[0], int(bind[1]))
+        self.peer = None if peer is None else (peer[0], int(peer[1]))
+        self.lockstep = bool(lockstep)
+        self.speed = float(speed)
+        self.lockstep_timeout_s = lockstep_timeout_s
+        self.clock = RealTimeClock(self.speed if not self.lockstep else 1.0)
+        self.gate = LockstepGate()
+        self.lock = threading.RLock()
+        self.endpoint: UdpEndpoint | None = None
+        self.error: BaseException | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._parser = mavlink.MAVLink(None)
+        self._parser.robust_parsing = True
+        self._rx_messages = 0
+        self._rx_bad = 0
+        self._steps = 0
+        self._wall_start = 0.0
+        self._sim_start = 0.0
+        self._next_virtual_sync = 0.0
+        self._h = 1.0 / self.physics_hz
+        self.pack_datagrams = bool(pack_datagrams)
+        self.max_datagram_bytes = int(max_datagram_bytes)
+
+    # ---------------------------------------------------------------------------------------------
+    # Life cycle
+    # ---------------------------------------------------------------------------------------------
+    def open(self) -> None:
+        """Bind the socket (done by :meth:`start` / :meth:`run` if needed)."""
+        if self.endpoint is None:
+            self.endpoint = UdpEndpoint(self.bind, self.peer)
+
+    @property
+    def bound_port(self) -> int:
+        """The local UDP port (after :meth:`open` / :meth:`start`)."""
+        self.open()
+        assert self.endpoint is not None
+        return self.endpoint.bound_port
+
+    def start(self) -> EmulatorServer:
+        """Run the loop in a daemon thread. Returns self."""
+        if self._thread is not None and self._thread.is_alive():
+            return self
+        self.open()
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run_safe, name="plant-emulator", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop the loop, join the thread, close the socket."""
+        self._stop.set()
+        th = self._thread
+        if th is not None and th is not threading.current_thread():
+            th.join(timeout)
+        self._thread = None
+        if self.endpoint is not None:
+            self.endpoint.close()
+            self.endpoint = None
+
+    def __enter__(self) -> EmulatorServer:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def run(self, duration_s: float | None = None) -> None:
+        """Run the loop in the calling thread until :meth:`stop` (from another thread or a signal
+        handler) or for ``duration_s`` of simulated time."""
+        self.open()
+        self._stop.clear()
+        self._loop(duration_s)
+
+    def _run_safe(self) -> None:
+        try:
+            self._loop(None)
+        except BaseException as exc:  # noqa: BLE001 - report, do not vanish silently
+            self.error = exc
+            log.exception("plant emulator loop stopped by an error")
+
+    # ---------------------------------------------------------------------------------------------
+    # Faults and control from tests
+    # ---------------------------------------------------------------------------------------------
+    def cut_link(self, start_sim_s: float, duration_s: float) -> None:
+        """Drop everything in both directions during [start, start + duration) of simulated time."""
+        with self.lock:
+            self.impairment.cuts.append(Window(float(start_sim_s), float(duration_s)))
+
+    def drop_stream(self, stream: str, start_sim_s: float, duration_s: float) -> None:
+        """Stop the telemetry stream ``stream`` (message name) for a window of simulated time."""
+        with self.lock:
+            self.impairment.sensor_dropouts.append(SensorDropout(stream, float(start_sim_s), float(duration_s)))
+
+    def set_impairment(self, uplink: DirectionImpairment | Mapping[str, float] | None = None,
+                       downlink: DirectionImpairment | Mapping[str, float] | None = None) -> None:
+        """Change the per-direction impairment from now on (queued packets keep their fate)."""
+        with self.lock:
+            if uplink is not None:
+                up = uplink if isinstance(uplink, DirectionImpairment) else DirectionImpairment.from_dict(uplink)
+                self.impairment.uplink = up
+                self._up.spec = up
+            if downlink is not None:
+                dn = downlink if isinstance(downlink, DirectionImpairment) else DirectionImpairment.from_dict(downlink)
+                self.impairment.downlink = dn
+                self._down.spec = dn
+
+    def _stream_suppressed(self, name: str, t: float) -> bool:
+        drops = self.impairment.sensor_dropouts
+        return bool(drops) and self.impairment.stream_dropped(name, t)
+
+    @contextmanager
+    def locked(self) -> Iterator[Px4]:
+        """Hold the loop between events: ``with srv.locked() as px4: px4.params.set(...)``."""
+        with self.lock:
+            yield self.px4
+
+    def call(self, fn: Callable[[Px4], Any]) -> Any:
+        """Run fn(px4) between two events and return its result."""
+        with self.lock:
+            return fn(self.px4)
+
+    @property
+    def sim_time(self) -> float:
+        """Current simulated time, s."""
+        return self.vehicle.t
+
+    def status(self) -> Px4Status:
+        """A snapshot of the autopilot (mode, armed, landed state, altitude, ...)."""
+        with self.lock:
+            return self.px4.status()
+
+    def wait_for(self, predicate: Callable[[Px4Status], bool], timeout_s: float = 10.0,
+                 poll_s: float = 0.005) -> Px4Status:
+        """Poll :meth:`status` until predicate is true (returns it) or raise TimeoutError."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            st = self.status()
+            if predicate(st):
+                return st
+            if self.error is not None:
+                raise RuntimeError("emulator loop failed") from self.error
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"condition not met within {timeout_s} s (last status {st})")
+            time.sleep(poll_s)
+
+    def wait_sim_time(self, t_sim: float, timeout_s: float = 30.0) -> None:
+        """Block until simulated time reaches t_sim."""
+        self.wait_for(lambda s: s.t >= t_sim - 1e-9, timeout_s)
+
+    def stats(self) -> ServerStats:
+        with self.lock:
+            ep = self.endpoint
+            wall = max(time.monotonic() - self._wall_start, 1e-9) if self._wall_start else 0.0
+            sim = self.vehicle.t - self._sim_start
+            return ServerStats(
+                sim_time_s=sim, wall_time_s=wall, rtf=sim / wall if wall > 0 else 0.0, steps=self._steps,
+                rx_datagrams=ep.rx_datagrams if ep else 0, tx_datagrams=ep.tx_datagrams if ep else 0,
+                rx_messages=self._rx_messages, rx_bad=self._rx_bad, lockstep_waits=self.gate.waits,
+                lockstep_answered=self.gate.answered, lockstep_timeouts=self.gate.timeouts,
+                overruns=self.clock.overruns, uplink=dict(vars(self._up.stats)), downlink=dict(vars(self._down.stats)))
+
+    # ---------------------------------------------------------------------------------------------
+    # The loop
+    # ---------------------------------------------------------------------------------------------
+    def _sync_timeout(self) -> float:
+        if self.lockstep_timeout_s is not None:
+            return float(self.lockstep_timeout_s)
+        iv = self.px4.aq_interval
+        return iv if iv > 0 else _VIRTUAL_SYNC_S
+
+    def _reset_parser(self) -> None:
+        p = self._parser
+        p.buf = bytearray()
+        p.buf_index = 0
+        p.expected_length = mavlink.HEADER_LEN_V1 + 2
+        p.have_prefix_error = False
+
+    def _decode(self, datagram: bytes) -> list[Any]:
+        fast = fast_decode_set_attitude_target(datagram)
+        if fast is not None:
+            return [fast]
+        try:
+            msgs = self._parser.parse_buffer(datagram) or []
+        except Exception:  # noqa: BLE001 - malformed input
+            self._rx_bad += 1
+            self._reset_parser()
+            return []
+        # A datagram is a unit: never let a truncated frame swallow the next datagram's start.
+        if self._parser.buf_len() > 0:
+            self._reset_parser()
+        good = []
+        for m in msgs:
+            if m.get_msgId() < 0 or m.get_type().startswith("UNKNOWN") or m.get_type() == "BAD_DATA":
+                self._rx_bad += 1
+                continue
+            good.append(m)
+        return good
+
+    def _datagrams(self, out: list[tuple[int, bytes]]) -> list[tuple[int, bytes]]:
+        """Pack consecutive messages into datagrams of at most ``max_datagram_bytes`` (PX4's UDP link
+        also sends several messages per datagram). A datagram holding an ATTITUDE_QUATERNION is tagged
+        with its id, others with their first message's id."""
+        if not self.pack_datagrams or len(out) == 1:
+            return out
+        limit = self.max_datagram_bytes
+        res: list[tuple[int, bytes]] = []
+        buf: list[bytes] = []
+        size = 0
+        tag = -1
+        for mid, data in out:
+            if buf and size + len(data) > limit:
+                res.append((tag, b"".join(buf)))
+                buf, size, tag = [], 0, -1
+            buf.append(data)
+            size += len(data)
+            if tag == -1 or mid == MSG_ATTITUDE_QUATERNION:
+                tag = mid
+        if buf:
+            res.append((tag, b"".join(buf)))
+        return res
+
+    def _send_out(self, t: float, out: list[tuple[int, bytes]]) -> bool:
+        """Offer messages to the downlink (packed into datagrams); returns True if a datagram holding
+        an ATTITUDE_QUATERNION reached its fate (sent or dropped) now."""
+        ep = self.endpoint
+        assert ep is not None
+        down = self._down
+        sync = False
+        grams = self._datagrams(out)
+        if down.passthrough:
+            for tag, data in grams:
+                ep.send(data)
+                if tag == MSG_ATTITUDE_QUATERNION:
+                    sync = True
+            return sync
+        for tag, data in grams:
+            delivered = down.submit(t, data, tag)
+            for payload, _tag in delivered:
+                ep.send(payload)
+            if tag == MSG_ATTITUDE_QUATERNION and (delivered or down.last_dropped):
+                sync = True
+        return sync
+
+    def _receive(self) -> None:
+        ep = self.endpoint
+        assert ep is not None
+        datagrams = ep.recv_all()
+        if not datagrams:
+            return
+        with self.lock:
+            t = self.vehicle.t
+            px4 = self.px4
+            up = self._up
+            for d in datagrams:
+                msgs = self._decode(d)
+                if not msgs:
+                    continue
+                self._rx_messages += len(msgs)
+                if self.gate.armed:
+                    for m in msgs:
+                        if m.get_msgId() == MSG_SET_ATTITUDE_TARGET:
+                            self.gate.release()
+                            break
+                if up.passthrough:
+                    for m in msgs:
+                        px4.handle(m, t)
+                else:
+                    for payload, _ in up.submit(t, msgs):
+                        for m in payload:
+                            px4.handle(m, t)
+            out = px4.take_outbox()
+            if out:
+                self._send_out(t, out)
+
+    def _instant(self, t: float) -> None:
+        """Everything due at simulated time t (lock held)."""
+        px4 = self.px4
+        up = self._up
+        if up._q and up.next_release() <= t + 1e-12:
+            for payload, _ in up.due(t):
+                for m in payload:
+                    px4.handle(m, t)
+        out = px4.on_time(t)
+        sync = self._send_out(t, out) if out else False
+        down = self._down
+        if down._q and down.next_release() <= t + 1e-12:
+            ep = self.endpoint
+            assert ep is not None
+            for payload, tag in down.due(t):
+                ep.send(payload)
+                if tag == MSG_ATTITUDE_QUATERNION:
+                    sync = True
+        if self.lockstep:
+            if px4.aq_interval <= 0.0:
+                if t >= self._next_virtual_sync - 1e-9:
+                    sync = True
+                    self._next_virtual_sync = t + _VIRTUAL_SYNC_S
+            if sync:
+                self.gate.arm(self._sync_timeout())
+
+    def _loop(self, duration_s: float | None) -> None:
+        ep = self.endpoint
+        assert ep is not None
+        veh = self.vehicle
+        px4 = self.px4
+        hz = self.physics_hz
+        h = self._h
+        lockstep = self.lockstep
+        gate = self.gate
+        clock = self.clock
+        stop = self._stop
+        lock = self.lock
+        self._wall_start = time.monotonic()
+        self._sim_start = veh.t
+        clock.reset(veh.t)
+        self._next_virtual_sync = veh.t
+        t_end = math.inf if duration_s is None else veh.t + float(duration_s)
+        with lock:
+            self._instant(veh.t)
+        while not stop.is_set():
+            if gate.armed:  # lockstep: the clock is stopped until the client answers (or timeout)
+                rem = gate.remaining()
+                if rem > 0.0:
+                    if ep.wait_readable(min(rem, 0.05)):
+                        self._receive()
+                    continue
+            elif ep.wait_readable(0.0):
+                self._receive()
+                if gate.armed:
+                    continue
+            wait = 0.0
+            with lock:
+                t = veh.t
+                if t >= t_end - 1e-9:
+                    break
+                t_next = px4.next_event_time()
+                if self._up._q:
+                    t_next = min(t_next, self._up.next_release())
+                if self._down._q:
+                    t_next = min(t_next, self._down.next_release())
+                if t_end < t_next:
+                    t_next = t_end
+                if lockstep:
+                    if px4.aq_interval <= 0.0 and self._next_virtual_sync < t_next:
+                        t_next = self._next_virtual_sync
+                else:
+                    clock.check_lag(t)
+                    if t_next > clock.target():
+                        wait = min(clock.wall_until(t_next), 0.02)
+                if wait <= 0.0:
+                    n = math.ceil((t_next - t) * hz - 1e-6)
+                    if n > 0:
+                        veh.advance(n * h)
+                        self._steps += n
+                    self._instant(veh.t)
+            if wait > 0.0:
+                ep.wait_readable(wait)
