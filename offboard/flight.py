@@ -273,6 +273,8 @@ class FlightSession:
         self.max_tilt = float(mission.limits.max_tilt_deg)
         self.geo_min = np.asarray(mission.limits.geofence_min, dtype=float)
         self.geo_max = np.asarray(mission.limits.geofence_max, dtype=float)
+        self._cos_max_tilt = math.cos(math.radians(self.max_tilt))
+        self._prefetch: tuple | None = None
         self.acc = SummaryAccumulator(gravity=nom.gravity, mass_hat_kg=nom.mass_kg)
         self.controller = None
         self.link: MavLink | None = None
@@ -319,6 +321,7 @@ class FlightSession:
         self._old_handlers: dict[int, object] = {}
         self._t_now = math.nan
         self._why_not_ready = ""
+        self._log_origin: np.ndarray | None = None
         self._retry_at: float | None = None
         self._takeoff_end = math.inf
         self._abort_code = ExitCode.FAILSAFE
@@ -430,6 +433,7 @@ class FlightSession:
             "phase_times_s": dict(self.phase_times),
             "home_ned": self.home.tolist() if self.home is not None else None,
             "origin_ned": self.origin.tolist() if self.origin is not None else None,
+            "log_dir": str(self.log.directory) if self.log is not None else None,
         })
         if link is not None:
             s["link"] = asdict(link.stats)
@@ -461,9 +465,10 @@ class FlightSession:
 
         self._set_phase(Phase.STREAMS)
         answer = None if not cfg.prestream else (lambda tick: self._send_neutral(tick))
-        results = link.request_streams(self.rate_hz, on_tick=answer)
+        plan = link.stream_plan(self.rate_hz)
+        results = link.request_streams(self.rate_hz, plan, on_tick=answer)
         for name, res in results.items():
-            self._event(f"SET_MESSAGE_INTERVAL {name} {self.rate_hz:g} Hz -> {res.name}")
+            self._event(f"SET_MESSAGE_INTERVAL {name} {plan[name]:g} Hz -> {res.name}")
         self._set_phase(Phase.PREFLIGHT)
         self._deadline = time.perf_counter() + cfg.telemetry_timeout_s
 
@@ -649,7 +654,7 @@ class FlightSession:
                                     "neutral setpoints" if self.cfg.prestream else "(skipped)")
             else:
                 self._good_since = None
-        if self.cfg.prestream or phase in (Phase.OFFBOARD, Phase.ARMING) and self._offboard_seen:
+        if self.cfg.prestream:  # (a test knob turns it off: PX4 must then refuse)
             self._send_neutral(tick)
         if phase == Phase.PRESTREAM:
             need = max(1.0, self.mission.flight.prestream_s) if self.cfg.prestream else 0.0
@@ -792,34 +797,47 @@ class FlightSession:
                             body_rates=s.body_rates, acceleration=s.acceleration)
 
     def _reference(self, t: float) -> Reference:
+        """The reference at vehicle time t; moves take-off -> mission -> land when a leg ends."""
         phase = self.phase
-        if phase == Phase.TAKEOFF:
-            if t >= self._takeoff_end:
-                self._mission_t0 = t
-                self._set_phase(Phase.MISSION, f"{self.mission.trajectory.duration:g} s")
-                return self.mission.trajectory.sample(0.0)
-            return self._ref_traj.sample(t - self._ref_t0)
-        if phase == Phase.MISSION:
-            tm = t - self._mission_t0
-            if tm >= self.mission.trajectory.duration:
-                self._mission_done = True
-                end = self.mission.trajectory.sample(self.mission.trajectory.duration).position
-                self._start_landing(end)
-                return self._ref_traj.sample(0.0)
-            return self.mission.trajectory.sample(tm)
+        if phase == Phase.TAKEOFF and t >= self._takeoff_end:
+            self._mission_t0 = t
+            self._set_phase(Phase.MISSION, f"{self.mission.trajectory.duration:g} s")
+        elif phase == Phase.MISSION and t - self._mission_t0 >= self.mission.trajectory.duration:
+            self._mission_done = True
+            end = self.mission.trajectory.sample(self.mission.trajectory.duration).position
+            self._start_landing(end)
+        pf = self._prefetch
+        if pf is not None and pf[0] is self.phase and pf[1] is self._ref_traj and abs(pf[2] - t) < 1e-7:
+            return pf[3]
+        return self._sample(t)
+
+    def _sample(self, t: float) -> Reference:
+        if self.phase == Phase.MISSION:
+            return self.mission.trajectory.sample(t - self._mission_t0)
         return self._ref_traj.sample(t - self._ref_t0)
 
+    def _prefetch_next(self, t: float, gap: float) -> None:
+        """Sample the reference for the expected next tick now, off the telemetry -> setpoint path."""
+        t_next = t + (gap if math.isfinite(gap) and 0.0 < gap < 4.0 * self.period else self.period)
+        self._prefetch = (self.phase, self._ref_traj, t_next, self._sample(t_next))
+
     def _limits_violation(self, s: VehicleState) -> str:
-        tilt = tilt_deg(s)
-        if tilt > self.max_tilt:
-            return f"tilt {tilt:.1f} deg > limits.max_tilt_deg {self.max_tilt:g}"
-        w = float(np.max(np.abs(s.body_rates)))
+        """The mission's envelope on the measured state ('' when inside). Plain floats: this runs on the
+        telemetry -> setpoint path."""
+        qw, qx, qy, qz = (float(c) for c in s.attitude)
+        n2 = qw * qw + qx * qx + qy * qy + qz * qz
+        cos_tilt = 1.0 - 2.0 * (qx * qx + qy * qy) / n2  # R[2, 2]
+        if cos_tilt < self._cos_max_tilt:
+            return f"tilt {tilt_deg(s):.1f} deg > limits.max_tilt_deg {self.max_tilt:g}"
+        w = max(abs(float(c)) for c in s.body_rates)
         if w > self.max_rate:
             return f"body rate {w:.2f} rad/s > limits.max_body_rate_rad_s {self.max_rate:g}"
-        rel = s.position - self.home
-        if np.any(rel < self.geo_min) or np.any(rel > self.geo_max):
-            return (f"position {np.round(rel, 2).tolist()} m (from home) outside the geofence "
-                    f"{self.geo_min.tolist()}..{self.geo_max.tolist()}")
+        p, h, lo, hi = s.position, self.home, self.geo_min, self.geo_max
+        for i in range(3):
+            rel = float(p[i]) - float(h[i])
+            if rel < lo[i] or rel > hi[i]:
+                relv = np.round(s.position - self.home, 2).tolist()
+                return f"position {relv} m (from home) outside the geofence {lo.tolist()}..{hi.tolist()}"
         return ""
 
     def _closed_loop(self, tick: Tick) -> None:
@@ -860,6 +878,8 @@ class FlightSession:
             self.acc.mission_step(t - self._mission_t0, err_vec, thrust_n, u, rates, sigma, zt)
         if self.log is not None:
             self.log.row(self._row(tick, sm, ref, rates, thrust_n, u, latency, sigma, zt, err))
+        if self.phase in _CLOSED_LOOP:
+            self._prefetch_next(t, tick.gap_s)
         if not self._armed_seen and self.link.status.armed and self.link.status.heartbeat_seq > self._hb_seq_mark:
             self._armed_seen = True
         if self.phase == Phase.LAND:
@@ -1005,7 +1025,12 @@ class FlightSession:
         tm = (tick.t - self._mission_t0) if self.phase == Phase.MISSION else None
         row: list = [tick.t, tm, self.phase.value, st.mode.name if st.heartbeats else "", st.armed]
         if s is not None:
-            row += [*s.position.tolist(), *s.velocity.tolist(), *s.attitude.tolist(), *s.body_rates.tolist()]
+            pos = s.position
+            if self.origin is None:  # before arming: relative to a provisional origin above the start
+                if self._log_origin is None:
+                    self._log_origin = pos + np.array([0.0, 0.0, -self.mission.flight.takeoff_altitude_m])
+                pos = pos - self._log_origin
+            row += [*pos.tolist(), *s.velocity.tolist(), *s.attitude.tolist(), *s.body_rates.tolist()]
             row += s.acceleration.tolist() if s.acceleration is not None else [None] * 3
         else:
             row += [None] * 16

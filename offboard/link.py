@@ -466,6 +466,7 @@ class MavLink:
             q.MAVLINK_MSG_ID_STATUSTEXT: self._on_statustext,
         }
         self._new_tick: list[AttitudeSample] = []
+        self._udp = False
 
     # ---- lifecycle ---------------------------------------------------------------------------
 
@@ -497,6 +498,7 @@ class MavLink:
             except OSError:
                 pass
         self._fd = getattr(conn, "fd", None)
+        self._udp = isinstance(conn, mavutil.mavudp)
         if cfg.signing is not None:
             self._setup_signing(cfg.signing)
         return self
@@ -551,8 +553,15 @@ class MavLink:
     # ---- receive -----------------------------------------------------------------------------
 
     def _read_available(self) -> int:
-        """Parse everything that is readable now (non-blocking). Returns messages handled."""
+        """Parse everything that is readable now (non-blocking). Returns messages handled.
+
+        UDP is parsed per datagram (PX4 packs whole frames into a datagram, never splits one), so a
+        malformed or truncated datagram is dropped on its own instead of swallowing the next one, as a
+        byte-stream parser would. TCP and serial links are byte streams and parsed as such.
+        """
         conn = self._conn
+        if self._udp:
+            return self._read_udp(conn)
         n = 0
         while True:
             try:
@@ -566,6 +575,32 @@ class MavLink:
                 break
             n += 1
             self._dispatch(msg)
+        return n
+
+    def _read_udp(self, conn) -> int:
+        mav = conn.mav
+        n = 0
+        while True:
+            try:
+                data = conn.recv()  # one datagram or "" (non-blocking); registers the sender for udpin
+            except OSError:
+                break
+            if not data:
+                break
+            try:
+                msgs = mav.parse_buffer(data) or ()
+            except (mavlink.MAVError, struct.error, ValueError, IndexError, TypeError):
+                msgs = ()
+                self.stats.bad_frames += 1
+            if mav.buf_len() > 0:  # a truncated frame: do not let it eat the next datagram
+                mav.buf = bytearray()
+                mav.buf_index = 0
+                mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+                mav.have_prefix_error = False
+                self.stats.bad_frames += 1
+            for msg in msgs:
+                n += 1
+                self._dispatch(msg)
         return n
 
     def _dispatch(self, msg) -> None:
@@ -617,6 +652,8 @@ class MavLink:
         s.mode = decode_px4_custom_mode(msg.custom_mode)
         s.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         s.heartbeat_rx = time.perf_counter()
+        if s.heartbeats == 0:
+            self._next_heartbeat = 0.0  # introduce ourselves at once (udpin could not send before)
         s.heartbeats += 1
         s.heartbeat_seq += 1
 
@@ -869,8 +906,9 @@ class MavLink:
         """SET_ATTITUDE_TARGET: body rates (rad/s, FRD) and normalized collective thrust 0..1.
 
         type_mask 128 (ignore attitude; rates and thrust used), or 128|4 to leave yaw rate to PX4.
-        Returns perf_counter() after the send. Raises ``ValueError`` for non-finite values: a NaN is
-        never put on the wire.
+        Returns perf_counter() taken when the encoded setpoint is handed to the socket (on loopback the
+        kernel may run the receiver inside ``sendto``; that time is the peer's, not our loop's). Raises
+        ``ValueError`` for non-finite values: a NaN is never put on the wire.
         """
         r0, r1, r2 = (float(body_rates[0]), float(body_rates[1]), float(body_rates[2]))
         thrust = float(thrust)
@@ -880,23 +918,18 @@ class MavLink:
         mask = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
         if ignore_yaw_rate:
             mask |= mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+        mav = self._conn.mav
+        # (thrust_body, a MAVLink 2 extension, is not in pymavlink's dialect; PX4 ignores it in rate mode)
+        msg = mav.set_attitude_target_encode(
+            self._time_boot_ms(), self._sysid, self._compid, mask, (1.0, 0.0, 0.0, 0.0), r0, r1, r2, thrust
+        )
+        t_sent = time.perf_counter()
         try:
-            self._conn.mav.set_attitude_target_send(
-                self._time_boot_ms(),
-                self._sysid,
-                self._compid,
-                mask,
-                (1.0, 0.0, 0.0, 0.0),
-                r0,
-                r1,
-                r2,
-                thrust,
-                (0.0, 0.0, 0.0),
-            )
+            mav.send(msg)
         except OSError:
             pass
         self.stats.setpoints_sent += 1
-        return time.perf_counter()
+        return t_sent
 
     def _send_command(self, pc: PendingCommand) -> None:
         p = list(pc.params) + [0.0] * (7 - len(pc.params))
@@ -953,21 +986,36 @@ class MavLink:
         interval_us = 1e6 / rate_hz if rate_hz > 0 else -1.0
         return self.command_async(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us, 0, 0, 0, 0, 0)
 
+    #: EXTENDED_SYS_STATE carries only the landed state: the control rate would waste parsing time
+    LANDED_STATE_MAX_HZ = 50.0
+
+    def stream_plan(self, rate_hz: float) -> dict[str, float]:
+        """What the daemon asks for: attitude, position/velocity and IMU at the control rate, landed state
+        at min(rate, 50 Hz)."""
+        pos = "ODOMETRY" if self.config.position_source == "odometry" else "LOCAL_POSITION_NED"
+        return {"ATTITUDE_QUATERNION": rate_hz, pos: rate_hz, "HIGHRES_IMU": rate_hz,
+                "EXTENDED_SYS_STATE": min(rate_hz, self.LANDED_STATE_MAX_HZ)}
+
     def request_streams(
         self,
         rate_hz: float,
-        messages: Iterable[str] | None = None,
+        messages: Iterable[str] | dict[str, float] | None = None,
         on_tick: Callable[[Tick], None] | None = None,
     ) -> dict[str, CommandResult]:
-        """MAV_CMD_SET_MESSAGE_INTERVAL for each telemetry message the daemon uses, one after the other."""
+        """MAV_CMD_SET_MESSAGE_INTERVAL (param1 message id, param2 interval in us) for each telemetry
+        message the daemon uses, one after the other (``messages``: names at ``rate_hz``, or a
+        name -> rate mapping; default :meth:`stream_plan`)."""
         if messages is None:
-            pos = "ODOMETRY" if self.config.position_source == "odometry" else "LOCAL_POSITION_NED"
-            messages = ("ATTITUDE_QUATERNION", pos, "HIGHRES_IMU", "EXTENDED_SYS_STATE")
+            plan = self.stream_plan(rate_hz)
+        elif isinstance(messages, dict):
+            plan = dict(messages)
+        else:
+            plan = {name: rate_hz for name in messages}
         out = {}
-        for name in messages:
+        for name, hz in plan.items():
             msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
             out[name] = self.command(
-                mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz, 0, 0, 0, 0, 0, on_tick=on_tick
+                mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz, 0, 0, 0, 0, 0, on_tick=on_tick
             )
         return out
 

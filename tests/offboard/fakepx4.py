@@ -28,8 +28,10 @@ mav = mavutil.mavlink
 
 class FakePX4:
     def __init__(self, port: int, scenario: str = "px4_sih_quadx", rate_hz: float = 250.0,
-                 lockstep: bool = True, seed: int = 0) -> None:
+                 lockstep: bool = True, seed: int = 0, signing_key: bytes | None = None) -> None:
         self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+        if signing_key is not None:  # sign everything, accept only signed messages
+            self.conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=None, link_id=1)
         self.veh = Vehicle(load_scenario(scenario), physics_hz=1000.0, seed=seed)
         self.rate_hz = rate_hz
         self.lockstep = lockstep
@@ -47,6 +49,9 @@ class FakePX4:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self.intervals: dict[int, float] = {}
+        self.setpoint_magic: list[int] = []  # first byte of each SET_ATTITUDE_TARGET frame (0xFD: MAVLink 2)
+        self.heartbeats_rx: list[tuple[int, int, int, int]] = []  # (type, autopilot, sysid, compid)
+        self.bad_rx = 0
 
     # ---- control
     def start(self) -> FakePX4:
@@ -81,8 +86,11 @@ class FakePX4:
 
     def _handle(self, m, t: float) -> None:
         typ = m.get_type()
-        if typ == "SET_ATTITUDE_TARGET":
+        if typ == "HEARTBEAT":
+            self.heartbeats_rx.append((m.type, m.autopilot, m.get_srcSystem(), m.get_srcComponent()))
+        elif typ == "SET_ATTITUDE_TARGET":
             self.setpoints.append((t, m.type_mask, m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate, m.thrust))
+            self.setpoint_magic.append(m.get_msgbuf()[0])
             self.last_sp_t = t
             self.got_sp.set()
             if self.main_mode == 6:
@@ -123,11 +131,12 @@ class FakePX4:
         self.conn.mav.local_position_ned_send(ms, *pos, *vel)
         f = meas.specific_force_body.tolist()
         self.conn.mav.highres_imu_send(int(round(t * 1e6)), *f, *w, 0, 0, 0, 0, 0, 0, 0, 0xFFFF)
-        if "foreign" in inj:
+        if "foreign" in inj:  # a camera (compid 100) and a GCS (sysid 255) on the same link
             inj.remove("foreign")
-            other = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=2)
-            buf = other.attitude_quaternion_encode(ms, 0.0, 1.0, 0.0, 0.0, 0, 0, 0).pack(other)
-            self.conn.write(buf)
+            for sysid, compid, typ in ((1, 100, mav.MAV_TYPE_CAMERA), (255, 190, mav.MAV_TYPE_GCS)):
+                other = mavutil.mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+                self.conn.write(other.heartbeat_encode(typ, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(other))
+                self.conn.write(other.attitude_quaternion_encode(ms + 1, 0.0, 1.0, 0.0, 0.0, 0, 0, 0).pack(other))
         if "bad" in inj:
             inj.remove("bad")
             self.conn.write(b"\xfd\x10\x00\x00garbage-not-mavlink")
@@ -139,8 +148,19 @@ class FakePX4:
             inj.remove("dup")
             self.conn.mav.attitude_quaternion_send(ms, *q, *w)
 
+    def _send_as(self, sysid: int, compid: int, typ: int, autopilot: int) -> None:
+        other = mavutil.mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.conn.write(other.heartbeat_encode(typ, autopilot, 0, 6 << 16, 0).pack(other))
+
     def _run(self) -> None:
         dt = 1.0 / self.rate_hz
+        if "foreign_first" in self.inject:  # others speak before the autopilot
+            self.inject.remove("foreign_first")
+            self._send_as(255, 190, mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID)
+            self._send_as(1, 154, mav.MAV_TYPE_GIMBAL, mav.MAV_AUTOPILOT_INVALID)
+            self._send_as(1, 100, mav.MAV_TYPE_CAMERA, mav.MAV_AUTOPILOT_PX4)
+            self._send_as(2, 1, mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4)
+            time.sleep(0.05)
         next_hb = 0.0
         next_ess = 0.0
         while not self._stop.is_set():
@@ -162,6 +182,7 @@ class FakePX4:
                     if m is None:
                         break
                     if m.get_type() == "BAD_DATA":
+                        self.bad_rx += 1
                         continue
                     self._handle(m, t)
                     if m.get_type() == "SET_ATTITUDE_TARGET":

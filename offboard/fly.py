@@ -1,0 +1,344 @@
+"""``offboard fly MISSION``: fly a mission on PX4 over MAVLink, or on the built-in emulator.
+
+    offboard fly MISSION [--connect URL] [--scenario NAME|FILE] [--vehicle NAME|FILE] [--rate HZ]
+                 [--controller NAME] [--log DIR] [--summary FILE.json] [--seed N] [--realtime]
+
+Without ``--connect`` the built-in emulator (``python -m plant_emulator``) is started as a subprocess on
+free loopback ports, in lockstep with the daemon (``--realtime``: on the wall clock), with the mission's
+scenario (or ``--scenario``); it is shut down at the end. With ``--connect URL`` (pymavlink syntax:
+``udpin:0.0.0.0:14540`` for PX4 SITL's offboard link, ``udpout:HOST:PORT``, ``tcp:HOST:PORT``,
+``/dev/ttyUSB0:921600``) it flies whatever autopilot answers there.
+
+A bad mission, vehicle or scenario file is reported with the field, the value and what was expected,
+exit code 2, before anything is sent. Exit codes: see :class:`offboard.flight.ExitCode`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from .flight import ExitCode, FlightSession, SessionConfig, StatusInfo
+from .flightlog import FlightLog
+from .link import LinkConfig, SigningConfig
+from .mission import CONTROLLERS, Mission, MissionError, load
+
+DEFAULT_URL = "udpin:0.0.0.0:14540"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``fly`` sub-command's arguments (offboard/cli.py calls this)."""
+    p.add_argument("mission", help="mission YAML file (or a name in missions/)")
+    p.add_argument("--connect", metavar="URL",
+                   help=f"fly a real autopilot at this pymavlink URL (PX4 SITL: {DEFAULT_URL}); "
+                        "default: start the built-in emulator")
+    p.add_argument("--scenario", metavar="NAME|FILE",
+                   help="built-in emulator's plant: preset name or scenario YAML (default: the mission's)")
+    p.add_argument("--vehicle", metavar="NAME|FILE",
+                   help="nominal airframe the controller believes (default: the mission's)")
+    p.add_argument("--rate", type=float, metavar="HZ", help="control rate (default: the mission's)")
+    p.add_argument("--controller", choices=[c for c in CONTROLLERS if c != "l1-onboard"],
+                   help="default: the mission's")
+    p.add_argument("--log", metavar="DIR", default="logs",
+                   help="root directory of the per-flight log directories (default: ./logs)")
+    p.add_argument("--summary", metavar="FILE.json", help="also write the summary JSON here")
+    p.add_argument("--seed", type=int, default=0, help="built-in emulator's random seed (default 0)")
+    p.add_argument("--realtime", action="store_true",
+                   help="run the built-in emulator on the wall clock instead of in lockstep")
+    p.add_argument("--safe-action", choices=("hold", "land"), default="hold",
+                   help="what to ask PX4 for on a failsafe in the air (default: hold)")
+    p.add_argument("--stale-ms", type=float, metavar="MS",
+                   help="telemetry watchdog limit (default: max(100 ms, 5 control periods))")
+    p.add_argument("--signing-key", metavar="HEX|PASSPHRASE",
+                   help="MAVLink 2 signing: 64 hex digits, or a passphrase hashed with SHA-256")
+    p.add_argument("--sysid", type=int, default=0, help="autopilot system id (default: first heard)")
+    p.add_argument("--wait", type=float, default=10.0, metavar="S",
+                   help="seconds to wait for the autopilot's heartbeat (default 10)")
+    p.add_argument("--emulator", choices=("process", "thread"), default="process",
+                   help="built-in emulator as a subprocess (default, like a real vehicle) or in a thread")
+    p.add_argument("--emulator-arg", action="append", default=[], metavar="ARG",
+                   help="extra argument for the emulator subprocess, repeatable "
+                        "(e.g. --emulator-arg=--local-z-offset=1.2 --emulator-arg=--param=COM_OBL_RC_ACT=4)")
+    p.add_argument("--quiet", action="store_true", help="no live status line")
+
+
+def _free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+    finally:
+        s.close()
+
+
+def resolve_scenario(name: str) -> tuple[str, str]:
+    """Validate the emulator's scenario (raises ScenarioError); returns (argument, note).
+
+    The fly flow starts from the ground: a preset that starts in the air (``paper_table1``) is replaced
+    by its ``<name>_ground`` variant when there is one.
+    """
+    from plant_emulator.scenario import ScenarioError, list_scenarios, load_scenario
+
+    sc = load_scenario(name)
+    if sc.ground.enabled and sc.initial.landed:
+        return name, ""
+    alt = f"{Path(name).stem}_ground"
+    if not Path(name).suffix and alt in list_scenarios():
+        return alt, f"scenario {name} starts in the air; flying its ground variant {alt}"
+    raise ScenarioError("initial.landed", sc.initial.landed,
+                        "a scenario that starts landed on the ground (ground.enabled: true, initial.landed: "
+                        "true): `offboard fly` takes off and lands", getattr(sc, "source", None))
+
+
+class Emulator:
+    """The built-in emulator as a subprocess: ``python -m plant_emulator`` on loopback."""
+
+    def __init__(self, scenario: str, peer_port: int, seed: int = 0, lockstep: bool = True,
+                 log_path: Path | None = None, extra: list[str] | None = None) -> None:
+        self.port = _free_udp_port()
+        while self.port == peer_port:
+            self.port = _free_udp_port()
+        self.cmd = [sys.executable, "-m", "plant_emulator", "--scenario", scenario,
+                    "--bind", f"127.0.0.1:{self.port}", "--peer", f"127.0.0.1:{peer_port}", "--seed", str(seed)]
+        if lockstep:
+            self.cmd.append("--lockstep")
+        self.cmd += ["--quiet", *(extra or [])]
+        self.log_path = log_path
+        self.proc: subprocess.Popen | None = None
+        self._log_file = None
+
+    def start(self) -> Emulator:
+        env = dict(os.environ)
+        root = str(Path(__file__).resolve().parents[1])
+        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        out = subprocess.DEVNULL
+        if self.log_path is not None:
+            self._log_file = open(self.log_path, "w")
+            out = self._log_file
+        self.proc = subprocess.Popen(self.cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
+                                     env=env, start_new_session=True)
+        return self
+
+    def stop(self) -> int | None:
+        p = self.proc
+        if p is None:
+            return None
+        if p.poll() is None:
+            p.terminate()
+            try:
+                p.wait(timeout=3.0)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=3.0)
+        if self._log_file is not None:
+            self._log_file.close()
+        return p.returncode
+
+    def __enter__(self) -> Emulator:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+class ThreadEmulator:
+    """The built-in emulator in a thread of this process (``--emulator thread``)."""
+
+    def __init__(self, scenario: str, peer_port: int, seed: int = 0, lockstep: bool = True) -> None:
+        from plant_emulator.server import EmulatorServer
+
+        self.server = EmulatorServer(scenario=scenario, bind=("127.0.0.1", 0), peer=("127.0.0.1", peer_port),
+                                     lockstep=lockstep, seed=seed)
+        self.port = self.server.bound_port
+        self.cmd = ["EmulatorServer", f"scenario={scenario}", f"port={self.port}", f"lockstep={lockstep}",
+                    f"seed={seed}"]
+
+    def start(self) -> ThreadEmulator:
+        self.server.start()
+        return self
+
+    def stop(self) -> None:
+        self.server.stop()
+
+
+def _emulator_module_available() -> bool:
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec("plant_emulator.__main__") is not None
+    except (ImportError, ValueError):
+        return False
+
+
+class Console:
+    """A live one-line status on a terminal; plain lines otherwise."""
+
+    def __init__(self, stream=None, quiet: bool = False) -> None:
+        self.stream = stream or sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)()) and not quiet
+        self.quiet = quiet
+        self._status_len = 0
+        self._next_plain = 0.0
+        self._t0 = time.perf_counter()
+
+    def _clear(self) -> None:
+        if self.tty and self._status_len:
+            self.stream.write("\r" + " " * self._status_len + "\r")
+            self._status_len = 0
+
+    def event(self, text: str) -> None:
+        self._clear()
+        self.stream.write(f"[{time.perf_counter() - self._t0:7.2f}s] {text}\n")
+        self.stream.flush()
+
+    def status(self, s: StatusInfo) -> None:
+        err = f"{s.error_m * 100:5.1f} cm" if s.error_m is not None else "   -   "
+        rate = f"{s.rate_hz:5.0f} Hz" if s.rate_hz is not None else "  -  Hz"
+        tv = f"{s.t:7.2f}" if s.t == s.t else "   -   "
+        line = (f"{s.phase:<9} {s.mode:<12} {'ARMED' if s.armed else 'disarmed':<8} t={tv}s "
+                f"err={err} rate={rate} sp={s.setpoints}")
+        if self.tty:
+            self.stream.write("\r" + line.ljust(self._status_len))
+            self._status_len = len(line)
+            self.stream.flush()
+        elif not self.quiet:
+            now = time.perf_counter()
+            if now >= self._next_plain:
+                self._next_plain = now + 2.0
+                self.event(line)
+
+    def close(self) -> None:
+        self._clear()
+
+
+def _print_summary(console: Console, res, summary_path: Path | None) -> None:
+    s = res.summary
+    def cm(x):
+        return f"{x * 100:.2f} cm" if isinstance(x, float) else "-"
+
+    def ms(x):
+        return f"{x:.3f} ms" if isinstance(x, float) else "-"
+    rate = s.get("rate_hz_achieved") or 0.0
+    console.event(
+        f"result: exit {int(res.exit_code)} {res.exit_code.name}: {res.reason}; "
+        f"RMS {cm(s.get('rms_position_error_m'))}, max {cm(s.get('max_position_error_m'))}, rate {rate:.1f} Hz, "
+        f"latency p50 {ms(s.get('loop_latency_p50_ms'))} p99 {ms(s.get('loop_latency_p99_ms'))}, "
+        f"{s.get('setpoints_sent', 0)} setpoints"
+    )
+    if res.log_dir:
+        console.event(f"log: {res.log_dir}")
+    if summary_path is not None:
+        console.event(f"summary: {summary_path}")
+
+
+def fly_main(args: argparse.Namespace) -> int:
+    """Run ``offboard fly`` with parsed arguments; returns the exit code."""
+    console = Console(quiet=args.quiet)
+    # 1. everything from files is validated before anything is sent
+    try:
+        mission: Mission = load(args.mission, vehicle=args.vehicle)
+    except MissionError as e:
+        console.event(f"offboard fly: refused: {e}")
+        return int(ExitCode.BAD_MISSION)
+    if args.rate is not None and not (1.0 <= args.rate <= 2000.0):
+        console.event(f"offboard fly: refused: --rate: expected 1..2000 Hz, got {args.rate:g}")
+        return int(ExitCode.BAD_MISSION)
+    scenario_arg = None
+    if args.connect is None:
+        from plant_emulator.scenario import ScenarioError
+
+        try:
+            scenario_arg, note = resolve_scenario(args.scenario or mission.scenario)
+        except (ScenarioError, ValueError, OSError) as e:
+            console.event(f"offboard fly: refused: scenario: {e}")
+            return int(ExitCode.BAD_MISSION)
+        if note:
+            console.event(note)
+    elif args.scenario:
+        console.event("--scenario is ignored with --connect (the real vehicle is the plant)")
+    signing = None
+    if args.signing_key:
+        try:
+            signing = SigningConfig.from_text(args.signing_key)
+        except ValueError as e:
+            console.event(f"offboard fly: refused: --signing-key: {e}")
+            return int(ExitCode.BAD_MISSION)
+    try:
+        cfg = SessionConfig(rate_hz=args.rate, controller=args.controller, safe_action=args.safe_action,
+                            stale_limit_s=args.stale_ms / 1e3 if args.stale_ms else None,
+                            heartbeat_timeout_s=args.wait)
+    except ValueError as e:
+        console.event(f"offboard fly: refused: {e}")
+        return int(ExitCode.BAD_MISSION)
+
+    # 2. the log and (without --connect) the emulator
+    try:
+        log = FlightLog(args.log, mission.name)
+    except OSError as e:
+        console.event(f"offboard fly: cannot create the log under {args.log}: {e}")
+        return int(ExitCode.BAD_MISSION)
+    try:
+        src = Path(mission.source) if mission.source else None
+        if src is not None and src.exists():
+            shutil.copyfile(src, log.directory / "mission.yaml")
+    except OSError:
+        pass
+    meta = {"connect": args.connect, "scenario": scenario_arg if args.connect is None else None,
+            "emulator": args.connect is None, "lockstep": args.connect is None and not args.realtime,
+            "seed": args.seed if args.connect is None else None}
+    emulator = None
+    if args.connect is None:
+        port = _free_udp_port()
+        url = f"udpin:127.0.0.1:{port}"
+        if args.emulator == "process" and not _emulator_module_available():
+            console.event("python -m plant_emulator is not available: running the emulator in a thread")
+            args.emulator = "thread"
+        if args.emulator == "thread":
+            emulator = ThreadEmulator(scenario_arg, port, seed=args.seed, lockstep=not args.realtime)
+        else:
+            emulator = Emulator(scenario_arg, port, seed=args.seed, lockstep=not args.realtime,
+                                log_path=log.directory / "emulator.log", extra=args.emulator_arg)
+    else:
+        url = args.connect
+    link_cfg = LinkConfig(url=url, target_system=args.sysid, signing=signing)
+    session = FlightSession(mission, link_cfg, cfg, log=log, on_event=console.event, on_status=console.status,
+                            meta=meta)
+    try:
+        if emulator is not None:
+            emulator.start()
+            console.event(f"built-in emulator: {' '.join(emulator.cmd[1:])}")
+        res = session.run()
+    finally:
+        if emulator is not None:
+            emulator.stop()
+        console.close()
+    summary_path = None
+    if args.summary:
+        summary_path = Path(args.summary)
+        try:
+            summary_path.parent.mkdir(parents=True, exist_ok=True)
+            summary_path.write_text(json.dumps(res.summary, indent=2) + "\n")
+        except OSError as e:
+            console.event(f"cannot write {summary_path}: {e}")
+    _print_summary(console, res, summary_path)
+    return int(res.exit_code)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m offboard.fly MISSION ...`` (the same as ``offboard fly``)."""
+    ap = argparse.ArgumentParser(prog="offboard fly", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(ap)
+    args = ap.parse_args(argv)
+    return fly_main(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

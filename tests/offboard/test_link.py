@@ -1,0 +1,307 @@
+"""offboard.link: PX4 mode words, state assembly, and the MAVLink edge over loopback against a scripted
+PX4 stand-in (tests/offboard/fakepx4.py). Loopback only, free ports, every thread stopped."""
+
+from __future__ import annotations
+
+import math
+import socket
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from offboard.control.types import GRAVITY, rotmat_to_quat
+from offboard.link import (
+    HOLD,
+    LAND,
+    OFFBOARD,
+    AttitudeSample,
+    ImuSample,
+    LinkConfig,
+    MavLink,
+    NoVehicleError,
+    PositionSample,
+    PX4Mode,
+    SigningConfig,
+    decode_px4_custom_mode,
+    encode_px4_custom_mode,
+    mavlink,
+    parse_mode_name,
+    result_name,
+    state_from_samples,
+)
+
+from .fakepx4 import FakePX4
+
+
+def free_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    p = s.getsockname()[1]
+    s.close()
+    return p
+
+
+# ---- pure pieces ----------------------------------------------------------------------------------
+
+
+def test_px4_custom_mode_layout():
+    # PX4: {uint16 reserved; uint8 main_mode; uint8 sub_mode}
+    assert decode_px4_custom_mode(6 << 16) == OFFBOARD
+    assert decode_px4_custom_mode((4 << 16) | (3 << 24)) == HOLD
+    assert decode_px4_custom_mode((4 << 16) | (6 << 24)) == LAND
+    assert HOLD.name == "AUTO.LOITER" and LAND.name == "AUTO.LAND" and OFFBOARD.name == "OFFBOARD"
+    assert encode_px4_custom_mode(HOLD) == 0x03040000
+    assert parse_mode_name("Hold") == HOLD and parse_mode_name("land") == LAND
+    with pytest.raises(ValueError):
+        parse_mode_name("acro-ish")
+
+
+@given(st.integers(0, 255), st.integers(0, 255))
+def test_custom_mode_roundtrip(main, sub):
+    assert decode_px4_custom_mode(encode_px4_custom_mode(PX4Mode(main, sub))) == PX4Mode(main, sub)
+
+
+def test_result_names():
+    assert result_name(0) == "ACCEPTED"
+    assert result_name(1) == "TEMPORARILY_REJECTED"
+    assert result_name(2) == "DENIED"
+    assert result_name(None) == "TIMEOUT"
+    assert result_name(250).startswith("RESULT_")
+
+
+def _rot(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
+    Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    return Rz @ Ry @ Rx
+
+
+@given(st.floats(-1.2, 1.2), st.floats(-1.2, 1.2), st.floats(-3.1, 3.1))
+def test_acceleration_is_rotated_specific_force_plus_gravity(roll, pitch, yaw):
+    R = _rot(roll, pitch, yaw)
+    q = rotmat_to_quat(R)
+    a_true = np.array([0.3, -0.2, 0.5])
+    f_body = R.T @ (a_true - GRAVITY * np.array([0, 0, 1.0]))  # what an accelerometer reads
+    att = AttitudeSample(1.0, q, np.zeros(3), 0.0)
+    pos = PositionSample(1.0, np.zeros(3), np.zeros(3), 0.0)
+    imu = ImuSample(1.0, f_body, np.zeros(3), 0.0)
+    s = state_from_samples(att, pos, imu)
+    np.testing.assert_allclose(s.acceleration, a_true, atol=1e-9)
+
+
+def test_at_rest_level_reads_zero_acceleration_and_position_is_extrapolated():
+    att = AttitudeSample(2.010, np.array([1.0, 0, 0, 0]), np.array([0.1, 0.2, 0.3]), 0.0)
+    pos = PositionSample(2.000, np.array([1.0, 2.0, -3.0]), np.array([1.0, 0.0, -0.5]), 0.0)
+    imu = ImuSample(2.010, np.array([0.0, 0.0, -GRAVITY]), np.zeros(3), 0.0)
+    s = state_from_samples(att, pos, imu)
+    np.testing.assert_allclose(s.acceleration, 0.0, atol=1e-12)
+    np.testing.assert_allclose(s.position, [1.01, 2.0, -3.005])
+    np.testing.assert_allclose(s.body_rates, [0.1, 0.2, 0.3])
+    assert s.t == pytest.approx(2.010)
+    # too old to extrapolate: used as is (the flight's watchdog decides whether it is usable at all)
+    s2 = state_from_samples(att, pos, None, extrapolate_max_s=0.005)
+    np.testing.assert_allclose(s2.position, [1.0, 2.0, -3.0])
+    assert s2.acceleration is None
+
+
+def test_link_config_validation():
+    with pytest.raises(ValueError):
+        LinkConfig(position_source="gps")
+    with pytest.raises(ValueError):
+        SigningConfig(key=b"short")
+    k = SigningConfig.from_text("00" * 32)
+    assert k.key == bytes(32)
+    assert len(SigningConfig.from_text("a passphrase").key) == 32
+
+
+# ---- loopback against the scripted PX4 -------------------------------------------------------------
+
+
+@pytest.fixture
+def pair():
+    """A link listening on a free port (udpin, like PX4 SITL's offboard link) and a scripted PX4."""
+    port = free_port()
+    made = []
+
+    def make(link_kw=None, **px4_kw):
+        link = MavLink(LinkConfig(url=f"udpin:127.0.0.1:{port}", **(link_kw or {}))).open()
+        px4 = FakePX4(port, **px4_kw)
+        made.append((link, px4))
+        return link, px4
+
+    yield make
+    for link, px4 in made:
+        px4.stop()
+        link.close()
+
+
+def test_no_vehicle_times_out_quickly():
+    link = MavLink(LinkConfig(url=f"udpin:127.0.0.1:{free_port()}")).open()
+    try:
+        t0 = time.perf_counter()
+        with pytest.raises(NoVehicleError):
+            link.wait_heartbeat(0.3)
+        assert time.perf_counter() - t0 < 1.0
+        t0 = time.perf_counter()
+        assert link.poll(0.05) is None  # never blocks past its timeout
+        assert time.perf_counter() - t0 < 0.2
+    finally:
+        link.close()
+
+
+def test_heartbeat_filters_by_system_and_component(pair):
+    link, px4 = pair(link_kw={"target_system": 1})
+    px4.inject.append("foreign_first")
+    px4.start()
+    st_ = link.wait_heartbeat(3.0)
+    assert link.target == (1, 1)
+    assert st_.mode == HOLD and not st_.armed and st_.is_px4  # the fake's, not the foreign OFFBOARD words
+    assert link.stats.foreign >= 3
+
+
+def test_first_autopilot_heard_wins_without_target_system(pair):
+    link, px4 = pair()
+    px4.inject.append("foreign_first")
+    px4.start()
+    link.wait_heartbeat(3.0)
+    assert link.target == (2, 1)  # sysid 2's autopilot spoke first; GCS, gimbal and camera were ignored
+
+
+def test_streams_ticks_and_our_heartbeat(pair):
+    link, px4 = pair()
+    px4.start()
+    link.wait_heartbeat(3.0)
+    res = link.request_streams(250.0)
+    assert all(r.accepted for r in res.values())
+    ids = {mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+           mavlink.MAVLINK_MSG_ID_HIGHRES_IMU}
+    assert ids <= set(px4.intervals) and all(px4.intervals[i] == pytest.approx(4000.0) for i in ids)
+    assert px4.intervals[mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE] == pytest.approx(20000.0)  # 50 Hz is plenty
+    ticks = []
+    t_end = time.perf_counter() + 1.5
+    while time.perf_counter() < t_end and len(ticks) < 200:
+        tick = link.poll(0.1)
+        if tick is not None:
+            ticks.append(tick)
+            link.send_rates_thrust((0.0, 0.0, 0.0), 0.0)  # lockstep: answer each sample
+    assert len(ticks) >= 100
+    gaps = [t.gap_s for t in ticks[1:]]
+    assert np.median(gaps) == pytest.approx(0.004, abs=1e-3)  # vehicle clock, not ours
+    last = ticks[-1]
+    assert last.state is not None and last.position_age_s <= 0.004 + 1e-9
+    assert np.linalg.norm(last.state.acceleration) < 1.0  # at rest on the ground: R f + g e_z ~ 0
+    assert link.status.landed_state == 1
+    hb = [h for h in px4.heartbeats_rx]
+    assert hb and hb[0] == (mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 1, 191)
+    assert link.delivered_rate_hz("ATTITUDE_QUATERNION") == pytest.approx(250.0, rel=0.02)
+    assert link.rcvbuf_bytes >= 1 << 20
+
+
+def test_nan_malformed_duplicate_and_foreign_samples_are_dropped(pair):
+    link, px4 = pair()
+    px4.start()
+    link.wait_heartbeat(3.0)
+    link.request_streams(250.0)
+    px4.inject += ["nan_att", "nan_pos", "bad", "dup", "foreign"]
+    ticks = []
+    t_end = time.perf_counter() + 1.0
+    while time.perf_counter() < t_end:
+        tick = link.poll(0.05)
+        if tick is not None:
+            ticks.append(tick)
+            assert tick.state is None or tick.state.is_finite()
+            link.send_rates_thrust((0.0, 0.0, 0.0), 0.0)
+    s = link.stats
+    assert s.dropped_nonfinite >= 2 and s.bad_frames >= 1 and s.dropped_duplicate >= 1 and s.foreign >= 2
+    assert len(ticks) > 50
+    assert all(t.gap_s > 0 for t in ticks[1:])  # one tick per vehicle instant
+
+
+def test_commands_retry_with_incrementing_confirmation(pair):
+    link, px4 = pair()
+    px4.start()
+    link.wait_heartbeat(3.0)
+    px4.ack_drop = 2
+    t0 = time.perf_counter()
+    res = link.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 31, 4000.0, 0, 0, 0, 0, 0)
+    assert res.accepted and res.attempts == 3 and res.name == "ACCEPTED"
+    assert 0.9 < time.perf_counter() - t0 < 2.0  # two 0.5 s timeouts
+    confs = [c for cmd, c, _ in px4.commands if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL]
+    assert confs == [0, 1, 2]
+    px4.ack_drop = 100
+    res = link.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 31, 4000.0, 0, 0, 0, 0, 0)
+    assert res.result is None and res.name == "TIMEOUT" and res.attempts == 4  # first try + 3 retries
+
+
+def test_set_mode_and_arm_wire_format(pair):
+    link, px4 = pair()
+    px4.start()
+    link.wait_heartbeat(3.0)
+    link.request_streams(250.0)
+    pc = link.set_mode_async(OFFBOARD)  # no setpoint stream yet: PX4 refuses
+    while not pc.done:
+        link.poll(0.01)
+    assert pc.result.name == "TEMPORARILY_REJECTED"
+    cmd, conf, p = px4.commands[-1]
+    assert cmd == mavlink.MAV_CMD_DO_SET_MODE and p[:3] == (1.0, 6.0, 0.0)
+    # stream a little, then it is accepted
+    t_end = time.perf_counter() + 0.3
+    while time.perf_counter() < t_end:
+        if link.poll(0.05) is not None:
+            link.send_rates_thrust((0.0, 0.0, 0.0), 0.0)
+    assert link.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 3).accepted
+    assert (px4.main_mode, px4.sub_mode) == (4, 3)
+    px4.arm_reject = 1
+    pc = link.arm_async(True)
+    while not pc.done:
+        link.poll(0.01)
+    assert pc.result.name == "TEMPORARILY_REJECTED"
+    cmd, _, p = px4.commands[-1]
+    assert cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and p[0] == 1.0 and p[1] == 0.0
+
+
+def test_setpoint_wire_format_and_nan_never_sent(pair):
+    link, px4 = pair()
+    px4.start()
+    link.wait_heartbeat(3.0)
+    n0 = len(px4.setpoints)
+    link.send_rates_thrust((0.1, -0.2, 0.3), 0.42)
+    with pytest.raises(ValueError):
+        link.send_rates_thrust((math.nan, 0.0, 0.0), 0.5)
+    with pytest.raises(ValueError):
+        link.send_rates_thrust((0.0, 0.0, 0.0), math.inf)
+    link.send_rates_thrust((0.0, 0.0, 0.0), 1.7)  # clipped to 1
+    t_end = time.perf_counter() + 0.5
+    while time.perf_counter() < t_end and len(px4.setpoints) < n0 + 2:
+        link.poll(0.02)
+    sps = px4.setpoints[n0:]
+    assert len(sps) == 2
+    _, mask, p, q, r, thr = sps[0]
+    assert mask == 128 and (p, q, r) == pytest.approx((0.1, -0.2, 0.3)) and thr == pytest.approx(0.42)
+    assert sps[1][5] == 1.0
+    assert set(px4.setpoint_magic) == {0xFD}  # MAVLink 2 frames
+    assert link.stats.setpoints_sent == 2
+
+
+@pytest.mark.parametrize("same_key", [True, False])
+def test_signing(pair, same_key):
+    key = bytes(range(32))
+    link, px4 = pair(link_kw={"signing": SigningConfig(key=key if same_key else bytes(32))}, signing_key=key)
+    px4.start()
+    link.wait_heartbeat(3.0)  # heartbeats are accepted unsigned/mis-signed, as PX4 keeps them unsigned
+    t_end = time.perf_counter() + 0.5
+    ticks = 0
+    while time.perf_counter() < t_end:
+        if link.poll(0.05) is not None:
+            ticks += 1
+    if same_key:
+        assert ticks > 0 and link.stats.bad_frames == 0
+        link.send_heartbeat()
+        time.sleep(0.2)
+        assert px4.heartbeats_rx  # the fake only accepts signed frames
+    else:
+        assert ticks == 0 and link.stats.bad_frames > 0
