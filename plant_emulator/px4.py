@@ -37,6 +37,7 @@ What is modelled
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import struct
@@ -64,6 +65,8 @@ __all__ = [
     "mode_name",
     "nav_state_from_custom_mode",
 ]
+
+_log = logging.getLogger("plant_emulator.px4")
 
 SYSID = 1
 COMPID = 1
@@ -872,6 +875,7 @@ class Px4:
                 h(self, msg, t, src)
         except Exception:  # noqa: BLE001 - bad input must never take the emulator down
             self.counters["bad_messages"] += 1
+            _log.debug("error handling %s", msg, exc_info=True)
 
     # -- setpoints ---------------------------------------------------------------------------------
     @staticmethod
@@ -1150,7 +1154,7 @@ class Px4:
         if name == "_HASH_CHECK":
             self._send(self.mav.param_value_encode(b"_HASH_CHECK", _float_bits_from_int(
                 struct.unpack("<i", struct.pack("<I", self.params.hash()))[0]), mavlink.MAV_PARAM_TYPE_UINT32,
-                len(self.params), -1))
+                len(self.params), 0xFFFF))
         elif name in self.params:
             self._param_value(name)
         else:
@@ -1792,7 +1796,7 @@ class Px4:
                 | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                 | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_INFORMATION)
+                | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
         ma, mi, pa = self.config.flight_sw_version
         sw = (ma << 24) | (mi << 16) | (pa << 8) | 255  # FIRMWARE_VERSION_TYPE_OFFICIAL
         uid = 0x4E4D455F58345850  # "PX4_EMN"

@@ -1,0 +1,242 @@
+"""Wire: UDP endpoint, clocks, seeded link impairment, link cuts, sensor dropout."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import numpy as np
+import pytest
+
+from plant_emulator.px4 import mavlink
+from plant_emulator.wire import (
+    DirectionImpairment,
+    ImpairedChannel,
+    Impairment,
+    LockstepGate,
+    RealTimeClock,
+    UdpEndpoint,
+    Window,
+    make_channels,
+    parse_hostport,
+)
+
+from .conftest import RATES_ONLY, MavClient
+
+M = mavlink
+
+
+def channel(seed: int = 0, **kw: float) -> ImpairedChannel:
+    imp = Impairment(downlink=DirectionImpairment(**kw))
+    return make_channels(imp, seed)[1]
+
+
+def test_parse_hostport() -> None:
+    assert parse_hostport("127.0.0.1:14580") == ("127.0.0.1", 14580)
+    assert parse_hostport(":14540") == ("127.0.0.1", 14540)
+    assert parse_hostport("14540") == ("127.0.0.1", 14540)
+    assert parse_hostport("udpin://0.0.0.0:14540") == ("0.0.0.0", 14540)
+    for bad in ("host:port", "1.2.3.4:70000", ""):
+        with pytest.raises(ValueError):
+            parse_hostport(bad)
+
+
+def test_impairment_validation_and_from_dict() -> None:
+    with pytest.raises(ValueError):
+        DirectionImpairment(loss=1.5)
+    with pytest.raises(ValueError):
+        DirectionImpairment(latency_s=-0.1)
+    with pytest.raises(ValueError):
+        DirectionImpairment(jitter_s=float("nan"))
+    imp = Impairment.from_dict({"uplink": {"latency_s": 0.01, "loss": 0.1}, "downlink": {"duplicate": 0.2},
+                                "cuts": [{"start_s": 1, "duration_s": 2}],
+                                "sensor_dropouts": [{"stream": "local_position_ned", "start_s": 3, "duration_s": 1}],
+                                "seed": 4})
+    assert imp.uplink.latency_s == 0.01 and imp.downlink.duplicate == 0.2 and imp.seed == 4
+    assert imp.is_cut(1.5) and not imp.is_cut(3.0) and not imp.is_cut(0.99)
+    assert imp.stream_dropped("LOCAL_POSITION_NED", 3.5) and not imp.stream_dropped("LOCAL_POSITION_NED", 4.0)
+    with pytest.raises(ValueError):
+        Impairment.from_dict({"uplink": {"lossy": 1}})
+    with pytest.raises(ValueError):
+        Impairment.from_dict({"downlinks": {}})
+    assert Window(1.0, 0.5).contains(1.2) and not Window(1.0, 0.5).contains(1.5)
+
+
+def test_passthrough_when_nothing_is_configured() -> None:
+    ch = channel()
+    assert ch.passthrough
+    assert ch.submit(0.0, b"x", 7) == [(b"x", 7)]
+
+
+def test_loss_statistics_and_replay_from_seed() -> None:
+    n = 20000
+    fates = []
+    for seed in (1, 1, 2):
+        ch = channel(seed, loss=0.2)
+        fates.append([bool(ch.submit(i * 0.001, b"p")) for i in range(n)])
+        assert ch.stats.lost + ch.stats.delivered == n
+    delivered = np.mean(fates[0])
+    assert delivered == pytest.approx(0.8, abs=0.012)
+    assert fates[0] == fates[1]  # same seed: same fate for every packet
+    assert fates[0] != fates[2]
+
+
+def test_duplication() -> None:
+    ch = channel(3, duplicate=0.25)
+    out = [len(ch.submit(i * 0.001, b"p")) for i in range(10000)]
+    assert set(out) == {1, 2}
+    assert np.mean(np.array(out) == 2) == pytest.approx(0.25, abs=0.015)
+    assert ch.stats.duplicated == sum(1 for k in out if k == 2)
+
+
+def test_latency_and_jitter() -> None:
+    ch = channel(5, latency_s=0.05, jitter_s=0.02)
+    for i in range(1000):
+        assert ch.submit(i * 0.001, i.to_bytes(4, "little")) == []
+    assert ch.next_release() >= 0.05
+    released = []
+    t = 0.0
+    while t < 1.2:
+        for payload, _ in ch.due(t):
+            released.append((t, int.from_bytes(payload, "little")))
+        t += 0.0005
+    assert len(released) == 1000
+    delays = np.array([tr - i * 0.001 for tr, i in released])
+    assert delays.min() >= 0.05 - 1e-9 and delays.max() <= 0.0705 + 1e-9
+    assert delays.mean() == pytest.approx(0.06, abs=0.003)
+    order = [i for _, i in released]
+    assert order != sorted(order)  # jitter reorders
+
+
+def test_cut_window_drops_both_new_and_queued_packets() -> None:
+    imp = Impairment(downlink=DirectionImpairment(latency_s=0.1), cuts=[Window(1.0, 0.5)])
+    ch = make_channels(imp, 0)[1]
+    assert ch.submit(1.2, b"in the cut") == [] and ch.last_dropped
+    assert ch.submit(0.95, b"released in the cut") == [] and not ch.last_dropped
+    assert ch.due(1.06) == []
+    assert ch.stats.cut == 2
+    ch.submit(1.6, b"after")
+    assert ch.due(1.7) == [(b"after", -1)]
+    up = make_channels(imp, 0)[0]
+    assert up.submit(1.2, b"x") == []  # uplink cut too
+
+
+def test_udp_endpoint_replies_to_the_last_sender() -> None:
+    ep = UdpEndpoint(("127.0.0.1", 0), None)
+    try:
+        assert ep.bound_port > 0 and ep.destination is None
+        ep.send(b"nobody")  # no destination yet: silently nothing
+        a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        a.bind(("127.0.0.1", 0))
+        a.settimeout(2.0)
+        a.sendto(b"hello", ("127.0.0.1", ep.bound_port))
+        assert ep.wait_readable(1.0)
+        assert ep.recv_all() == [b"hello"]
+        assert ep.destination == a.getsockname()
+        ep.send(b"back")
+        assert a.recvfrom(100)[0] == b"back"
+        assert ep.recv_all() == []
+        a.close()
+    finally:
+        ep.close()
+
+
+def test_clocks() -> None:
+    c = RealTimeClock(speed=10.0)
+    c.reset(5.0)
+    time.sleep(0.1)
+    assert c.target() == pytest.approx(6.0, abs=0.3)
+    assert c.wall_until(c.target() + 1.0) == pytest.approx(0.1, abs=0.02)
+    c.check_lag(0.0)  # far behind: re-anchored
+    assert c.overruns == 1 and c.target() == pytest.approx(0.0, abs=0.05)
+    with pytest.raises(ValueError):
+        RealTimeClock(speed=0)
+    g = LockstepGate()
+    g.arm(0.05)
+    assert g.armed and g.remaining() > 0
+    g.release()
+    assert not g.armed and g.answered == 1
+    g.arm(0.01)
+    time.sleep(0.02)
+    assert g.remaining() == 0.0 and not g.armed and g.timeouts == 1
+
+
+# --------------------------------------------------------------------------------------------------
+# Through the server
+# --------------------------------------------------------------------------------------------------
+
+
+def _aq_times(cli: MavClient, sim_s: float) -> list[int]:
+    times: list[int] = []
+    cli.on_message = lambda c, m: times.append(m.time_boot_ms) if m.get_type() == "ATTITUDE_QUATERNION" else None
+    cli.pump_for_sim(sim_s)
+    cli.on_message = None
+    return times
+
+
+def test_downlink_loss_fraction_in_lockstep(emulator) -> None:
+    srv, cli = emulator(impairment={"downlink": {"loss": 0.3}}, lockstep_timeout_s=0.02)
+    cli.pump_for_sim(0.5)
+    times = _aq_times(cli, 6.0)
+    span = (times[-1] - times[0]) / 1000.0
+    received = len(times) / (span * 50.0)  # AQ at 50 Hz
+    assert received == pytest.approx(0.7, abs=0.06)
+    st = srv.stats()
+    assert st.downlink["lost"] / st.downlink["submitted"] == pytest.approx(0.3, abs=0.04)
+
+
+def test_duplication_through_the_server(emulator) -> None:
+    srv, cli = emulator(impairment={"downlink": {"duplicate": 0.3}})
+    cli.pump_for_sim(0.5)
+    times = _aq_times(cli, 3.0)
+    dup = len(times) - len(set(times))
+    assert dup / len(set(times)) == pytest.approx(0.3, abs=0.08)
+
+
+def test_uplink_latency_delays_setpoints(emulator) -> None:
+    srv, cli = emulator(impairment={"uplink": {"latency_s": 0.1}}, lockstep_timeout_s=1.0)
+    cli.setpoint = lambda c: (RATES_ONLY, (0.0, 0.0, 0.0), 0.0)
+    cli.pump_until(lambda c: c.sim_t > 1.2, 20)
+    assert cli.command(M.MAV_CMD_DO_SET_MODE, 1, 6) == M.MAV_RESULT_ACCEPTED
+    assert cli.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+    assert cli.set_rate(M.MAVLINK_MSG_ID_ATTITUDE_TARGET, 250) == M.MAV_RESULT_ACCEPTED
+    cli.pump_for_sim(0.3)
+    t_step = cli.sim_t
+    cli.setpoint = lambda c: (RATES_ONLY, (0.0, 0.0, 0.0), 0.2)
+    seen: list[tuple[float, float]] = []
+    cli.on_message = lambda c, m: seen.append((m.time_boot_ms / 1000, m.thrust)) if m.get_type() == "ATTITUDE_TARGET" \
+        else None
+    cli.pump_for_sim(0.4)
+    first = min(t for t, thr in seen if thr > 0.1)
+    assert first - t_step == pytest.approx(0.1, abs=0.03)
+
+
+def test_sensor_dropout_stops_a_stream(emulator) -> None:
+    srv, cli = emulator()
+    cli.pump_until(lambda c: c.sim_t > 1.2)
+    t0 = cli.sim_t + 0.2
+    srv.drop_stream("LOCAL_POSITION_NED", t0, 1.0)
+    seen: list[int] = []
+    cli.on_message = lambda c, m: seen.append(m.time_boot_ms) if m.get_type() == "LOCAL_POSITION_NED" else None
+    cli.pump_for_sim(2.0)
+    ts = np.array(seen) / 1000.0
+    assert not np.any((ts >= t0) & (ts < t0 + 1.0))
+    assert np.any(ts >= t0 + 1.0) and np.any(ts < t0)
+
+
+def test_impaired_run_replays_from_its_seed(emulator) -> None:
+    """Same seed, same losses and jitter at the same simulated times (the client answers every
+    ATTITUDE_QUATERNION it gets, so the lockstep timeline does not depend on the wall clock)."""
+    def run(seed: int) -> list[int]:
+        srv, cli = emulator(seed=seed, impairment={"downlink": {"loss": 0.1, "jitter_s": 0.003}},
+                            lockstep_timeout_s=0.02)
+        times: list[int] = []
+        cli.on_message = lambda c, m: times.append(m.time_boot_ms) if m.get_type() == "ATTITUDE_QUATERNION" \
+            else None
+        assert cli.pump_until(lambda c: c.sim_t > 5.0, 30)
+        srv.stop()
+        return [t for t in times if 3000 <= t <= 5000]
+    a, b, c = run(7), run(7), run(8)
+    assert len(a) > 60
+    assert a == b
+    assert a != c
