@@ -129,7 +129,7 @@ class SessionConfig:
     safe_action: str = "hold"
     stale_limit_s: float | None = None
     heartbeat_timeout_s: float = 10.0
-    telemetry_timeout_s: float = 10.0
+    telemetry_timeout_s: float = 30.0
     preflight_good_s: float = 0.3
     offboard_confirm_timeout_s: float = 3.5
     offboard_retries: int = 3
@@ -141,6 +141,7 @@ class SessionConfig:
     abort_linger_s: float = 3.0
     rate_tolerance: float = 0.10
     prestream: bool = True
+    rate_check: Callable[[float], str | None] | None = None  # re-check the design at a delivered rate
     install_signal_handlers: bool = True
     status_period_s: float = 0.25
 
@@ -658,8 +659,7 @@ class FlightSession:
             self._send_neutral(tick)
         if phase == Phase.PRESTREAM:
             need = max(1.0, self.mission.flight.prestream_s) if self.cfg.prestream else 0.0
-            if tick.t - self._prestream_t0 >= need:
-                self._check_rate()
+            if tick.t - self._prestream_t0 >= need and self._check_rate():
                 self._request_offboard()
         elif phase == Phase.OFFBOARD:
             self._offboard_step()
@@ -667,6 +667,8 @@ class FlightSession:
             self._arming_step(tick)
 
     def _send_neutral(self, tick: Tick) -> None:
+        if self.phase not in (Phase.CONNECT, Phase.STREAMS, Phase.PREFLIGHT):  # streams at their final rate
+            self._missed(tick)
         t_sent = self.link.send_rates_thrust((0.0, 0.0, 0.0), 0.0)
         self.acc.step(tick.t, t_sent - tick.rx)
         if self.log is not None:
@@ -675,7 +677,7 @@ class FlightSession:
 
     # ---- pre-arm sequencing ------------------------------------------------------------------
 
-    def _check_rate(self) -> None:
+    def _check_rate(self) -> bool:
         delivered = self.link.delivered_rate_hz("ATTITUDE_QUATERNION")
         pos_name = "ODOMETRY" if self.link_config.position_source == "odometry" else "LOCAL_POSITION_NED"
         pos_rate = self.link.delivered_rate_hz(pos_name)
@@ -685,11 +687,17 @@ class FlightSession:
         if math.isfinite(delivered) and abs(delivered - rate) > self.cfg.rate_tolerance * rate:
             rate = float(round(delivered))
             self._event(f"controller built for the delivered {rate:g} Hz instead of {self.rate_requested:g} Hz")
+        if rate != self.rate_requested and self.cfg.rate_check is not None:
+            why = self.cfg.rate_check(rate)
+            if why:
+                self._refused(f"PX4 delivers {rate:g} Hz and the pre-arm design check refuses that rate: {why}")
+                return False
         self.rate_hz = rate
         self.period = 1.0 / rate
         if self.cfg.stale_limit_s is None:
             self.stale_limit = max(0.1, 5.0 / rate)
         self.controller = self.mission.build_controller(self.controller_name, rate)
+        return True
 
     def _request_offboard(self) -> None:
         self._attempts += 1

@@ -166,7 +166,8 @@ def percentile(sorted_values: Sequence[float], q: float) -> float | None:
     lo = int(math.floor(pos))
     hi = min(lo + 1, n - 1)
     frac = pos - lo
-    return float(sorted_values[lo] * (1.0 - frac) + sorted_values[hi] * frac)
+    a, b = float(sorted_values[lo]), float(sorted_values[hi])
+    return min(max(a + (b - a) * frac, min(a, b)), max(a, b))
 
 
 def _norm(v: Iterable[float]) -> float:

@@ -61,6 +61,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sysid", type=int, default=0, help="autopilot system id (default: first heard)")
     p.add_argument("--wait", type=float, default=10.0, metavar="S",
                    help="seconds to wait for the autopilot's heartbeat (default 10)")
+    p.add_argument("--override-design", action="store_true",
+                   help="fly even when the pre-arm design check (offboard design) refuses the mission")
     p.add_argument("--emulator", choices=("process", "thread"), default="process",
                    help="built-in emulator as a subprocess (default, like a real vehicle) or in a thread")
     p.add_argument("--emulator-arg", action="append", default=[], metavar="ARG",
@@ -218,6 +220,23 @@ class Console:
         self._clear()
 
 
+def design_check(mission: Mission, scenario: str, rate_hz: float, controller: str,
+                 console: Console | None) -> list[str]:
+    """offboard.design's pre-arm verdict: the reasons to refuse (empty = fly); warnings are printed."""
+    try:
+        from .design import preflight_check
+
+        v = preflight_check(mission, scenario, rate_hz, controller=controller)
+    except Exception as e:  # the check must never be the reason a good mission cannot fly
+        if console is not None:
+            console.event(f"design check not available ({type(e).__name__}: {e}); flying without it")
+        return []
+    if console is not None:
+        for w in v.warnings:
+            console.event(f"design warning: {w}")
+    return list(v.reasons)
+
+
 def _print_summary(console: Console, res, summary_path: Path | None) -> None:
     s = res.summary
     def cm(x):
@@ -270,10 +289,30 @@ def fly_main(args: argparse.Namespace) -> int:
         except ValueError as e:
             console.event(f"offboard fly: refused: --signing-key: {e}")
             return int(ExitCode.BAD_MISSION)
+    # the pre-arm design check (issue 5): the gains must give a stable sampled-data loop at the rate
+    design_scenario = scenario_arg if args.connect is None else "none"  # a real vehicle: nominal model
+    controller = args.controller or mission.controller
+    rate = float(args.rate or mission.rate_hz)
+    reasons = design_check(mission, design_scenario, rate, controller, console)
+    if reasons and not args.override_design:
+        for r in reasons:
+            console.event(f"offboard fly: refused by the pre-arm design check: {r}")
+        console.event("(offboard design MISSION shows the figures; --override-design flies anyway)")
+        return int(ExitCode.BAD_MISSION)
+    for r in reasons:
+        console.event(f"design check would refuse ({r}); flying anyway (--override-design)")
+
+    def rate_check(delivered_hz: float) -> str | None:
+        """Re-run the check when PX4 delivers another rate than asked (the controller is rebuilt)."""
+        if args.override_design:
+            return None
+        why = design_check(mission, design_scenario, delivered_hz, controller, None)
+        return "; ".join(why) if why else None
+
     try:
         cfg = SessionConfig(rate_hz=args.rate, controller=args.controller, safe_action=args.safe_action,
                             stale_limit_s=args.stale_ms / 1e3 if args.stale_ms else None,
-                            heartbeat_timeout_s=args.wait)
+                            heartbeat_timeout_s=args.wait, rate_check=rate_check)
     except ValueError as e:
         console.event(f"offboard fly: refused: {e}")
         return int(ExitCode.BAD_MISSION)

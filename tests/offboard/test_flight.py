@@ -132,11 +132,12 @@ def session(mission_path: Path, port: int, tmp_path: Path, rec: Recorder, **cfg)
 @pytest.mark.parametrize("path", MISSIONS, ids=[p.stem for p in MISSIONS])
 def test_fly_every_mission(tmp_path, path):
     code, s = run_fly(tmp_path, str(path), "--stale-ms", "400")
-    assert code == 0, s and s.get("reason")
+    info = json.dumps({k: v for k, v in (s or {}).items() if k not in ("link", "phase_times_s")})
+    assert code == 0, info
     assert s["completed"] is True and s["failsafe"] is None and s["exit_name"] == "OK"
     rms_max, max_max = BOUNDS.get(path.stem, DEFAULT_BOUNDS)
-    assert s["rms_position_error_m"] <= rms_max
-    assert s["max_position_error_m"] <= max_max
+    assert s["rms_position_error_m"] <= rms_max, info
+    assert s["max_position_error_m"] <= max_max, info
     # every control key of offboard simulate is there, plus the flight's own
     for k in ("max_thrust_n", "max_body_rate_rad_s", "max_sigma_v", "max_z_tilde", "controller", "rate_hz",
               "rate_hz_achieved", "setpoints_sent", "loop_latency_p50_ms", "loop_latency_p99_ms",
@@ -146,9 +147,9 @@ def test_fly_every_mission(tmp_path, path):
     assert s["max_thrust_n"] <= m.vehicle.nominal.thrust_max_n + 1e-9
     assert s["max_body_rate_rad_s"] <= m.limits.max_body_rate_rad_s + 1e-9
     # lockstep: every vehicle period either got its setpoint or is counted as missed
-    assert s["missed_period_share"] < 0.5
+    assert s["missed_period_share"] < 0.5, info
     span = s["control_steps"] + s["missed_periods"]
-    assert s["rate_hz_achieved"] * span / s["control_steps"] == pytest.approx(s["rate_hz"], rel=0.05)
+    assert s["rate_hz_achieved"] * span / s["control_steps"] == pytest.approx(s["rate_hz"], rel=0.05), info
     logdir = Path(s["log_dir"]) if s.get("log_dir") else next((tmp_path / "logs").iterdir())
     assert (logdir / "flight.csv").exists() and (logdir / "summary.json").exists()
 
@@ -198,6 +199,25 @@ def test_bad_mission_file_exit_2_and_nothing_sent(tmp_path, capsys):
     # a bad vehicle and an unknown scenario are refused the same way
     assert fly.main([str(short_mission(tmp_path)), "--vehicle", "no_such_airframe", "--quiet"]) == 2
     assert fly.main([str(short_mission(tmp_path)), "--scenario", "no_such_plant", "--quiet"]) == 2
+
+
+def test_design_check_refuses_unstable_gains(tmp_path, capsys):
+    """The pre-arm design check: A_t = -60 at 50 Hz gives an unstable sampled-data loop -> exit 2, nothing
+    flown (offboard design shows A_t must be in about [-35, 0) there)."""
+    m = short_mission(tmp_path, "unstable", "gains: {A_t: -60.0}").read_text().replace("rate_hz: 250", "rate_hz: 50")
+    path = tmp_path / "unstable.yaml"
+    path.write_text(m)
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    listener.bind(("127.0.0.1", 0))
+    listener.settimeout(0.3)
+    try:
+        port = listener.getsockname()[1]
+        assert fly.main([str(path), "--connect", f"udpout:127.0.0.1:{port}", "--log", str(tmp_path), "--quiet"]) == 2
+        assert "sampled-data offboard loop is unstable" in capsys.readouterr().err
+        with pytest.raises(socket.timeout):
+            listener.recvfrom(1024)
+    finally:
+        listener.close()
 
 
 def test_no_vehicle_exit_3(tmp_path):
