@@ -495,6 +495,9 @@ class Px4Config:
     control_hz: rate of the autopilot's own loop (state machine, land detector, built-in controller).
     max_stream_hz: upper limit of SET_MESSAGE_INTERVAL (the physics rate).
     flight_sw_version: (major, minor, patch) reported in AUTOPILOT_VERSION.
+    accept_broadcast_commands: also accept COMMAND_LONG / COMMAND_INT with target_system 0. PX4 does
+        not (``evaluate_target_ok`` wants its own system id except for REQUEST_AUTOPILOT_CAPABILITIES and
+        REQUEST_PROTOCOL_VERSION), so the default is False: a client that works here works on PX4.
     """
 
     ready_delay_s: float = 1.0
@@ -505,6 +508,7 @@ class Px4Config:
     control_hz: float = 250.0
     max_stream_hz: float = 1000.0
     flight_sw_version: tuple[int, int, int] = (1, 15, 2)
+    accept_broadcast_commands: bool = False
 
 
 @dataclass(frozen=True)
@@ -1005,7 +1009,8 @@ class Px4:
         if cmd in (mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION):
             target_ok = ts in (0, SYSID)
         else:
-            target_ok = ts == SYSID and tc in (COMPID, mavlink.MAV_COMP_ID_ALL)
+            target_ok = (ts == SYSID or (ts == 0 and self.config.accept_broadcast_commands)) and tc in (
+                COMPID, mavlink.MAV_COMP_ID_ALL)
         if not target_ok:
             return  # PX4 >= 1.14: "Ignore command ..." (no ack)
         C = mavlink
@@ -1340,6 +1345,9 @@ class Px4:
     def _command_vehicle(self, rates: tuple[float, float, float], thrust01: float, type_mask: int = 128,
                          q: tuple[float, float, float, float] | None = None) -> None:
         thrust01 = min(max(thrust01, 0.0), 1.0)
+        if thrust01 == self._thrust01 and rates == self._rates_cmd and not self._motors_off:
+            self._cmd_type_mask = type_mask
+            return  # unchanged: the vehicle holds its command (zero-order hold)
         self._rates_cmd = rates
         self._thrust01 = thrust01
         self._cmd_type_mask = type_mask
