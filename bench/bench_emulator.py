@@ -49,8 +49,13 @@ def free_port() -> int:
     return port
 
 
+#: PX4's other onboard streams (left at their default rates unless --only-control-streams)
+OTHER_STREAMS = (30, 33, 331, 141, 83, 111, 1, 245, 147)  # ATTITUDE, GLOBAL_POSITION_INT, ODOMETRY, ALTITUDE,
+#: ATTITUDE_TARGET, TIMESYNC, SYS_STATUS, EXTENDED_SYS_STATE, BATTERY_STATUS
+
+
 def run(seconds: float, rate: float, physics_hz: float, in_process: bool,
-        connect: int | None = None, pin: bool = False) -> dict[str, float]:
+        connect: int | None = None, pin: bool = False, only_control: bool = False) -> dict[str, float]:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
     sock.bind(("127.0.0.1", 0))
@@ -122,6 +127,9 @@ def run(seconds: float, rate: float, physics_hz: float, in_process: bool,
                         if counts.get("LOCAL_POSITION_NED", 0) < 200 and t_sim - last_setup > 0.5:
                             for mid in (31, 105, 32):  # ask for the streams until they come at the rate
                                 send(tx.command_long_encode(1, 1, 511, 0, mid, interval_us, 0, 0, 0, 0, 0))
+                            if only_control:
+                                for mid in OTHER_STREAMS:
+                                    send(tx.command_long_encode(1, 1, 511, 0, mid, -1, 0, 0, 0, 0, 0))
                             last_setup = t_sim
                         if not (armed and offboard) and t_sim - last_arm > 1.0:
                             send(tx.command_long_encode(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0))
@@ -173,10 +181,14 @@ def main() -> None:
     ap.add_argument("--no-pin", action="store_true",
                     help="do not pin the emulator and the client to the same CPU (Linux; pinning avoids "
                          "cross-CPU wake-ups, which cost ~100 us each on small VMs)")
+    ap.add_argument("--only-control-streams", action="store_true",
+                    help="disable PX4's other default streams (ATTITUDE, GLOBAL_POSITION_INT, ODOMETRY, ...)")
     a = ap.parse_args()
-    r = run(a.seconds, a.rate, a.physics_hz, a.in_process, a.connect, not a.no_pin)
+    r = run(a.seconds, a.rate, a.physics_hz, a.in_process, a.connect, not a.no_pin, a.only_control_streams)
     print(f"lockstep, physics {a.physics_hz:g} Hz, telemetry/control {a.rate:g} Hz, "
-          f"{'in-process' if a.in_process else 'separate process'}")
+          f"{'in-process' if a.in_process else 'separate process'}"
+          f"{', pinned to one CPU' if not a.no_pin and not a.in_process else ''}"
+          f"{', other streams off' if a.only_control_streams else ', other PX4 streams at their defaults'}")
     print(f"  simulated {r['sim_s']:.1f} s in {r['wall_s']:.2f} s wall  ->  real-time factor {r['rtf']:.1f}x")
     print(f"  delivered (per simulated s): ATTITUDE_QUATERNION {r['ATTITUDE_QUATERNION_hz']:.1f} Hz, "
           f"HIGHRES_IMU {r['HIGHRES_IMU_hz']:.1f} Hz, LOCAL_POSITION_NED {r['LOCAL_POSITION_NED_hz']:.1f} Hz")
