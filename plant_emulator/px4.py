@@ -30,6 +30,8 @@ What is modelled
   rates) with PX4's default gains for Hold, Land, Takeoff, RTL, offboard attitude and offboard
   position/velocity setpoints. Its rates go to the vehicle's rate loop, its normalized thrust through
   THR_MDL_FAC and the rotors' curve.
+* An empty mission/fence/rally plan (MISSION_REQUEST_LIST -> MISSION_COUNT 0; uploads are refused with
+  MAV_MISSION_UNSUPPORTED), so ground stations finish their initial sync.
 * Parameters with PX4's bytewise encoding of INT32 values, the param protocol, TIMESYNC, PING, the
   stream scheduler (SET_MESSAGE_INTERVAL / GET_MESSAGE_INTERVAL / REQUEST_MESSAGE), AUTOPILOT_VERSION,
   HOME_POSITION, STATUSTEXT for denials and failsafes.
@@ -1187,6 +1189,21 @@ class Px4:
         if int(msg.target_system) == 0 and int(msg.target_component) == 0:
             self._send(self.mav.ping_encode(int(msg.time_usec), int(msg.seq), src[0], src[1]))
 
+    # -- mission protocol (empty plan: enough for ground stations to finish their sync) ---------------
+    def _on_mission_request_list(self, msg: Any, t: float, src: tuple[int, int]) -> None:
+        if self._target_ok_param(msg.target_system, msg.target_component):
+            self._send(self.mav.mission_count_encode(src[0], src[1], 0, int(msg.mission_type)))
+
+    def _on_mission_count(self, msg: Any, t: float, src: tuple[int, int]) -> None:
+        if self._target_ok_param(msg.target_system, msg.target_component):
+            self._send(self.mav.mission_ack_encode(src[0], src[1], mavlink.MAV_MISSION_UNSUPPORTED,
+                                                   int(msg.mission_type)))
+
+    def _on_mission_clear_all(self, msg: Any, t: float, src: tuple[int, int]) -> None:
+        if self._target_ok_param(msg.target_system, msg.target_component):
+            self._send(self.mav.mission_ack_encode(src[0], src[1], mavlink.MAV_MISSION_ACCEPTED,
+                                                   int(msg.mission_type)))
+
     _handlers: dict[int, Callable[[Px4, Any, float, tuple[int, int]], None]] = {
         mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: _on_set_attitude_target,
         mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: _on_set_position_target_local_ned,
@@ -1198,6 +1215,9 @@ class Px4:
         mavlink.MAVLINK_MSG_ID_PARAM_SET: _on_param_set,
         mavlink.MAVLINK_MSG_ID_TIMESYNC: _on_timesync,
         mavlink.MAVLINK_MSG_ID_PING: _on_ping,
+        mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: _on_mission_request_list,
+        mavlink.MAVLINK_MSG_ID_MISSION_COUNT: _on_mission_count,
+        mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: _on_mission_clear_all,
     }
 
     # ---------------------------------------------------------------------------------------------

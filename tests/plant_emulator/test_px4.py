@@ -604,3 +604,13 @@ def test_sensor_dropout_hook() -> None:
     times = [m.time_boot_ms / 1000 for m in h.of_type("LOCAL_POSITION_NED")]
     assert not [t for t in times if 2.0 <= t < 3.0]
     assert [t for t in times if t > 3.0] and [t for t in times if 1.0 < t < 2.0]
+
+
+def test_empty_mission_plan(harness) -> None:
+    h = harness()
+    r = h.send(h.tx.mission_request_list_encode(1, 1, 0))
+    assert r[0].get_type() == "MISSION_COUNT" and r[0].count == 0 and r[0].target_system == 255
+    r = h.send(h.tx.mission_count_encode(1, 1, 3, 0))
+    assert r[0].get_type() == "MISSION_ACK" and r[0].type == M.MAV_MISSION_UNSUPPORTED
+    r = h.send(h.tx.mission_clear_all_encode(1, 1, 0))
+    assert r[0].type == M.MAV_MISSION_ACCEPTED
