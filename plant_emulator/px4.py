@@ -422,6 +422,11 @@ class ParamStore:
         self._types[name] = typ
         self._values[name] = int(value) if typ == INT32 else float(value)
 
+    @property
+    def values(self) -> dict[str, float | int]:
+        """The live name -> value mapping (read-only use: fast access from the control loop)."""
+        return self._values
+
     def __contains__(self, name: object) -> bool:
         return name in self._types
 
@@ -607,26 +612,29 @@ class _LandDetector:
 
     def update(self, t: float, params: ParamStore, thrust: float, vel: tuple[float, float, float],
                rates: tuple[float, float, float], climb_rate_mode: bool, in_descend: bool) -> None:
-        trig = max(0.0, params.get("LNDMC_TRIG_TIME", 1.0)) / 3.0
-        thr_min = params.get("MPC_THR_MIN", 0.12)
-        hover = params.get("MPC_THR_HOVER", 0.5)
-        zmax = params.get("LNDMC_Z_VEL_MAX", 0.5) * (2.5 if self.maybe_landed else 1.0)
+        pv = params.values
+        trig = max(0.0, pv["LNDMC_TRIG_TIME"]) / 3.0
+        thr_min = pv["MPC_THR_MIN"]
+        hover = pv["MPC_THR_HOVER"]
+        maybe = self.maybe_landed
+        zmax = pv["LNDMC_Z_VEL_MAX"] * (2.5 if maybe else 1.0)
         vertical = abs(vel[2]) > zmax
-        horizontal = math.hypot(vel[0], vel[1]) > params.get("LNDMC_XY_VEL_MAX", 1.5)
+        horizontal = math.hypot(vel[0], vel[1]) > pv["LNDMC_XY_VEL_MAX"]
         low_thrust = thrust <= thr_min + (hover - thr_min) * 0.3
         gc = low_thrust
-        if climb_rate_mode and not self.maybe_landed and not self.landed:
+        if climb_rate_mode and not maybe and not self.landed:
             gc = gc and in_descend
         gc = gc and not horizontal and not vertical
-        self.ground_contact, self._gc_since = self._hyst(self.ground_contact, gc, self._gc_since, t, trig)
+        hyst = self._hyst
+        self.ground_contact, self._gc_since = hyst(self.ground_contact, gc, self._gc_since, t, trig)
         if climb_rate_mode:
             min_thr = thr_min + (hover - thr_min) * 0.1
         else:
-            min_thr = params.get("MPC_MANTHR_MIN", 0.08) + 0.01
-        rot_max = math.radians(params.get("LNDMC_ROT_MAX", 20.0)) * (2.5 if self.maybe_landed else 1.0)
+            min_thr = pv["MPC_MANTHR_MIN"] + 0.01
+        rot_max = math.radians(pv["LNDMC_ROT_MAX"]) * (2.5 if maybe else 1.0)
         ml = thrust <= min_thr and math.hypot(rates[0], rates[1]) <= rot_max and self.ground_contact
-        self.maybe_landed, self._ml_since = self._hyst(self.maybe_landed, ml, self._ml_since, t, trig)
-        self.landed, self._l_since = self._hyst(self.landed, self.maybe_landed, self._l_since, t, trig)
+        self.maybe_landed, self._ml_since = hyst(maybe, ml, self._ml_since, t, trig)
+        self.landed, self._l_since = hyst(self.landed, self.maybe_landed, self._l_since, t, trig)
 
 
 class _PositionControl:
@@ -892,8 +900,8 @@ class Px4:
         self._last_pol = t
 
     def _on_set_attitude_target(self, msg: Any, t: float, src: tuple[int, int]) -> None:
-        if int(self.params.get("MAV_FWDEXTSP", 1)) != 1 or not self._target_ok_setpoint(msg.target_system,
-                                                                                        msg.target_component):
+        if self.params.values["MAV_FWDEXTSP"] != 1 or not self._target_ok_setpoint(msg.target_system,
+                                                                                   msg.target_component):
             self.counters["setpoints_ignored"] += 1
             return
         tm = int(msg.type_mask)
@@ -910,7 +918,7 @@ class Px4:
             return
         self._proof_of_life(t)
         thrust = _f(msg.thrust)
-        multicopter = int(self.params.get("MAV_TYPE", 2)) in (2, 3, 4, 13, 14, 15)
+        multicopter = self.params.values["MAV_TYPE"] in (2, 3, 4, 13, 14, 15)
         if attitude:
             q = [_f(c) for c in msg.q]
             n = math.sqrt(sum(c * c for c in q)) if all(math.isfinite(c) for c in q) else _NAN
@@ -1225,7 +1233,7 @@ class Px4:
     # ---------------------------------------------------------------------------------------------
     def offboard_available(self, t: float) -> bool:
         """offboardCheck: a proof of life younger than COM_OF_LOSS_T."""
-        return t < self._last_pol + max(0.0, self.params.get("COM_OF_LOSS_T", 1.0)) - _EPS_T
+        return t < self._last_pol + max(0.0, self.params.values["COM_OF_LOSS_T"]) - _EPS_T
 
     def can_run(self, nav: int, t: float) -> bool:
         """Whether a mode's requirements are met now."""
@@ -1359,7 +1367,7 @@ class Px4:
     # ---------------------------------------------------------------------------------------------
     def _thrust_n(self, thrust01: float) -> float:
         act = self.scenario.actuator
-        u = motor_command_from_rel(thrust01, min(max(self.params.get("THR_MDL_FAC", 0.0), 0.0), 1.0))
+        u = motor_command_from_rel(thrust01, min(max(self.params.values["THR_MDL_FAC"], 0.0), 1.0))
         return act.thrust_max_n * rel_from_motor_command(u, act.motor_curve_fac)
 
     def _command_vehicle(self, rates: tuple[float, float, float], thrust01: float, type_mask: int = 128,
@@ -1446,8 +1454,8 @@ class Px4:
             self._landed_state = ls
         # Auto-disarm
         if self.armed:
-            t_land = p.get("COM_DISARM_LAND", 2.0)
-            t_pre = p.get("COM_DISARM_PRFLT", 10.0)
+            t_land = p.values["COM_DISARM_LAND"]
+            t_pre = p.values["COM_DISARM_PRFLT"]
             if self._taken_off:
                 if t_land > 0 and self.land.landed and self._landed_since is not None and \
                         t - self._landed_since >= t_land - _EPS_T:
