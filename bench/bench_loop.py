@@ -54,6 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mission", default=str(ROOT / "missions" / "hover.yaml"))
     ap.add_argument("--vehicle", default="px4_sih_quadx")
     ap.add_argument("--scenario", default="px4_sih_quadx")
+    ap.add_argument("--rt-priority", type=int, metavar="N",
+                    help="SCHED_FIFO priority for the daemon loop and the emulator (needs CAP_SYS_NICE)")
     ap.add_argument("--json", help="write the figures here")
     args = ap.parse_args(argv)
 
@@ -67,14 +69,15 @@ def main(argv: list[str] | None = None) -> int:
         dport, eport = free_port(), free_port()
         env = dict(os.environ)
         env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        chrt = ["chrt", "-f", str(args.rt_priority)] if args.rt_priority else []
         emu = subprocess.Popen(
-            [sys.executable, "-m", "plant_emulator", "--scenario", args.scenario, "--speed", "1",
+            [*chrt, sys.executable, "-m", "plant_emulator", "--scenario", args.scenario, "--speed", "1",
              "--bind", f"127.0.0.1:{eport}", "--peer", f"127.0.0.1:{dport}", "--quiet"],
             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         try:
             log = FlightLog(Path(tmp) / "logs", mission.name)
             sess = FlightSession(mission, LinkConfig(url=f"udpin:127.0.0.1:{dport}"),
-                                 SessionConfig(rate_hz=args.rate), log=log)
+                                 SessionConfig(rate_hz=args.rate, rt_priority=args.rt_priority), log=log)
             t0 = time.perf_counter()
             res = sess.run()
             wall = time.perf_counter() - t0
@@ -102,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         "wall_s": wall,
         "load_average_1min": load1,
         "cpus": os.cpu_count(),
+        "rt_priority": args.rt_priority,
     }
 
     def f(x, scale=1.0, fmt=".3f"):
@@ -117,7 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  achieved rate        {f(s.get('rate_hz_achieved'), 1, '.1f')} Hz")
     print(f"  tracking RMS / max   {f(s.get('rms_position_error_m'), 100, '.2f')} / "
           f"{f(s.get('max_position_error_m'), 100, '.2f')} cm")
-    print(f"  machine              {os.cpu_count()} CPUs, load average {load1:.2f}")
+    prio = f", SCHED_FIFO {args.rt_priority}" if args.rt_priority else ", normal priority"
+    print(f"  machine              {os.cpu_count()} CPUs, load average {load1:.2f}{prio}")
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2) + "\n")
     return 0 if res.exit_code.name == "OK" else 1

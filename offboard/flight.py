@@ -142,6 +142,7 @@ class SessionConfig:
     rate_tolerance: float = 0.10
     prestream: bool = True
     rate_check: Callable[[float], str | None] | None = None  # re-check the design at a delivered rate
+    rt_priority: int | None = None  # SCHED_FIFO priority for the control loop (Linux, needs CAP_SYS_NICE)
     install_signal_handlers: bool = True
     status_period_s: float = 0.25
 
@@ -337,6 +338,7 @@ class FlightSession:
 
     def run(self) -> FlightResult:
         self._install_signals()
+        restore_sched = self._set_priority()
         try:
             try:
                 link = MavLink(self.link_config, on_statustext=self._on_statustext)
@@ -352,10 +354,36 @@ class FlightSession:
             return self._result
         finally:
             self._restore_signals()
+            if restore_sched is not None:
+                restore_sched()
             if self.log is not None:
                 self.log.close()
 
     # ---- plumbing ----------------------------------------------------------------------------
+
+    def _set_priority(self) -> Callable[[], None] | None:
+        """SCHED_FIFO for this thread when asked (a companion computer shared with other work); returns
+        how to undo it. Without the privilege it says so and flies at normal priority."""
+        prio = self.cfg.rt_priority
+        if not prio:
+            return None
+        import os
+
+        try:
+            old_policy, old_param = os.sched_getscheduler(0), os.sched_getparam(0)
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(prio)))
+        except (AttributeError, OSError, ValueError) as e:
+            self._event(f"real-time priority {prio} not available ({e}); running at normal priority")
+            return None
+        self._event(f"control loop at SCHED_FIFO priority {prio}")
+
+        def restore() -> None:
+            try:
+                os.sched_setscheduler(0, old_policy, old_param)
+            except OSError:
+                pass
+
+        return restore
 
     def _install_signals(self) -> None:
         if not self.cfg.install_signal_handlers or threading.current_thread() is not threading.main_thread():

@@ -19,6 +19,7 @@ import argparse
 import json
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -58,9 +59,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="telemetry watchdog limit (default: max(100 ms, 5 control periods))")
     p.add_argument("--signing-key", metavar="HEX|PASSPHRASE",
                    help="MAVLink 2 signing: 64 hex digits, or a passphrase hashed with SHA-256")
+    p.add_argument("--odometry", action="store_true",
+                   help="take position/velocity from ODOMETRY instead of LOCAL_POSITION_NED")
     p.add_argument("--sysid", type=int, default=0, help="autopilot system id (default: first heard)")
     p.add_argument("--wait", type=float, default=10.0, metavar="S",
                    help="seconds to wait for the autopilot's heartbeat (default 10)")
+    p.add_argument("--rt-priority", type=int, metavar="N",
+                   help="run the control loop at SCHED_FIFO priority N (Linux; needs CAP_SYS_NICE or root)")
     p.add_argument("--override-design", action="store_true",
                    help="fly even when the pre-arm design check (offboard design) refuses the mission")
     p.add_argument("--emulator", choices=("process", "thread"), default="process",
@@ -312,7 +317,7 @@ def fly_main(args: argparse.Namespace) -> int:
     try:
         cfg = SessionConfig(rate_hz=args.rate, controller=args.controller, safe_action=args.safe_action,
                             stale_limit_s=args.stale_ms / 1e3 if args.stale_ms else None,
-                            heartbeat_timeout_s=args.wait, rate_check=rate_check)
+                            heartbeat_timeout_s=args.wait, rate_check=rate_check, rt_priority=args.rt_priority)
     except ValueError as e:
         console.event(f"offboard fly: refused: {e}")
         return int(ExitCode.BAD_MISSION)
@@ -346,7 +351,8 @@ def fly_main(args: argparse.Namespace) -> int:
                                 log_path=log.directory / "emulator.log", extra=args.emulator_arg)
     else:
         url = args.connect
-    link_cfg = LinkConfig(url=url, target_system=args.sysid, signing=signing)
+    link_cfg = LinkConfig(url=url, target_system=args.sysid, signing=signing,
+                          position_source="odometry" if args.odometry else "local_position_ned")
     session = FlightSession(mission, link_cfg, cfg, log=log, on_event=console.event, on_status=console.status,
                             meta=meta)
     try:
@@ -355,9 +361,10 @@ def fly_main(args: argparse.Namespace) -> int:
             console.event(f"built-in emulator: {' '.join(emulator.cmd[1:])}")
         res = session.run()
     finally:
-        if emulator is not None:
-            emulator.stop()
+        rc = emulator.stop() if emulator is not None else None
         console.close()
+    if isinstance(emulator, Emulator) and rc not in (None, 0, -signal.SIGTERM):
+        console.event(f"the built-in emulator exited with code {rc}; see {emulator.log_path}")
     summary_path = None
     if args.summary:
         summary_path = Path(args.summary)

@@ -177,6 +177,13 @@ def test_sitl_like_ground_offset_and_lossy_link(tmp_path):
     assert s["missed_periods"] > 0 and s["rms_position_error_m"] < 0.05
 
 
+def test_odometry_as_position_source(tmp_path):
+    code, s = run_fly(tmp_path, str(short_mission(tmp_path)), "--stale-ms", "400", "--odometry")
+    assert code == 0, s["reason"]
+    assert "ODOMETRY" in s["delivered_rates_hz"] and "LOCAL_POSITION_NED" not in s["delivered_rates_hz"]
+    assert s["rms_position_error_m"] < 0.05
+
+
 # ---- refusals ---------------------------------------------------------------------------------------
 
 
