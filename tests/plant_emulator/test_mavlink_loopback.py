@@ -254,7 +254,7 @@ def test_real_time_speed_factor(emulator) -> None:
     t0, w0 = srv.sim_time, time.monotonic()
     time.sleep(1.0)
     ratio = (srv.sim_time - t0) / (time.monotonic() - w0)
-    assert ratio == pytest.approx(4.0, rel=0.25)
+    assert 2.5 < ratio < 4.6  # a loaded machine can only fall behind (the clock re-anchors)
 
 
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="needs a POSIX system")

@@ -225,18 +225,43 @@ def test_sensor_dropout_stops_a_stream(emulator) -> None:
 
 
 def test_impaired_run_replays_from_its_seed(emulator) -> None:
-    """Same seed, same losses and jitter at the same simulated times (the client answers every
-    ATTITUDE_QUATERNION it gets, so the lockstep timeline does not depend on the wall clock)."""
-    def run(seed: int) -> list[int]:
-        srv, cli = emulator(seed=seed, impairment={"downlink": {"loss": 0.1, "jitter_s": 0.003}},
-                            lockstep_timeout_s=0.02)
-        times: list[int] = []
-        cli.on_message = lambda c, m: times.append(m.time_boot_ms) if m.get_type() == "ATTITUDE_QUATERNION" \
-            else None
-        assert cli.pump_until(lambda c: c.sim_t > 5.0, 30)
+    """Same impairment seed, same flight: uplink losses of setpoints and downlink jitter happen at the
+    same simulated times. The client sends its commands while the lockstep clock is stopped (before
+    answering an ATTITUDE_QUATERNION), so nothing depends on the wall clock."""
+    def run(imp_seed: int) -> dict[int, float]:
+        srv, cli = emulator(seed=0, lockstep_timeout_s=0.5,
+                            impairment={"uplink": {"loss": 0.3}, "downlink": {"jitter_s": 0.003}, "seed": imp_seed})
+        state = {"offboard": False, "armed": False}
+        zs: dict[int, float] = {}
+
+        def on_msg(c: MavClient, m) -> None:
+            if m.get_type() == "COMMAND_ACK" and m.result == 0:
+                state["offboard"] |= m.command == M.MAV_CMD_DO_SET_MODE
+                state["armed"] |= m.command == M.MAV_CMD_COMPONENT_ARM_DISARM
+            if m.get_type() != "ATTITUDE_QUATERNION":
+                return
+            if m.time_boot_ms >= 1200 and m.time_boot_ms % 100 == 0:  # retry on a lossy uplink
+                if not state["offboard"]:
+                    c.send(c.tx.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 6, 0, 0, 0, 0, 0))
+                elif not state["armed"]:
+                    c.send(c.tx.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+            lp = c.last.get("LOCAL_POSITION_NED")
+            if lp is not None and 2000 <= m.time_boot_ms <= 4000:
+                zs[m.time_boot_ms] = lp.z
+
+        def sp(c: MavClient):
+            lp = c.last.get("LOCAL_POSITION_NED")
+            z = lp.z if lp is not None else 0.0
+            thr = min(max(0.49 + 0.12 * (z + 2.0), 0.0), 1.0) if state["armed"] else 0.0
+            return RATES_ONLY, (0.0, 0.0, 0.0), thr
+        cli.on_message = on_msg
+        cli.setpoint = sp
+        assert cli.pump_until(lambda c: c.sim_t > 4.1, 30)
+        assert srv.stats().lockstep_timeouts <= 2  # only before the client is known (telemetry to nobody)
+        assert srv.stats().uplink["lost"] > 50
         srv.stop()
-        return [t for t in times if 3000 <= t <= 5000]
+        return zs
     a, b, c = run(7), run(7), run(8)
-    assert len(a) > 60
+    assert len(a) > 50 and min(a.values()) < -0.5  # it flew
     assert a == b
     assert a != c
