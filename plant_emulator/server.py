@@ -498,7 +498,8 @@ class EmulatorServer:
                 if rem > 0.0:
                     if ep.wait_readable(min(rem, 0.05)):
                         self._receive()
-                    continue
+                    if gate.armed:
+                        continue
             elif ep.wait_readable(0.0):
                 self._receive()
                 if gate.armed:
