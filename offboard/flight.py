@@ -63,7 +63,6 @@ from .link import (
     LinkConfig,
     LinkError,
     MavLink,
-    NoVehicleError,
     PendingCommand,
     PX4Mode,
     Tick,
@@ -348,6 +347,9 @@ class FlightSession:
             self.link = link
             try:
                 self._run(link)
+            except Exception as e:  # outside the flight loop (connect, stream requests): nothing armed
+                if self._result is None:
+                    self._finish_now(ExitCode.ERROR, f"internal error: {e!r}")
             finally:
                 link.close()
             assert self._result is not None
@@ -477,11 +479,17 @@ class FlightSession:
         cfg = self.cfg
         self._event(f"connecting {self.link_config.url} (mission {self.mission.name}, vehicle "
                     f"{self.mission.vehicle.name}, controller {self.controller_name} at {self.rate_hz:g} Hz)")
-        try:
-            st = link.wait_heartbeat(cfg.heartbeat_timeout_s)
-        except NoVehicleError as e:
-            self._finish_now(ExitCode.NO_VEHICLE, str(e))
-            return
+        deadline = time.perf_counter() + cfg.heartbeat_timeout_s
+        while link.status.heartbeats == 0:  # link.wait_heartbeat, but a signal ends the wait
+            if self._interrupts:
+                self._finish_now(ExitCode.INTERRUPTED, "interrupted while waiting for the vehicle; nothing sent")
+                return
+            if time.perf_counter() > deadline:
+                self._finish_now(ExitCode.NO_VEHICLE, f"no autopilot heartbeat on {self.link_config.url} within "
+                                 f"{cfg.heartbeat_timeout_s:g} s")
+                return
+            link.poll(0.05)
+        st = link.status
         sysid, compid = link.target
         self._event(f"autopilot {sysid}/{compid}: autopilot type {st.autopilot}, vehicle type {st.mav_type}, "
                     f"mode {st.mode.name}, {'armed' if st.armed else 'disarmed'}")
@@ -546,6 +554,10 @@ class FlightSession:
         self._interrupt_handled = n
         if self.phase in _PRE_ARM:
             self._event("signal: stopping before take-off")
+            self._stop_commanding = True
+            if self.phase == Phase.ARMING:  # an arm request may still be accepted: take it back
+                res = self.link.arm(False)
+                self._event(f"DISARM -> {res.name}")
             self._finish_now(ExitCode.INTERRUPTED, "interrupted before take-off; nothing flown")
             return
         if self.phase == Phase.ABORT:

@@ -37,9 +37,9 @@ DEFAULT_URL = "udpin:0.0.0.0:14540"
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The ``fly`` sub-command's arguments (offboard/cli.py calls this)."""
     p.add_argument("mission", help="mission YAML file (or a name in missions/)")
-    p.add_argument("--connect", metavar="URL",
-                   help=f"fly a real autopilot at this pymavlink URL (PX4 SITL: {DEFAULT_URL}); "
-                        "default: start the built-in emulator")
+    p.add_argument("--connect", metavar="URL", nargs="?", const=DEFAULT_URL,
+                   help=f"fly a real autopilot at this pymavlink URL (alone: {DEFAULT_URL}, PX4 SITL's "
+                        "offboard link); default: start the built-in emulator")
     p.add_argument("--scenario", metavar="NAME|FILE",
                    help="built-in emulator's plant: preset name or scenario YAML (default: the mission's)")
     p.add_argument("--vehicle", metavar="NAME|FILE",

@@ -1045,6 +1045,11 @@ class MavLink:
             0,
         )
 
+    def arm(self, arm: bool = True, force: bool = False) -> CommandResult:
+        """Blocking :meth:`arm_async` (polls the link while waiting for the ACK)."""
+        return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0, 21196.0 if force else 0.0,
+                            0, 0, 0, 0, 0)
+
     def cancel_commands(self) -> None:
         self._pending = []
 

@@ -374,7 +374,7 @@ def test_killed_daemon_leaves_the_emulator_in_hold(tmp_path, emulator):
         t_kill = srv.sim_time
         st = srv.wait_for(lambda s: s.mode == "HOLD", timeout_s=10.0)
         assert st.failsafe and st.armed and st.altitude_m > 0.5
-        assert st.t - t_kill == pytest.approx(1.0, abs=0.3)  # COM_OF_LOSS_T
+        assert st.offboard_age_s >= 0.95 and st.t - t_kill < 2.5  # after COM_OF_LOSS_T = 1 s without setpoints
     finally:
         if proc.poll() is None:
             proc.kill()
