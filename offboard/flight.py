@@ -648,10 +648,12 @@ class FlightSession:
     # ---- per tick ----------------------------------------------------------------------------
 
     def _missed(self, tick: Tick) -> None:
+        """Vehicle periods since the previous answered tick that got no setpoint of their own: the gap
+        in the vehicle clock counts them (samples we were too late for are inside that gap)."""
         gap = tick.gap_s
         missed = tick.superseded
         if math.isfinite(gap) and gap > 1.5 * self.period:
-            missed += max(0, int(round(gap / self.period)) - 1)
+            missed = max(missed, int(round(gap / self.period)) - 1)
         self.acc.missed_periods += missed
 
     def _on_tick(self, tick: Tick) -> None:
