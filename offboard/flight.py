@@ -4,24 +4,30 @@ Flow (each step logged as an event; every phase after the stream request answers
 with exactly one SET_ATTITUDE_TARGET, which also keeps a lockstep emulator's clock running):
 
 1. **connect**: wait for the autopilot's heartbeat (its system/component IDs; others are ignored).
-2. **streams**: MAV_CMD_SET_MESSAGE_INTERVAL for ATTITUDE_QUATERNION, LOCAL_POSITION_NED (or ODOMETRY),
-   HIGHRES_IMU and EXTENDED_SYS_STATE at the control rate.
+2. **streams**: MAV_CMD_SET_MESSAGE_INTERVAL for ATTITUDE_QUATERNION, LOCAL_POSITION_NED (or ODOMETRY)
+   and HIGHRES_IMU at the control rate, EXTENDED_SYS_STATE at min(rate, 50 Hz).
 3. **preflight**: telemetry must be fresh (position no older than the stale limit, vehicle clock), finite
    and sane (unit quaternion, at rest), the vehicle disarmed and not in the air, for 0.3 s.
 4. **prestream**: neutral setpoints (zero rates, zero thrust) for ``max(1 s, flight.prestream_s)`` of
    vehicle time. The delivered telemetry rate is measured here; if PX4 delivers a rate more than 10 %
-   off the request, the controller is built for the delivered rate (and the log says so).
+   off the request, the controller is built for the delivered rate (and the log says so), after the
+   optional ``rate_check`` hook (``offboard fly`` re-runs the pre-arm design check there) accepts it.
 5. **offboard**: DO_SET_MODE (param1 = 1, param2 = 6); wait for a heartbeat showing OFFBOARD.
 6. **arming**: COMPONENT_ARM_DISARM, retried while TEMPORARILY_REJECTED (bounded by ``arm_timeout_s``).
 7. **takeoff**: the home position is the position at arming (LOCAL_POSITION_NED z is not 0 on the ground
    in SITL); the mission origin is home raised by ``flight.takeoff_altitude_m``. The same controller flies
    a C^4 climb (``smooth_move``) to the trajectory's first point, then holds it ``flight.settle_s``.
 8. **mission**: the trajectory, positions relative to the mission origin, sampled on the vehicle clock.
-9. **land**: a vertical descent at ``flight.land_speed_m_s`` (C^4 speed ramp) that continues below the
-   ground; touchdown is EXTENDED_SYS_STATE ON_GROUND, or the vehicle stopped (|v_z| < 0.2 m/s) within
-   0.5 m of home height while the reference is 0.25 m below it, for 0.3 s.
+9. **land**: a vertical descent at ``flight.land_speed_m_s`` (C^4 speed ramp) that continues 1 m below
+   the ground; touchdown is a fresh EXTENDED_SYS_STATE ON_GROUND within 0.5 m of home height, or the
+   vehicle stopped (|v_z| < 0.2 m/s) within 0.5 m of home height while the reference is 0.25 m below it,
+   for 0.3 s.
 10. **touchdown**: thrust ramped to zero over 0.5 s (zero rates), then **disarm** (retried while PX4
     says "not landed"), done when the ACK or the heartbeat says disarmed.
+
+The loop is driven by the vehicle's telemetry: each attitude sample is one control step on the
+vehicle's clock (the reference is sampled at its timestamp; the sample for the next expected tick is
+computed after the setpoint is out, so that it is off the telemetry -> setpoint path).
 
 Safety (the daemon never sends a setpoint computed from stale or non-finite data):
 
@@ -940,7 +946,10 @@ class FlightSession:
         home_z = float((self.home - self.origin)[2])
         agl = home_z - float(sm.position[2])
         blocked = abs(float(sm.velocity[2])) < 0.2 and float(ref.position[2]) - float(sm.position[2]) > 0.25
-        on_ground = st.landed_state == LandedState.ON_GROUND and t - self.phase_t0 > 0.5
+        # PX4's landed state counts only when it is fresh and the state agrees (near home height): a stale
+        # or wrong ON_GROUND must never cut the thrust in the air
+        ess_fresh = time.perf_counter() - st.ext_state_rx < 0.5
+        on_ground = st.landed_state == LandedState.ON_GROUND and ess_fresh and agl < 0.5 and t - self.phase_t0 > 0.5
         if on_ground or (blocked and agl < 0.5):
             if self._touch_since is None:
                 self._touch_since = t
