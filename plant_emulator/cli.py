@@ -55,6 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     mode.add_argument("--lockstep", action="store_true",
                       help="lockstep: the clock stops after each ATTITUDE_QUATERNION until a SET_ATTITUDE_TARGET")
     mode.add_argument("--speed", type=float, default=1.0, help="real-time speed factor (default 1)")
+    ap.add_argument("--lockstep-timeout", type=float, default=0.5, metavar="S",
+                    help="lockstep: wall seconds to wait for an engaged client's setpoint (default 0.5)")
     ap.add_argument("--bind", type=_hostport, default=("127.0.0.1", 14580), metavar="HOST:PORT",
                     help="local UDP address (default 127.0.0.1:14580)")
     ap.add_argument("--peer", default="127.0.0.1:14540", metavar="HOST:PORT",
@@ -103,7 +105,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         srv = EmulatorServer(scenario=a.scenario, bind=a.bind, peer=peer, lockstep=a.lockstep, speed=a.speed,
                              seed=a.seed, physics_hz=a.physics_hz, impairment=impairment, params=dict(a.param),
-                             ready_delay_s=a.ready_delay, local_z_offset_m=a.local_z_offset)
+                             ready_delay_s=a.ready_delay, local_z_offset_m=a.local_z_offset,
+                             lockstep_engaged_timeout_s=a.lockstep_timeout)
         srv.open()
     except ScenarioError as exc:
         print(f"plant-emulator: {exc}", file=sys.stderr)

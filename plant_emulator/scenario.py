@@ -180,11 +180,15 @@ class RateControllerParams:
 
 @dataclass(frozen=True, eq=False)
 class SensorParams:
-    """White Gaussian measurement noise (1-sigma, per axis) and constant biases.
+    """Gaussian measurement noise (1-sigma, per axis) and constant biases.
 
     enabled: False -> measurements equal the truth (stds and biases ignored).
     position_std_m, velocity_std_mps, attitude_std_rad (small rotation vector), gyro_std_radps,
     accel_std_mps2: (3,) each. gyro_bias_radps, accel_bias_mps2: (3,) constant biases (body FRD).
+    position_tau_s, velocity_tau_s: correlation times of the position and velocity errors. 0 makes them
+    white (a new draw per read-out); > 0 makes them first-order Gauss-Markov processes in simulated time
+    with the given std, as the output of an estimator such as PX4's EKF2, whose errors drift slowly rather
+    than jump from sample to sample.
     The rate loop sees the same gyro noise and bias.
     """
 
@@ -196,6 +200,8 @@ class SensorParams:
     accel_std_mps2: np.ndarray
     gyro_bias_radps: np.ndarray
     accel_bias_mps2: np.ndarray
+    position_tau_s: float = 0.0
+    velocity_tau_s: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -542,6 +548,8 @@ def _parse_sensors(f: _Fields) -> SensorParams:
         accel_std_mps2=_ro(s.vec("accel_std_mps2", 0.0, lo=0.0)),
         gyro_bias_radps=_ro(s.vec("gyro_bias_radps", 0.0)),
         accel_bias_mps2=_ro(s.vec("accel_bias_mps2", 0.0)),
+        position_tau_s=s.num("position_tau_s", 0.0, lo=0.0),
+        velocity_tau_s=s.num("velocity_tau_s", 0.0, lo=0.0),
     )
     s.finish()
     return res

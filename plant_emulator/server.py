@@ -27,7 +27,10 @@ Lockstep contract (what a lockstep client may rely on)
    SET_ATTITUDE_TARGET datagram arrives from the client (any: valid, invalid, wrongly addressed; it
    releases the clock as soon as it is read, before any uplink impairment decides its fate), or until
    a wall-clock timeout of one ATTITUDE_QUATERNION period (``lockstep_timeout_s`` overrides it). With
-   no controller answering, the simulation thus runs at about real time.
+   no controller answering, the simulation thus runs at about real time. Once the client has answered
+   the previous sync point it is "engaged" and the timeout grows to ``lockstep_engaged_timeout_s``
+   (default 0.5 s), so a client starved of CPU for a moment still gets every period; one timeout
+   disengages it (a killed client costs one such wait, then the simulation runs at real time).
 3. While the clock is stopped, received setpoints take effect at the stopped instant: a client that
    answers each ATTITUDE_QUATERNION sees no extra telemetry period of command delay. Uplink latency
    of the impairment (simulated seconds) delays setpoints on purpose.
@@ -140,7 +143,9 @@ class EmulatorServer:
         rate_loop: the vehicle's rate loop (None: the scenario's choice).
         ready_delay_s: simulated seconds until the emulated estimator is ready (arming possible).
         local_z_offset_m: offset added to reported local z (PX4 SITL reports about +1 m at rest).
-        lockstep_timeout_s: wall-clock timeout of a lockstep sync point (None: one AQ period).
+        lockstep_timeout_s: wall-clock timeout of a lockstep sync point (None: one AQ period, or
+            ``lockstep_engaged_timeout_s`` while the client answers every sync point).
+        lockstep_engaged_timeout_s: see the lockstep contract above.
         control_hz: rate of the autopilot model's loop.
         pack_datagrams: send the messages of one instant in as few datagrams as possible (at most
             ``max_datagram_bytes`` each), as PX4's UDP link does; False: one message per datagram.
@@ -153,6 +158,7 @@ class EmulatorServer:
                  params: Mapping[str, float] | None = None, rate_loop: str | None = None,
                  ready_delay_s: float = 1.0, local_z_offset_m: float = 0.0,
                  lockstep_timeout_s: float | None = None, control_hz: float = 250.0,
+                 lockstep_engaged_timeout_s: float = 0.5,
                  pack_datagrams: bool = True, max_datagram_bytes: int = 1200) -> None:
         self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         self.physics_hz = float(physics_hz)
@@ -174,6 +180,8 @@ class EmulatorServer:
         self.lockstep = bool(lockstep)
         self.speed = float(speed)
         self.lockstep_timeout_s = lockstep_timeout_s
+        self.lockstep_engaged_timeout_s = float(lockstep_engaged_timeout_s)
+        self._sync_lost = False
         self.clock = RealTimeClock(self.speed if not self.lockstep else 1.0)
         self.gate = LockstepGate()
         self.lock = threading.RLock()
@@ -340,6 +348,12 @@ class EmulatorServer:
     def _sync_timeout(self) -> float:
         if self.lockstep_timeout_s is not None:
             return float(self.lockstep_timeout_s)
+        base = self._base_sync_timeout()
+        if self.gate.engaged:
+            return max(base, self.lockstep_engaged_timeout_s)
+        return base
+
+    def _base_sync_timeout(self) -> float:
         iv = self.px4.aq_interval
         return iv if iv > 0 else _VIRTUAL_SYNC_S
 
@@ -414,6 +428,7 @@ class EmulatorServer:
                 ep.send(payload)
             if tag == MSG_ATTITUDE_QUATERNION and (delivered or down.last_dropped):
                 sync = True
+                self._sync_lost = bool(down.last_dropped) and not delivered
         return sync
 
     def _receive(self) -> None:
@@ -471,7 +486,11 @@ class EmulatorServer:
                     sync = True
                     self._next_virtual_sync = t + _VIRTUAL_SYNC_S
             if sync:
-                self.gate.arm(self._sync_timeout())
+                if self._sync_lost:  # the client never saw this sync point: wait one period only
+                    self.gate.arm(self._base_sync_timeout(), expect_answer=False)
+                else:
+                    self.gate.arm(self._sync_timeout())
+                self._sync_lost = False
 
     def _loop(self, duration_s: float | None) -> None:
         ep = self.endpoint

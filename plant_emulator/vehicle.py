@@ -142,6 +142,9 @@ class Vehicle:
         g_rng, m_rng, r_rng = (np.random.Generator(np.random.PCG64(s)) for s in ss.spawn(3))
         self._gust = GustProcess(sc.wind, self._h, g_rng)
         self._meas_rng = m_rng
+        self._gm_t = None  # last read-out time of the Gauss-Markov position/velocity errors
+        self._gm_pos = np.zeros(3)
+        self._gm_vel = np.zeros(3)
         self._loop_rng = r_rng
         self._loop_buf: list[float] = []
         self._loop_i = 0
@@ -353,6 +356,22 @@ class Vehicle:
         body.wind = [mw[0] + gv[0], mw[1] + gv[1], mw[2] + gv[2]]
         return np.array(body.acceleration(t, self._s))
 
+    def _colored(self, attr: str, std: np.ndarray, tau: float, n: np.ndarray) -> np.ndarray:
+        """White noise (tau = 0) or a first-order Gauss-Markov error with stationary std ``std``,
+        advanced over the simulated time since the last read-out (unchanged at the same instant)."""
+        if tau <= 0.0:
+            return std * n
+        e = getattr(self, attr)
+        if self._gm_t is None:
+            e = std * n  # start in the stationary distribution
+        else:
+            dt = self.t - self._gm_t
+            if dt > 0.0:
+                a = math.exp(-dt / tau)
+                e = a * e + math.sqrt(1.0 - a * a) * std * n
+        setattr(self, attr, e)
+        return e
+
     def measure(self) -> Measurement:
         """Sensor read-out at the current time, with the scenario's seeded noise (exact when
         sensors.enabled is false)."""
@@ -368,8 +387,9 @@ class Vehicle:
         if self._noise:
             sens = self.scenario.sensors
             n = self._meas_rng.standard_normal(15)
-            pos = pos + sens.position_std_m * n[0:3]
-            vel = vel + sens.velocity_std_mps * n[3:6]
+            pos = pos + self._colored("_gm_pos", sens.position_std_m, sens.position_tau_s, n[0:3])
+            vel = vel + self._colored("_gm_vel", sens.velocity_std_mps, sens.velocity_tau_s, n[3:6])
+            self._gm_t = self.t
             dq = quat_from_rotvec(sens.attitude_std_rad * n[6:9])
             qm = quat_multiply(q, dq)
             qm = qm / np.linalg.norm(qm)

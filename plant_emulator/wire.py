@@ -371,6 +371,9 @@ class LockstepGate:
 
     Attributes:
         waits: sync points armed; answered: released by the client; timeouts: released by timeout.
+        engaged: the client answered the last sync point, so it is streaming in step: the server then
+            waits longer for it (a momentarily starved client does not lose its period). One timeout
+            disengages the gate until the client answers again.
     """
 
     def __init__(self) -> None:
@@ -379,18 +382,23 @@ class LockstepGate:
         self.waits = 0
         self.answered = 0
         self.timeouts = 0
+        self.engaged = False
+        self._expect = True
 
-    def arm(self, timeout_s: float) -> None:
-        """Stop the simulated clock now, for at most timeout_s of wall time."""
+    def arm(self, timeout_s: float, expect_answer: bool = True) -> None:
+        """Stop the simulated clock now, for at most timeout_s of wall time. ``expect_answer`` False (the
+        sync message was lost on the way) keeps the engaged state through the timeout."""
         self.armed = True
         self.deadline = time.monotonic() + max(0.0, float(timeout_s))
         self.waits += 1
+        self._expect = expect_answer
 
     def release(self) -> None:
         """The client answered: the simulated clock may run again."""
         if self.armed:
             self.armed = False
             self.answered += 1
+            self.engaged = True
 
     def remaining(self) -> float:
         """Wall seconds left before the timeout (0 when not armed); releases on expiry."""
@@ -400,6 +408,8 @@ class LockstepGate:
         if r <= 0.0:
             self.armed = False
             self.timeouts += 1
+            if self._expect:
+                self.engaged = False
             return 0.0
         return r
 

@@ -43,10 +43,12 @@ rate_controller:
   d_cutoff_hz: 30.0           # Hz
   tau_s: 0.02                 # first_order mode only
 
-sensors:                      # white Gaussian noise, 1-sigma per axis (PX4-EKF-like magnitudes)
+sensors:                      # Gaussian noise, 1-sigma per axis (PX4-EKF-like magnitudes)
   enabled: true
   position_std_m: 0.01
   velocity_std_mps: 0.02
+  position_tau_s: 1.0         # EKF-like: the errors drift (Gauss-Markov) instead of jumping
+  velocity_tau_s: 0.2
   attitude_std_rad: 0.002
   gyro_std_radps: 0.003       # also seen by the rate loop
   accel_std_mps2: 0.05

@@ -24,7 +24,6 @@ import subprocess
 import sys
 import threading
 import time
-import warnings
 from pathlib import Path
 
 import pytest
@@ -42,7 +41,7 @@ MISSIONS = sorted((ROOT / "missions").glob("*.yaml"))
 
 # (rms, max) bounds in metres over the mission (t >= 0.5 s), lockstep, emulator sensor noise on
 BOUNDS = {
-    "paper_fig3": (0.032, 0.090),  # issue: <= 3 cm RMS, <= 7 cm max; measured 2.7 / 6.7 cm unloaded (noise-bound)
+    "paper_fig3": (0.030, 0.070),  # the issue: <= 3 cm RMS, <= 7 cm max (seed 0: 2.7 / 6.1 cm)
     "hover": (0.035, 0.090),
     "square": (0.040, 0.100),
     "figure8": (0.060, 0.130),
@@ -137,12 +136,6 @@ def test_fly_every_mission(tmp_path, path):
     assert code == 0, info
     assert s["completed"] is True and s["failsafe"] is None and s["exit_name"] == "OK"
     rms_max, max_max = BOUNDS.get(path.stem, DEFAULT_BOUNDS)
-    if s["missed_period_share"] > 0.05:
-        # the lockstep emulator moves on after one period of wall time without an answer: on a starved
-        # machine the figures measure the CPU, not the controller
-        warnings.warn(f"{path.stem}: {s['missed_period_share']:.0%} missed periods (CPU starvation); "
-                      "error bounds relaxed x1.5", stacklevel=1)
-        rms_max, max_max = 1.5 * rms_max, 1.5 * max_max
     assert s["rms_position_error_m"] <= rms_max, info
     assert s["max_position_error_m"] <= max_max, info
     # every control key of offboard simulate is there, plus the flight's own

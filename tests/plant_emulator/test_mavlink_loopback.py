@@ -127,7 +127,11 @@ def test_lockstep_runs_fast_with_a_client_and_at_real_time_without(emulator) -> 
     assert fast > 3.0
     st = srv.stats()
     assert st.lockstep_answered > 0.9 * st.lockstep_waits
-    cli.setpoint = lambda c: None  # stop answering: the clock runs on its timeout, about real time
+    cli.setpoint = lambda c: None  # stop answering: one engaged wait (0.5 s), then about real time
+    t0, w0 = cli.sim_t, time.monotonic()
+    cli.pump_until(lambda c: time.monotonic() - w0 > 0.7)
+    assert cli.sim_t - t0 < 0.35  # the engaged client was waited for before the clock moved on
+    assert srv.stats().lockstep_timeouts >= 1
     t0, w0 = cli.sim_t, time.monotonic()
     cli.pump_until(lambda c: time.monotonic() - w0 > 0.8)
     slow = (cli.sim_t - t0) / (time.monotonic() - w0)

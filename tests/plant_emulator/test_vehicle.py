@@ -383,7 +383,7 @@ def test_noise_off_equals_truth_and_noise_on_has_std():
     m, st = veh.measure(), veh.state
     assert np.array_equal(m.position, st.position) and np.array_equal(m.quaternion, st.quaternion)
     assert np.allclose(m.acceleration_ned, veh.true_acceleration_ned())
-    sc = load_scenario("paper_table1_ground")
+    sc = load_scenario("paper_table1_ground", overrides={"sensors": {"position_tau_s": 0.0}})  # white
     veh = Vehicle(sc)
     ps = np.array([veh.measure().position for _ in range(2000)])
     assert np.allclose(ps.std(axis=0), 0.01, rtol=0.1)
@@ -445,3 +445,32 @@ def test_random_flights_never_go_below_ground(segments):
             s = veh.state
             assert s.position[2] <= 0.0
             assert np.all(np.isfinite(s.position)) and np.all(np.isfinite(s.quaternion))
+
+
+def test_gauss_markov_position_and_velocity_noise():
+    """position_tau_s / velocity_tau_s > 0: the errors are first-order Gauss-Markov processes with the
+    scenario's std and autocorrelation exp(-dt / tau), in simulated time."""
+    from plant_emulator.scenario import load_scenario as _load
+    from plant_emulator.vehicle import Vehicle as _Vehicle
+
+    sc = _load("px4_sih_quadx", overrides={"sensors": {"position_std_m": 0.01, "position_tau_s": 0.5,
+                                                         "velocity_std_mps": 0.02, "velocity_tau_s": 0.1}})
+    veh = _Vehicle(sc, physics_hz=1000.0, seed=3)
+    dt, n = 0.01, 20000
+    ep = np.zeros((n, 3))
+    ev = np.zeros((n, 3))
+    for k in range(n):
+        m = veh.measure()
+        ep[k] = m.position - veh.state.position
+        ev[k] = m.velocity - veh.state.velocity
+        veh.advance(dt)
+    assert np.std(ep) == pytest.approx(0.01, rel=0.15)
+    assert np.std(ev) == pytest.approx(0.02, rel=0.1)
+    lag = 10  # 0.1 s
+    rho_p = np.mean([np.corrcoef(ep[:-lag, i], ep[lag:, i])[0, 1] for i in range(3)])
+    rho_v = np.mean([np.corrcoef(ev[:-lag, i], ev[lag:, i])[0, 1] for i in range(3)])
+    assert rho_p == pytest.approx(np.exp(-0.1 / 0.5), abs=0.05)
+    assert rho_v == pytest.approx(np.exp(-0.1 / 0.1), abs=0.05)
+    # two read-outs at the same instant agree (the error evolves with time, not with calls)
+    a, b = veh.measure(), veh.measure()
+    assert np.allclose(a.position, b.position) and np.allclose(a.velocity, b.velocity)
