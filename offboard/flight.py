@@ -745,6 +745,7 @@ class FlightSession:
         if self.cfg.stale_limit_s is None:
             self.stale_limit = max(0.1, 5.0 / rate)
         self.controller = self.mission.build_controller(self.controller_name, rate)
+        self.acc.adaptive = self.controller_name in ("l1", "l1-paper", "l1-onboard")
         return True
 
     def _request_offboard(self) -> None:

@@ -190,11 +190,13 @@ class SummaryAccumulator:
     the mission) match ``offboard simulate``'s. The thrust-mismatch figures say how much the adaptation
     absorbed: in hover sigma_hat_z balances kappa_hat T, so ``mean(sigma_hat_z) - g`` (m/s^2) is the
     acceleration the nominal thrust model got wrong, ``* m_hat`` the newtons, and the ratio to g the
-    fraction of the nominal hover thrust.
+    fraction of the nominal hover thrust. They are None (and so is ``max_sigma_v``) for a controller that
+    does not adapt (``adaptive`` False: pid, backstepping), whose sigma means nothing of the kind.
     """
 
     gravity: float = 9.81
     mass_hat_kg: float = 1.0
+    adaptive: bool = True
     skip_s: float = SUMMARY_SKIP_S
     n_err: int = 0
     sum_err2: float = 0.0
@@ -248,7 +250,7 @@ class SummaryAccumulator:
             "max_position_error_m": _clean(self.max_err) if self.n_err else None,
             "max_thrust_n": _clean(self.max_thrust_n) if self.n_mission else None,
             "max_body_rate_rad_s": _clean(self.max_body_rate) if self.n_mission else None,
-            "max_sigma_v": _clean(self.max_sigma) if self.n_mission else None,
+            "max_sigma_v": _clean(self.max_sigma) if self.n_mission and self.adaptive else None,
             "max_z_tilde": _clean(self.max_z_tilde) if self.n_mission else None,
             "rate_hz_achieved": _clean(rate),
             "loop_latency_p50_ms": _clean(percentile(lat, 50) * 1e3) if lat else None,
@@ -264,10 +266,10 @@ class SummaryAccumulator:
             mean_sz = self.sum_sigma_z / self.n_mission
             absorbed = mean_sz - self.gravity
             out.update({
-                "sigma_z_mean_mps2": _clean(mean_sz),
-                "thrust_mismatch_absorbed_mps2": _clean(absorbed),
-                "thrust_mismatch_absorbed_n": _clean(absorbed * self.mass_hat_kg),
-                "thrust_mismatch_absorbed_fraction": _clean(absorbed / self.gravity),
+                "sigma_z_mean_mps2": _clean(mean_sz) if self.adaptive else None,
+                "thrust_mismatch_absorbed_mps2": _clean(absorbed) if self.adaptive else None,
+                "thrust_mismatch_absorbed_n": _clean(absorbed * self.mass_hat_kg) if self.adaptive else None,
+                "thrust_mismatch_absorbed_fraction": _clean(absorbed / self.gravity) if self.adaptive else None,
                 "thrust_mean_n": _clean(self.sum_thrust_n / self.n_mission),
                 "thrust_normalized_mean": _clean(self.sum_thrust_norm / self.n_mission),
             })

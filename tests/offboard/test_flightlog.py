@@ -122,3 +122,20 @@ def test_percentile_within_range_and_monotone(values, q):
     assert v[0] <= p <= v[-1]
     assert percentile(v, 0) == v[0] and percentile(v, 100) == v[-1]
     assert percentile(v, min(100.0, q + 1)) >= p - 1e-9 * max(1.0, abs(p))
+
+
+def test_adaptation_figures_only_for_adaptive_controllers():
+    from offboard.flightlog import SummaryAccumulator
+
+    for adaptive in (True, False):
+        acc = SummaryAccumulator(gravity=9.81, mass_hat_kg=0.5625, adaptive=adaptive)
+        for k in range(10):
+            acc.step(k * 0.004, 1e-4)
+            acc.mission_step(1.0 + k * 0.004, [0.01, 0, 0], 7.0, 0.35, [0, 0, 0], [0, 0, 12.6], 0.01)
+        r = acc.result()
+        if adaptive:
+            assert r["thrust_mismatch_absorbed_mps2"] == pytest.approx(12.6 - 9.81)
+            assert r["thrust_mismatch_absorbed_n"] == pytest.approx((12.6 - 9.81) * 0.5625)
+        else:
+            assert r["thrust_mismatch_absorbed_n"] is None and r["max_sigma_v"] is None
+        assert r["thrust_mean_n"] == pytest.approx(7.0)
