@@ -19,11 +19,22 @@ from the nominal model and never adapted.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .l1 import PiecewiseConstantAdaptation, ThrustFilter, TorqueFilter
 from .params import ControllerConfig
-from .types import E_Z, Diagnostics, RateThrustSetpoint, Reference, VehicleState, quat_to_rotmat, skew
+from .types import (
+    E_Z,
+    Diagnostics,
+    RateThrustSetpoint,
+    Reference,
+    VehicleState,
+    all_finite,
+    quat_to_rotmat,
+    skew,
+)
 
 
 def n_matrix(T: float) -> np.ndarray:
@@ -115,10 +126,8 @@ class _BacksteppingBase:
 
     def _bad_input(self, state: VehicleState, reference: Reference) -> bool:
         r = reference
-        ok = state.is_finite() and all(
-            np.all(np.isfinite(x)) for x in (r.position, r.velocity, r.acceleration, r.jerk, r.snap)
-        )
-        return not (ok and np.isfinite(r.yaw_rate))
+        ok = state.is_finite() and all_finite(r.position, r.velocity, r.acceleration, r.jerk, r.snap)
+        return not (ok and math.isfinite(r.yaw_rate))
 
     def _hold(self) -> RateThrustSetpoint:
         """Output for an input that cannot be used (NaN, zero quaternion): level the rates, keep the last

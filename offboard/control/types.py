@@ -6,6 +6,7 @@ MAVLink order ``(w, x, y, z)`` rotating body vectors into NED.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -19,6 +20,11 @@ def _vec3(v, name: str) -> np.ndarray:
     if a.shape != (3,):
         raise ValueError(f"{name} must have 3 elements, got shape {a.shape}")
     return a
+
+
+def all_finite(*arrays: np.ndarray) -> bool:
+    """True when no entry of the arrays is NaN or inf (one reduction: a hot-path check)."""
+    return math.isfinite(float(np.concatenate(arrays).sum()))
 
 
 def quat_to_rotmat(q) -> np.ndarray:
@@ -102,12 +108,12 @@ class VehicleState:
         return quat_to_rotmat(self.attitude)
 
     def is_finite(self) -> bool:
+        """All fields finite and a usable (non-zero) quaternion."""
         parts = [self.position, self.velocity, self.attitude, self.body_rates]
         if self.acceleration is not None:
             parts.append(self.acceleration)
-        return bool(np.isfinite(self.t) and all(np.all(np.isfinite(p)) for p in parts)) and bool(
-            np.linalg.norm(self.attitude) > 1e-6
-        )
+        q = self.attitude
+        return all_finite(*parts) and math.isfinite(self.t) and float(q @ q) > 1e-12
 
 
 @dataclass
