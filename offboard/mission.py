@@ -18,6 +18,7 @@ import yaml
 
 from .control.backstepping import L1OffboardController, L1OnboardController
 from .control.baselines import PX4CascadedController
+from .control.design import DesignInputs
 from .control.params import ControllerConfig, L1Gains, NominalModel
 from .control.trajectory import CircleTrajectory, FigureEightTrajectory, SetpointTrajectory, Trajectory
 
@@ -242,19 +243,6 @@ def parse_vehicle(data: Any, source: str | None = None) -> VehicleModel:
 
 
 # -- missions -------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class DesignInputs:
-    """The L1 design constants of Section III-C/G (Table I's values by default)."""
-
-    rho_0: float = 0.3
-    rho_r: float = 16.4
-    L_rho_r: float = 4.8
-    b: float = 13.6
-    gamma0_bar: float = 0.01
-    beta: float = 1e-4
-    gamma1_bar: float = 0.172
-
-
 @dataclass(frozen=True)
 class Limits:
     """Safety limits the daemon enforces (and the simulation reports against)."""
