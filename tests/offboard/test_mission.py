@@ -119,7 +119,9 @@ def test_vehicle_files_and_override(tmp_path):
 
 def test_thrust_models_roundtrip():
     hover = 9.81
-    for tm in (ThrustModel("linear", 20.0), ThrustModel("px4_quadratic", 20.0, 0.3), ThrustModel("hover", 20.0, 0.0, 0.45)):
+    models = (ThrustModel("linear", 20.0), ThrustModel("px4_quadratic", 20.0, 0.3),
+              ThrustModel("hover", 20.0, 0.0, 0.45))
+    for tm in models:
         for t in (0.0, 2.0, 9.81, 15.0):
             u = tm.to_normalized(t, hover)
             assert 0.0 <= u <= 1.0
