@@ -142,6 +142,7 @@ class SessionConfig:
     arm_retry_period_s: float = 1.0
     heartbeat_lost_s: float = 3.5
     touchdown_ramp_s: float = 0.5
+    land_level_agl_m: float = 0.10  # landing: below this height above home, command level (zero) body rates
     disarm_timeout_s: float = 15.0
     abort_linger_s: float = 3.0
     rate_tolerance: float = 0.10
@@ -916,6 +917,12 @@ class FlightSession:
             self._abort("controller output not finite (NaN/inf): stopped commanding")
             return
         rates = np.clip(sp.body_rates, -self.max_rate, self.max_rate)
+        agl = float((self.home - self.origin)[2] - sm.position[2])
+        if self.phase == Phase.LAND and agl < self.cfg.land_level_agl_m:
+            # at touchdown the thrust is at its minimum, where the law's rate gain (1/T in M^-1) is at its
+            # largest and any attitude command is pointless: keep the vehicle level, as PX4's land detector
+            # does, so that noise cannot tip it over
+            rates = np.zeros(3)
         thrust_n = min(max(float(sp.thrust_n), self.thrust_min), self.thrust_max)
         u = self.thrust_model.to_normalized(thrust_n, self.hover_n)
         t_sent = self.link.send_rates_thrust(rates, u)

@@ -16,6 +16,7 @@ tested at its default (100 ms) below.
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import signal
@@ -152,6 +153,16 @@ def test_fly_every_mission(tmp_path, path):
     assert s["rate_hz_achieved"] * span / s["control_steps"] == pytest.approx(s["rate_hz"], rel=0.05), info
     logdir = Path(s["log_dir"]) if s.get("log_dir") else next((tmp_path / "logs").iterdir())
     assert (logdir / "flight.csv").exists() and (logdir / "summary.json").exists()
+    # the landing is gentle: no large roll/pitch-rate command while descending, and level (zero) rates
+    # in the last 10 cm above the arming height, where the thrust is at its minimum
+    with (logdir / "flight.csv").open() as f:
+        land = [r for r in csv.DictReader(f) if r["phase"] == "land"]
+    assert land
+    rates = [max(abs(float(r["sp_p"])), abs(float(r["sp_q"]))) for r in land]
+    assert max(rates) < 2.5, max(rates)
+    home_z = m.flight.takeoff_altitude_m  # the mission frame's origin is home raised by this
+    low = [q for r, q in zip(land, rates) if home_z - float(r["z"]) < 0.1]
+    assert low and max(low) == 0.0
 
 
 def test_payload_is_absorbed_by_the_adaptation(tmp_path):
