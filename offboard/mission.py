@@ -280,8 +280,7 @@ class Mission:
     source: str | None = None
 
     def controller_config(self, rate_hz: float | None = None) -> ControllerConfig:
-        gains = replace(self.gains, max_body_rate=min(self.gains.max_body_rate, self.limits.max_body_rate_rad_s),
-                        max_tilt_deg=min(self.gains.max_tilt_deg, self.limits.max_tilt_deg))
+        gains = replace(self.gains, max_body_rate=min(self.gains.max_body_rate, self.limits.max_body_rate_rad_s))
         return ControllerConfig(nominal=self.vehicle.nominal, gains=gains, rate_hz=rate_hz or self.rate_hz)
 
     def build_controller(self, name: str | None = None, rate_hz: float | None = None):

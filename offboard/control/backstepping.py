@@ -75,8 +75,6 @@ class _BacksteppingBase:
         self.adaptive = g.adaptive
         self.compensate = g.bias_compensation
         self.max_rate = g.max_body_rate
-        self.tan_tilt = math.tan(math.radians(g.max_tilt_deg))
-        self._td_limited = False
         self.filter_v = ThrustFilter(self.kv, g.dv_num, g.dv_den, self.Ts)
         self.diagnostics = Diagnostics()
         self.T = c.nominal.hover_thrust_n
@@ -99,22 +97,7 @@ class _BacksteppingBase:
     def _filter_outputs(self):
         y = self.filter_v.state
         kv = self.kv
-        T_d, T_d_dot, T_d_ddot = -y[0] / kv, -y[1] / kv, -y[2] / kv  # T_d (16), T_d' (24), T_d''
-        # keep T_d feasible: upwards by at least T_min and within max_tilt of vertical; a limited T_d is
-        # held (its derivatives zero) until the demand is feasible again
-        up = -T_d[2]
-        h2 = T_d[0] * T_d[0] + T_d[1] * T_d[1]
-        if up < self.T_min or h2 > (up * self.tan_tilt) ** 2:
-            up = max(up, self.T_min)
-            hmax = up * self.tan_tilt
-            scale = min(1.0, hmax / math.sqrt(h2)) if h2 > 0 else 1.0
-            T_d = np.array([T_d[0] * scale, T_d[1] * scale, -up])
-            T_d_dot = np.zeros(3)
-            T_d_ddot = np.zeros(3)
-            self._td_limited = True
-        else:
-            self._td_limited = False
-        return T_d, T_d_dot, T_d_ddot
+        return -y[0] / kv, -y[1] / kv, -y[2] / kv  # T_d (16), T_d' (24), T_d''
 
     def _integrate_thrust(self, T_dot: float) -> tuple[float, bool]:
         """T <- T + Ts T', clamped to [T_min, T_max] (Remark 1) without wind-up: at a limit the
@@ -227,7 +210,7 @@ class L1OffboardController(_BacksteppingBase):
             z_tilde,
             T_d,
             z_x,
-            sat or self._td_limited,
+            sat,
         )
         return RateThrustSetpoint(body_rates=rates, thrust_n=T_cmd)
 
@@ -363,7 +346,7 @@ class L1OnboardController(_BacksteppingBase):
             z_tilde,
             T_d,
             z_x,
-            sat or self._td_limited,
+            sat,
         )
         rates = self._clamp_rates(np.array([cmd[0], cmd[1], reference.yaw_rate]))
         return RateThrustSetpoint(body_rates=rates, thrust_n=self.T, torque_nm=tau)

@@ -59,10 +59,6 @@ class L1Gains:
         NOTES-paper.md). False gives the paper-literal law.
     adaptive: False turns the law into the nonadaptive baseline (sigma from the nominal model).
     max_body_rate: |omega_d| clamp per axis, rad/s.
-    max_tilt_deg: the desired thrust vector T_d is kept within this angle of straight up and at least
-        thrust_min_n upwards (the set of thrust vectors a multirotor can produce). An infeasible demand,
-        e.g. "thrust downwards" while a landing reference keeps descending into the ground, then never
-        asks the attitude to flip over.
     """
 
     A_x: float = -1.0
@@ -76,7 +72,6 @@ class L1Gains:
     bias_compensation: bool = True
     adaptive: bool = True
     max_body_rate: float = 6.0
-    max_tilt_deg: float = 60.0
 
     def __post_init__(self) -> None:
         for name in ("A_x", "A_v", "A_t", "A_r", "a_wz"):
@@ -85,8 +80,6 @@ class L1Gains:
                 raise ValueError(f"{name} must be negative (Hurwitz), got {v}")
         if not (self.dv_num > 0 and self.d_omega > 0 and self.max_body_rate > 0):
             raise ValueError("dv_num, d_omega and max_body_rate must be positive")
-        if not 0 < self.max_tilt_deg < 90:
-            raise ValueError(f"max_tilt_deg must be in (0, 90), got {self.max_tilt_deg}")
 
 
 @dataclass(frozen=True)

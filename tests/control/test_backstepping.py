@@ -119,27 +119,3 @@ def test_thrust_saturation_has_no_windup():
     sp2 = c.update(VehicleState(1.6, [0, 0, -20.0], [0, 0, -5.0], [1, 0, 0, 0]), ref)
     sp3 = c.update(VehicleState(1.604, [0, 0, -20.0], [0, 0, -5.0], [1, 0, 0, 0]), ref)
     assert sp3.thrust_n < sp2.thrust_n <= cfg.nominal.thrust_max_n
-
-
-@pytest.mark.parametrize("cls, rate", [(L1OffboardController, 250.0), (L1OnboardController, 1000.0)])
-def test_reference_below_the_ground_never_asks_to_flip(cls, rate):
-    """Landing: the vehicle sits on the ground while the reference keeps descending below it. The law
-    wants 'negative thrust'; the feasible-thrust limit keeps T_d upwards, so the thrust goes to T_min and
-    the rate commands stay small instead of flipping the vehicle over."""
-    cfg = ControllerConfig(rate_hz=rate)
-    c = cls(cfg)
-    ground = _hover_state()
-    c.reset(ground, Reference.hold([0, 0, 0]))
-    worst = 0.0
-    for k in range(int(2.0 * rate)):
-        t = k / rate
-        ref = Reference(position=[0, 0, 0.5 * t], velocity=[0, 0, 0.5])  # descending into the ground
-        s = _hover_state(t)
-        s.position = s.position + np.array([0.001 * np.sin(37 * t), 0.001 * np.cos(29 * t), 0.0])
-        sp = c.update(s, ref)
-        worst = max(worst, float(np.max(np.abs(sp.body_rates[:2]))))
-    assert sp.thrust_n == pytest.approx(cfg.nominal.thrust_min_n)
-    assert worst < 0.5
-    assert c.diagnostics.saturated
-    T_d = c.diagnostics.thrust_vector_d
-    assert T_d[2] <= -cfg.nominal.thrust_min_n + 1e-9  # still pointing up
