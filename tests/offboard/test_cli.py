@@ -1,0 +1,47 @@
+import json
+
+from offboard import cli
+
+
+def test_simulate_command_writes_summary_and_plot(tmp_path, capsys):
+    summary, png = tmp_path / "s.json", tmp_path / "fig3.png"
+    code = cli.main(["simulate", "missions/paper_fig3.yaml", "--controller", "l1", "--rate", "100",
+                     "--summary", str(summary), "--plot", str(png)])
+    assert code == 0
+    s = json.loads(summary.read_text())
+    assert s["controller"] == "l1" and s["rate_hz"] == 100.0 and s["rms_position_error_m"] < 0.05
+    assert png.stat().st_size > 10_000
+    assert json.loads(capsys.readouterr().out)["mission"] == "paper_fig3"
+
+
+def test_simulate_bad_input_exit_2(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\ntrajectory: {type: hover, duration_s: -1}\n")
+    assert cli.main(["simulate", str(bad)]) == 2
+    assert "trajectory.duration_s" in capsys.readouterr().err
+    assert cli.main(["simulate", "missions/paper_fig3.yaml", "--scenario", "no_such_plant"]) == 2
+
+
+def test_plot_command(tmp_path, capsys):
+    assert cli.main(["plot", str(tmp_path)]) == 2  # no flight.csv there
+    assert "no flight log" in capsys.readouterr().err
+
+
+def test_plot_command_draws_a_log(tmp_path):
+    import csv
+    import math
+
+    from offboard.flightlog import CSV_COLUMNS
+
+    with (tmp_path / "flight.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(CSV_COLUMNS)
+        for k in range(200):
+            t = k * 0.004
+            row = {c: 0.0 for c in CSV_COLUMNS}
+            row.update(t=t, phase="mission", mode="OFFBOARD", x=math.sin(t), ref_x=math.sin(t) + 0.01,
+                       err_m=0.01, thrust_n=7.0, sigma_z=12.6)
+            w.writerow([row[c] for c in CSV_COLUMNS])
+    out = tmp_path / "p.png"
+    assert cli.main(["plot", str(tmp_path), "--out", str(out)]) == 0
+    assert out.stat().st_size > 10_000
