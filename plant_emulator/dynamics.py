@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from .scenario import Disturbance, Scenario, WindParams
+from .scenario import Disturbance, Scenario, WindParams, quat_from_euler
 
 __all__ = [
     "GustProcess",
@@ -108,19 +108,6 @@ def quat_from_rotvec(v: np.ndarray) -> np.ndarray:
         return np.array([1.0, 0.5 * v[0], 0.5 * v[1], 0.5 * v[2]]) / math.sqrt(1.0 + 0.25 * ang * ang)
     s = math.sin(0.5 * ang) / ang
     return np.array([math.cos(0.5 * ang), s * v[0], s * v[1], s * v[2]])
-
-
-def quat_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """Quaternion of ZYX Euler angles (rad): R = Rz(yaw) Ry(pitch) Rx(roll), (4,)."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return np.array([
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ])
 
 
 def quat_to_euler(q: np.ndarray) -> np.ndarray:

@@ -555,8 +555,8 @@ def _parse_sensors(f: _Fields) -> SensorParams:
     return res
 
 
-def _euler_to_quat(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """ZYX (yaw, pitch, roll) Euler angles (rad) -> quaternion (w, x, y, z), body -> NED."""
+def quat_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """ZYX Euler angles (rad), R = Rz(yaw) Ry(pitch) Rx(roll) -> quaternion (w, x, y, z), body -> NED, (4,)."""
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
@@ -577,7 +577,7 @@ def _parse_initial(f: _Fields, hover_n: float, ground: GroundParams) -> InitialS
     s.used.update(("quaternion", "euler_deg"))  # either may be given as null
     if s.has("euler_deg"):
         e = np.radians(s.vec("euler_deg", scalar_ok=False))
-        q = _euler_to_quat(*e)
+        q = quat_from_euler(*e)
     else:
         q = s.vec("quaternion", [1.0, 0.0, 0.0, 0.0], n=4, scalar_ok=False)
         nq = float(np.linalg.norm(q))
