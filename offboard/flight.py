@@ -21,7 +21,8 @@ with exactly one SET_ATTITUDE_TARGET, which also keeps a lockstep emulator's clo
 9. **land**: a vertical descent at ``flight.land_speed_m_s`` (C^4 speed ramp) that continues 1 m below
    the ground; touchdown is a fresh EXTENDED_SYS_STATE ON_GROUND within 0.5 m of home height, or the
    vehicle stopped (|v_z| < 0.2 m/s) within 0.5 m of home height while the reference is 0.25 m below it,
-   for 0.3 s.
+   for 0.3 s. In the last ``land_level_agl_m`` (10 cm) above home the body-rate commands are zero: the
+   thrust is at its minimum there, where the law's 1/T rate gain would turn noise into large rates.
 10. **touchdown**: thrust ramped to zero over 0.5 s (zero rates), then **disarm** (retried while PX4
     says "not landed"), done when the ACK or the heartbeat says disarmed.
 
