@@ -18,8 +18,9 @@ Pre-arm rule (:func:`preflight_check`, called by the flight daemon before arming
   (no bias compensation) is predicted to hang more than 5 cm low. Table I itself fails (53) by about
   3e-4 with C^ (and by 2e-2 with the true-gain C), yet flies well: (53) is sufficient, not necessary.
 
-Exit codes of ``offboard design``: 0 report written and the pre-arm check passes, 2 the pre-arm check
-would refuse (the report is still printed), 1 a bad mission / scenario / argument.
+Exit codes of ``offboard design``: 0 report written and the pre-arm check passes, 1 the pre-arm check
+would refuse (the report is still printed), 2 a bad mission / scenario / argument (as every offboard
+command).
 """
 
 from __future__ import annotations
@@ -455,9 +456,9 @@ def design_main(args: argparse.Namespace) -> int:
                             rho_in_reading=args.rho_in)
     except (MissionError, ScenarioError, ValueError, OSError) as e:
         print(f"offboard design: {e}", file=sys.stderr)
-        return 1
+        return 2
     print(format_report(rep))
     if args.json:
         Path(args.json).write_text(json.dumps(rep, indent=2, allow_nan=False) + "\n")
         print(f"JSON written to {args.json}", file=sys.stderr)
-    return 0 if rep["preflight"]["ok"] else 2
+    return 0 if rep["preflight"]["ok"] else 1

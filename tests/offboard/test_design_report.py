@@ -90,13 +90,13 @@ def test_cli_writes_json_and_exit_codes(tmp_path, capsys):
     data = json.loads(out.read_text())
     assert data["rate_hz"] == 50 and data["analysis"]["loop"]["stable"] is True
     assert "L1 design report" in capsys.readouterr().out
-    # the pre-arm check would refuse: exit 2, report still printed
-    assert main(["design", str(FIG3), "--rate", "50", "--delay", "2"]) == 2
+    # the pre-arm check would refuse: exit 1, report still printed
+    assert main(["design", str(FIG3), "--rate", "50", "--delay", "2"]) == 1
     assert "REFUSE" in capsys.readouterr().out
-    # a bad mission: exit 1 with the error
+    # a bad mission: exit 2 with the error
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: x\nrate_hz: -5\n")
-    assert main(["design", str(bad)]) == 1
+    assert main(["design", str(bad)]) == 2
     assert "offboard design" in capsys.readouterr().err
 
 
