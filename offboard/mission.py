@@ -417,26 +417,19 @@ def _parse_trajectory(n: _Node) -> Trajectory:
                 raise n.err("duration_s", f"expected at least the last set-point time {sps[-1][0]}, got {dur}")
             n.done()
             return SetpointTrajectory(sps, bw, order, dur, yaw_rate)
-        if kind == "circle":
-            t = CircleTrajectory(
-                radius=n.number("radius_m", 1.0, min=0.0, strict_min=True),
-                period=n.number("period_s", 8.0, min=0.5),
-                laps=n.number("laps", 2.0, min=0.0, strict_min=True),
-                z=n.number("z_m", 0.0),
-                ramp_s=n.number("ramp_s", 3.0, min=0.1),
-                yaw_rate=yaw_rate,
-            )
-            n.done()
-            return t
-        t = FigureEightTrajectory(
-            length=n.number("length_m", 2.0, min=0.0, strict_min=True),
-            width=n.number("width_m", 1.0, min=0.0, strict_min=True),
-            period=n.number("period_s", 10.0, min=0.5),
+        # the ramped closed paths share period, laps, depth and ramp
+        common = dict(
+            period=n.number("period_s", 8.0 if kind == "circle" else 10.0, min=0.5),
             laps=n.number("laps", 2.0, min=0.0, strict_min=True),
             z=n.number("z_m", 0.0),
             ramp_s=n.number("ramp_s", 3.0, min=0.1),
             yaw_rate=yaw_rate,
         )
+        if kind == "circle":
+            t = CircleTrajectory(radius=n.number("radius_m", 1.0, min=0.0, strict_min=True), **common)
+        else:
+            t = FigureEightTrajectory(length=n.number("length_m", 2.0, min=0.0, strict_min=True),
+                                      width=n.number("width_m", 1.0, min=0.0, strict_min=True), **common)
         n.done()
         return t
     except ValueError as e:

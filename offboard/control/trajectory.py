@@ -147,8 +147,36 @@ def _chain(p: list[np.ndarray], th: np.ndarray) -> list[np.ndarray]:
     return [p[0], d1, d2, d3, d4]
 
 
+class _RampedPath:
+    """A closed path p(theta) flown ``laps`` times at ``period`` s per lap, its rate ramped in and out over
+    ``ramp_s`` (C^3 smoothstep) so that x_T is C^4 and starts and ends at rest. Subclasses give the path's
+    theta-derivatives."""
+
+    period: float
+    laps: float
+    ramp_s: float
+    yaw_rate: float
+
+    def _setup(self) -> None:
+        if not (self.period > 0 and self.laps > 0):
+            raise ValueError("period and laps must be positive")
+        omega = 2 * np.pi / self.period
+        # the total angle omega * (duration - ramp_s) is 2 pi laps
+        self.duration = 2 * np.pi * self.laps / omega + self.ramp_s
+        self._phase = _PhaseProfile(omega, self.duration, self.ramp_s)
+
+    def _path(self, theta: float) -> list[np.ndarray]:
+        """[p, dp/dtheta, ..., d^4p/dtheta^4] at theta, each (3,)."""
+        raise NotImplementedError
+
+    def sample(self, t: float) -> Reference:
+        th = self._phase.derivatives(t)
+        d = _chain(self._path(th[0]), th)
+        return Reference(d[0], d[1], d[2], d[3], d[4], yaw_rate=self.yaw_rate)
+
+
 @dataclass
-class CircleTrajectory:
+class CircleTrajectory(_RampedPath):
     """Horizontal circle of ``radius`` (m) flown ``laps`` times in ``period`` s per lap, at depth ``z`` (m, NED).
 
     Starts and ends at rest at the origin (the centre is at (-radius, 0)); the angular rate is ramped in and
@@ -164,27 +192,19 @@ class CircleTrajectory:
     duration: float = field(init=False)
 
     def __post_init__(self) -> None:
-        if not (self.radius > 0 and self.period > 0 and self.laps > 0):
-            raise ValueError("radius, period and laps must be positive")
-        omega = 2 * np.pi / self.period
-        # total angle = omega * (duration - ramp) must equal 2 pi laps
-        self.duration = 2 * np.pi * self.laps / omega + self.ramp_s
-        self._phase = _PhaseProfile(omega, self.duration, self.ramp_s)
+        if not self.radius > 0:
+            raise ValueError("radius must be positive")
+        self._setup()
 
-    def sample(self, t: float) -> Reference:
-        th = self._phase.derivatives(t)
-        r, c = self.radius, np.array([-self.radius, 0.0, self.z])
-        p = []
-        for k in range(5):
-            a = th[0] + k * np.pi / 2
-            p.append(np.array([r * np.cos(a), r * np.sin(a), 0.0]))
-        p[0] = p[0] + c
-        d = _chain(p, th)
-        return Reference(d[0], d[1], d[2], d[3], d[4], yaw_rate=self.yaw_rate)
+    def _path(self, theta: float) -> list[np.ndarray]:
+        r = self.radius
+        p = [np.array([r * np.cos(theta + k * np.pi / 2), r * np.sin(theta + k * np.pi / 2), 0.0]) for k in range(5)]
+        p[0] = p[0] + np.array([-r, 0.0, self.z])
+        return p
 
 
 @dataclass
-class FigureEightTrajectory:
+class FigureEightTrajectory(_RampedPath):
     """Figure eight (lemniscate of Gerono): x = a sin(theta), y = (b/2) sin(2 theta), at depth z.
 
     ``period`` s per loop, ``laps`` loops, ramped in and out like :class:`CircleTrajectory`; starts and ends
@@ -201,25 +221,16 @@ class FigureEightTrajectory:
     duration: float = field(init=False)
 
     def __post_init__(self) -> None:
-        if not (self.length > 0 and self.width > 0 and self.period > 0 and self.laps > 0):
-            raise ValueError("length, width, period and laps must be positive")
-        omega = 2 * np.pi / self.period
-        self.duration = 2 * np.pi * self.laps / omega + self.ramp_s
-        self._phase = _PhaseProfile(omega, self.duration, self.ramp_s)
+        if not (self.length > 0 and self.width > 0):
+            raise ValueError("length and width must be positive")
+        self._setup()
 
-    def sample(self, t: float) -> Reference:
-        th = self._phase.derivatives(t)
+    def _path(self, theta: float) -> list[np.ndarray]:
         a, b = self.length, self.width
-        p = []
-        for k in range(5):
-            p.append(
-                np.array(
-                    [a * np.sin(th[0] + k * np.pi / 2), 0.5 * b * 2**k * np.sin(2 * th[0] + k * np.pi / 2), 0.0]
-                )
-            )
+        p = [np.array([a * np.sin(theta + k * np.pi / 2), 0.5 * b * 2**k * np.sin(2 * theta + k * np.pi / 2), 0.0])
+             for k in range(5)]
         p[0] = p[0] + np.array([0.0, 0.0, self.z])
-        d = _chain(p, th)
-        return Reference(d[0], d[1], d[2], d[3], d[4], yaw_rate=self.yaw_rate)
+        return p
 
 
 @dataclass

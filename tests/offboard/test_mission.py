@@ -129,3 +129,14 @@ def test_thrust_models_roundtrip():
     assert ThrustModel("hover", hover_normalized=0.45).to_normalized(hover, hover) == pytest.approx(0.45)
     assert ThrustModel().to_normalized(float("nan"), hover) == 0.0
     assert ThrustModel().to_normalized(1e9, hover) == 1.0
+
+
+def test_parametric_trajectories_parse():
+    data = copy.deepcopy(BASE)
+    data["trajectory"] = {"type": "circle", "radius_m": 1.5, "period_s": 6.0, "laps": 1, "z_m": -0.5}
+    t = mission.parse_mission(data).trajectory
+    assert t.radius == 1.5 and t.period == 6.0 and t.z == -0.5 and t.duration == pytest.approx(6.0 + 3.0)
+    data["trajectory"] = {"type": "figure8", "length_m": 3.0, "width_m": 1.0, "radius_m": 1.0}
+    with pytest.raises(MissionError) as e:
+        mission.parse_mission(data)
+    assert e.value.field == "trajectory.radius_m"  # a circle's field on a figure eight: unknown
