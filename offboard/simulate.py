@@ -120,21 +120,21 @@ def run(
             nonfinite += 1
             sp = last_good
         last_good = sp
-        if k < 0:
-            queue.append(sp)
-            _apply(veh, queue.pop(0), onboard)
-            veh.advance(Ts)
-            continue
-        d = ctrl.diagnostics
-        t_log[k], pos[k], ref[k] = t, state.position, r.position
-        thr[k], rates[k], sig[k] = sp.thrust_n, sp.body_rates, d.sigma_hat
-        zt[k] = float(np.max(np.abs(d.z_tilde))) if d.z_tilde is not None else 0.0
-        if np.linalg.norm(state.position - r.position) > diverge_m or not state.is_finite():
-            diverged, k_last = True, k
-            break
+        if k >= 0:  # the warm-up is not logged
+            d = ctrl.diagnostics
+            t_log[k], pos[k], ref[k] = t, state.position, r.position
+            thr[k], rates[k], sig[k] = sp.thrust_n, sp.body_rates, d.sigma_hat
+            zt[k] = float(np.max(np.abs(d.z_tilde))) if d.z_tilde is not None else 0.0
+            if np.linalg.norm(state.position - r.position) > diverge_m or not state.is_finite():
+                diverged, k_last = True, k
+                break
         queue.append(sp)
         _apply(veh, queue.pop(0), onboard)
-        veh.advance(Ts)
+        try:
+            veh.advance(Ts)
+        except FloatingPointError:  # the plant's state blew up: the loop diverged
+            diverged, k_last = True, max(k, 0)
+            break
     sl = slice(0, k_last + 1)
     res = SimResult(name, rate, t_log[sl], pos[sl], ref[sl], thr[sl], rates[sl], sig[sl], zt[sl])
     res.summary = summarize(res, mission, sc, inner_loop or "scenario", delay_steps)
