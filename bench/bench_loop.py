@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -35,16 +34,9 @@ sys.path.insert(0, str(ROOT))
 
 from offboard.flight import FlightSession, SessionConfig  # noqa: E402
 from offboard.flightlog import FlightLog  # noqa: E402
+from offboard.fly import free_udp_port  # noqa: E402
 from offboard.link import LinkConfig  # noqa: E402
 from offboard.mission import load  # noqa: E402
-
-
-def free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    p = s.getsockname()[1]
-    s.close()
-    return p
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -66,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         mpath = Path(tmp) / "bench.yaml"
         mpath.write_text(yaml.safe_dump(data))
         mission = load(mpath, vehicle=args.vehicle)
-        dport, eport = free_port(), free_port()
+        dport, eport = free_udp_port(), free_udp_port()
         env = dict(os.environ)
         env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         chrt = ["chrt", "-f", str(args.rt_priority)] if args.rt_priority else []

@@ -76,7 +76,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no live status line")
 
 
-def _free_udp_port() -> int:
+def free_udp_port() -> int:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         s.bind(("127.0.0.1", 0))
@@ -109,9 +109,9 @@ class Emulator:
 
     def __init__(self, scenario: str, peer_port: int, seed: int = 0, lockstep: bool = True,
                  log_path: Path | None = None, extra: list[str] | None = None) -> None:
-        self.port = _free_udp_port()
+        self.port = free_udp_port()
         while self.port == peer_port:
-            self.port = _free_udp_port()
+            self.port = free_udp_port()
         self.cmd = [sys.executable, "-m", "plant_emulator", "--scenario", scenario,
                     "--bind", f"127.0.0.1:{self.port}", "--peer", f"127.0.0.1:{peer_port}", "--seed", str(seed)]
         if lockstep:
@@ -339,7 +339,7 @@ def fly_main(args: argparse.Namespace) -> int:
             "seed": args.seed if args.connect is None else None}
     emulator = None
     if args.connect is None:
-        port = _free_udp_port()
+        port = free_udp_port()
         url = f"udpin:127.0.0.1:{port}"
         if args.emulator == "process" and not _emulator_module_available():
             console.event("python -m plant_emulator is not available: running the emulator in a thread")

@@ -32,6 +32,7 @@ import pytest
 from offboard import fly
 from offboard.flight import ExitCode, FlightSession, SessionConfig
 from offboard.flightlog import FlightLog
+from offboard.fly import free_udp_port
 from offboard.link import LinkConfig
 from offboard.mission import load
 from plant_emulator.px4 import NavState
@@ -50,13 +51,6 @@ BOUNDS = {
 }
 DEFAULT_BOUNDS = (0.080, 0.200)
 
-
-def free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    p = s.getsockname()[1]
-    s.close()
-    return p
 
 
 def run_fly(tmp_path: Path, *argv: str) -> tuple[int, dict | None]:
@@ -107,7 +101,7 @@ def emulator():
     servers = []
 
     def make(scenario: str = "px4_sih_quadx", **kw) -> tuple[EmulatorServer, int]:
-        port = free_port()
+        port = free_udp_port()
         srv = EmulatorServer(scenario=scenario, bind=("127.0.0.1", 0), peer=("127.0.0.1", port), lockstep=True,
                              **kw)
         srv.start()
@@ -240,7 +234,7 @@ def test_design_check_refuses_unstable_gains(tmp_path, capsys):
 
 def test_no_vehicle_exit_3(tmp_path):
     t0 = time.perf_counter()
-    code, s = run_fly(tmp_path, str(short_mission(tmp_path)), "--connect", f"udpin:127.0.0.1:{free_port()}",
+    code, s = run_fly(tmp_path, str(short_mission(tmp_path)), "--connect", f"udpin:127.0.0.1:{free_udp_port()}",
                       "--wait", "0.5")
     assert code == int(ExitCode.NO_VEHICLE) == 3
     assert "no autopilot heartbeat" in s["reason"]

@@ -4,7 +4,6 @@ PX4 stand-in (tests/offboard/fakepx4.py). Loopback only, free ports, every threa
 from __future__ import annotations
 
 import math
-import socket
 import time
 
 import numpy as np
@@ -13,6 +12,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from offboard.control.types import GRAVITY, rotmat_to_quat
+from offboard.fly import free_udp_port
 from offboard.link import (
     HOLD,
     LAND,
@@ -34,15 +34,6 @@ from offboard.link import (
 )
 
 from .fakepx4 import FakePX4
-
-
-def free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    p = s.getsockname()[1]
-    s.close()
-    return p
-
 
 # ---- pure pieces ----------------------------------------------------------------------------------
 
@@ -124,7 +115,7 @@ def test_link_config_validation():
 @pytest.fixture
 def pair():
     """A link listening on a free port (udpin, like PX4 SITL's offboard link) and a scripted PX4."""
-    port = free_port()
+    port = free_udp_port()
     made = []
 
     def make(link_kw=None, **px4_kw):
@@ -140,7 +131,7 @@ def pair():
 
 
 def test_no_vehicle_times_out_quickly():
-    link = MavLink(LinkConfig(url=f"udpin:127.0.0.1:{free_port()}")).open()
+    link = MavLink(LinkConfig(url=f"udpin:127.0.0.1:{free_udp_port()}")).open()
     try:
         t0 = time.perf_counter()
         with pytest.raises(NoVehicleError):
