@@ -21,8 +21,9 @@ from __future__ import annotations
 import copy
 import difflib
 import math
+import re
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -256,6 +257,8 @@ class Scenario:
     initial: InitialState
     ground: GroundParams
     source: str | None = None
+    model: str = "generic"
+    px4_params: Mapping[str, float] = field(default_factory=dict)
 
     @property
     def kappa_v(self) -> float:
@@ -434,7 +437,7 @@ class _Fields:
 _TOP_KEYS_DOC = (
     "name, description, seed, mass_kg, inertia, gravity, drag_n_per_mps, thrust_efficiency, "
     "torque_effectiveness, zeta_v, zeta_omega, wind, mass_changes, actuator, rate_controller, sensors, "
-    "initial, ground"
+    "initial, ground, model, px4_params"
 )
 
 
@@ -621,6 +624,23 @@ def _check_inertia(f: _Fields, key: str, j: np.ndarray) -> None:
         raise f.err(key, j.tolist(), "principal moments obeying the triangle inequality (a physical body)")
 
 
+def _parse_px4_params(f: _Fields) -> dict[str, float]:
+    """``px4_params``: PX4 parameter values for the ``px4_sih`` twin (NAME: number)."""
+    raw = f.raw("px4_params", {})
+    if raw is None:
+        return {}
+    if not isinstance(raw, Mapping):
+        raise f.err("px4_params", raw, "a mapping of PX4 parameter names to numbers")
+    out: dict[str, float] = {}
+    for name, v in raw.items():
+        if not (isinstance(name, str) and re.fullmatch(r"[A-Z0-9_]{1,16}", name)):
+            raise f.err("px4_params", name, "PX4 parameter names (upper case, at most 16 characters)")
+        if not (_Fields._is_num(v) and math.isfinite(float(v))):
+            raise ScenarioError(f.p("px4_params") + "." + name, v, "a finite number", f.source)
+        out[name] = float(v)
+    return out
+
+
 def scenario_from_dict(data: Mapping[str, Any], name: str = "custom", source: str | None = None) -> Scenario:
     """Validate a scenario given as a mapping (the parsed YAML) and build the :class:`Scenario`.
 
@@ -649,6 +669,10 @@ def scenario_from_dict(data: Mapping[str, Any], name: str = "custom", source: st
     ground = GroundParams(enabled=g.boolean("enabled", False), z=g.num("z", 0.0))
     g.finish()
     initial = _parse_initial(f, gravity * mass / eta, ground)
+    model = f.text("model", "generic", choices=("generic", "px4_sih"))
+    px4_params = _parse_px4_params(f)
+    if px4_params and model != "px4_sih":
+        raise f.err("px4_params", dict(px4_params), "no PX4 parameters unless model is px4_sih (the SIH twin)")
     f.finish()
 
     # Cross-field checks: the rotors must be able to hover every mass the scenario uses.
@@ -666,7 +690,7 @@ def scenario_from_dict(data: Mapping[str, Any], name: str = "custom", source: st
         name=sc_name, description=desc, seed=seed, mass_kg=mass, inertia=_ro(inertia), gravity=gravity,
         drag_n_per_mps=_ro(drag), thrust_efficiency=eta, torque_effectiveness=_ro(e_mat), zeta_v=zeta_v,
         zeta_omega=zeta_w, wind=wind, mass_changes=mass_changes, actuator=actuator, rate_controller=rate,
-        sensors=sensors, initial=initial, ground=ground, source=source,
+        sensors=sensors, initial=initial, ground=ground, source=source, model=model, px4_params=px4_params,
     )
 
 

@@ -26,7 +26,7 @@ from .actuators import RatePID, first_order_alpha, normalized_to_thrust_n
 from .dynamics import GustProcess, RigidBody, quat_from_rotvec, quat_multiply, quat_to_rotmat, rest_on_ground
 from .scenario import Scenario
 
-__all__ = ["Measurement", "RigidBodyState", "Vehicle"]
+__all__ = ["Measurement", "RigidBodyState", "Vehicle", "make_vehicle"]
 
 _RATES, _TORQUES = 0, 1
 
@@ -399,3 +399,15 @@ class Vehicle:
             acc = r @ f_body + np.array([0.0, 0.0, g])
         return Measurement(t=self.t, position=pos, velocity=vel, quaternion=q, body_rates=rates,
                            specific_force_body=f_body, acceleration_ned=acc, landed=self._landed)
+
+
+def make_vehicle(scenario: Scenario, physics_hz: float = 1000.0, rate_loop: str | None = None,
+                 seed: int | None = None):
+    """The simulated vehicle a scenario asks for: :class:`Vehicle` (the paper's plant with a generic
+    rate loop), or PX4 SITL's SIH twin (:class:`plant_emulator.simulator_sih.SihVehicle`) when the
+    scenario's ``model`` is ``px4_sih``. Both have the same interface."""
+    if getattr(scenario, "model", "generic") == "px4_sih":
+        from .simulator_sih import SihVehicle
+
+        return SihVehicle(scenario, seed=seed)
+    return Vehicle(scenario, physics_hz=physics_hz, rate_loop=rate_loop, seed=seed)

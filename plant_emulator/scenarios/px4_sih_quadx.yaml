@@ -7,6 +7,12 @@ description: >-
   PX4 SIH quadx: 1.0 kg, J = diag(0.025, 0.025, 0.030), 4 x 5 N rotors, linear thrust curve, 50 ms
   motor lag, drag 1 N/(m/s), no disturbances; starts landed on the ground with sensor noise.
 seed: 0
+# The twin of PX4 v1.15 SITL SIH: PX4's mc_rate_control (MC_* parameters), control_allocator (airframe
+# 10040's rotor geometry), the IMU_GYRO_CUTOFF / IMU_DGYRO_CUTOFF gyro filters and SIH's motors, rigid
+# body, damping, ground and sensor noise, ticking at 250 Hz (plant_emulator/simulator_sih.py). The fields
+# below give the truth (mass, inertia, drag, 4 x SIH_T_MAX, SIH_T_TAU); `rate_controller` is not used.
+model: px4_sih
+px4_params: {}                # PX4 parameter overrides, e.g. {SIH_MASS: 1.25, MC_ROLLRATE_P: 0.105}
 
 mass_kg: 1.0                  # SIH_MASS
 inertia: [0.025, 0.025, 0.030]   # kg m^2, SIH_IXX / SIH_IYY / SIH_IZZ
