@@ -2,7 +2,8 @@
 and against recordings of real PX4 v1.15.2 SITL SIH (tests/data/px4_sitl/, see its README).
 
 The fidelity tests replay the recorded setpoint schedule into the twin and compare the same figures
-(tests/plant_emulator/fidelity.py) with the recording's: rate-step times to 63 % and 90 % within 20 %,
+(tests/plant_emulator/fidelity.py) with the recording's: rate-step times to 63 % and 90 % (mean of each
+axis' full-size steps) within 20 %,
 hover body-rate noise within a factor of 1.5 — nominal, and with MC_ROLLRATE_P / MC_PITCHRATE_P at 0.7x
 and 1.3x.
 """
@@ -154,6 +155,18 @@ def replay(rows, **px4_params) -> list[dict]:
     return out
 
 
+def _mean_time(metrics: dict, axis: str, key: str) -> float | None:
+    """Mean of a step time over the axis' full-size steps (|amplitude| >= 0.9 rad/s: 0 -> +1 and +1 -> -1).
+
+    One crossing is not a stable figure: with SIH's gyro noise (0.08 rad/s after the 40 Hz filter on
+    roll) PX4's own identical roll steps differ by 20 ms at 90 % (nominal recording: 124 and 148 ms).
+    """
+    vals = [s[key] for s in metrics["steps"] if s["axis"] == axis and abs(s["amplitude"]) >= 0.9]
+    if not vals or any(v is None for v in vals):
+        return None
+    return float(np.mean(vals))
+
+
 CASES = [("rate_steps_nominal.csv.gz", {}),
          ("rate_steps_p070.csv.gz", {"MC_ROLLRATE_P": 0.105, "MC_PITCHRATE_P": 0.105}),
          ("rate_steps_p130.csv.gz", {"MC_ROLLRATE_P": 0.195, "MC_PITCHRATE_P": 0.195})]
@@ -169,7 +182,7 @@ def test_rate_steps_match_px4_sitl(name, params):
     twin = step_metrics(replay(rows, **params))
     for axis in ("roll", "pitch", "yaw"):
         for key in ("t63_s", "t90_s"):
-            want, got = px4[axis][key], twin[axis][key]
+            want, got = _mean_time(px4, axis, key), _mean_time(twin, axis, key)
             if want is None:
                 continue
             assert got is not None, (axis, key)
