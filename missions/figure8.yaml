@@ -8,6 +8,26 @@ vehicle: px4_sih_quadx      # nominal airframe (offboard/vehicles/NAME.yaml); --
 scenario: px4_sih_quadx     # true plant for simulate / built-in emulator; --scenario overrides
 controller: l1              # l1 | l1-paper | l1-onboard | backstepping | pid
 rate_hz: 250                # control rate, Hz
+gains:                      # tuned for PX4's rate loop, not Table I's (see offboard/vehicles/px4_sih_quadx.yaml:
+                            # PX4 answers a rate step after ~46 ms of dead time with a ~48 ms lag, 63 % at ~100 ms)
+  A_x: -1.5                 # (8) position error pole, 1/s: the outer loop, 5x slower than the A_t loop; faster
+                            # than hover's -1.3 because this path needs tracking more than a quiet hover
+  A_v: -2.5                 # (13) velocity error pole, 1/s: 3x slower than A_t (hover: -1.5)
+  A_t: -8.0                 # (23) thrust-vector error pole, 1/s: this loop closes through PX4's rate loop. Its
+                            # crossover (~8 rad/s) sits where the rate loop's ~0.1 s lag costs ~40 deg, and
+                            # `offboard design` (FOPDT rate loop) gives stability for -24.6 < A_t < 0 at
+                            # 250 Hz (-20.4 at 50 Hz), a gain margin >= 2.5 (8 dB) and a delay margin
+                            # >= 68 ms at 50-250 Hz. Table I's -30 is unstable on PX4 (the 2 Hz limit cycle).
+  A_r: -60.0                # (30), a_wz (31), d_omega (34): used by the onboard law only (Table I)
+  a_wz: -3.0
+  dv_num: 2961.4            # (15)-(17) C^_v = 2961.4 / (s^3 + 43.2 s^2 + 621.5 s + 2961.4) with kappa^_v = 1/kg:
+  dv_den: [43.2, 621.5, 0.0]  # Table I's filter slowed 0.45x (poles 11.8, 15.7 +- 2.1j rad/s, -3 dB at 7.3 rad/s),
+                            # still below the 8 rad/s A_t loop. The reference acceleration reaches the thrust only
+                            # through sigma^ and this filter, so its lag sets the tracking error: 0.35x (hover's,
+                            # quieter) tracks this figure eight at 8-9 cm RMS, 0.45x at 5-6 cm, 0.5x at 4-5 cm
+                            # but with a 55 ms delay margin and twice the rate noise when PX4's P is 0.7x
+  d_omega: 56.0
+  bias_compensation: true   # feed e^{-A_v Ts} sigma^ to the filter: no sampling sag (NOTES-paper.md)
 trajectory:
   type: figure8
   length_m: 2.0             # a: half-extent along x (north), m

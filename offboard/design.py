@@ -1,8 +1,8 @@
 """``offboard design MISSION``: the L1 design report, and the pre-arm check built on it.
 
     offboard design MISSION [--scenario NAME|FILE|none] [--json FILE] [--rate HZ]
-                    [--controller NAME] [--inner-loop pid|first_order] [--tau-r S] [--delay N]
-                    [--rho-in paper|l1|exact]
+                    [--controller NAME] [--inner-loop vehicle|fopdt|pid|first_order] [--tau-r S]
+                    [--delay N] [--position-every N] [--rho-in paper|l1|exact]
 
 This is the edge: it reads the mission (``offboard.mission``) and the true plant
 (``plant_emulator.scenario``), turns them into plain arguments and calls the pure computations of
@@ -11,12 +11,22 @@ This is the edge: it reads the mission (``offboard.mission``) and the true plant
 Pre-arm rule (:func:`preflight_check`, called by the flight daemon before arming):
 
 * REFUSE when A of (43) is not Hurwitz (the error system itself is unstable);
-* REFUSE when the linearised sampled-data offboard loop (the law at the flight rate, a one-sample
-  command delay, the scenario's rate-loop model) has a spectral radius >= 1 on any axis;
-* WARN (never refuse) when condition (53) fails or its margin is negative, when gamma_1 > gamma1_bar,
-  when A_t is within 15 % of the sampled-data stability boundary, and when the paper-literal law
-  (no bias compensation) is predicted to hang more than 5 cm low. Table I itself fails (53) by about
+* REFUSE when the linearised sampled-data offboard loop (the law at the flight rate, the command delay,
+  the rate-loop model) has a spectral radius >= 1 on any axis;
+* WARN (never refuse) when the loop's gain margin is below 6 dB (k_hi < 2 or k_lo > 0.5) or its delay
+  margin below 20 ms on any axis, when condition (53) fails or its margin is negative, when gamma_1 >
+  gamma1_bar, when A_t is within 15 % of the sampled-data stability boundary, and when the paper-literal
+  law (no bias compensation) is predicted to hang more than 5 cm low. Table I itself fails (53) by about
   3e-4 with C^ (and by 2e-2 with the true-gain C), yet flies well: (53) is sufficient, not necessary.
+
+The rate-loop model (``inner_loop``): "vehicle" / "fopdt" is the vehicle file's ``rate_loop`` block (the
+autopilot the daemon flies: for px4_sih_quadx a first order plus dead time fitted to PX4 SITL); "pid" /
+"first_order" are the scenario's emulated loop. Default: the loop that will actually be flown. With no
+scenario (``offboard fly --connect``: a real PX4) and with a scenario whose model is ``px4_sih`` (the
+emulator's SIH twin, which runs PX4's rate loop) that is the vehicle file's loop when it has one (the
+scenario still supplies the true mass, drag and thrust gain); with a generic scenario, the scenario's
+emulated loop; else a first-order 25 ms loop. The fitted dead time holds the MAVLink transport, so with
+it the default command delay is 0 periods (1 otherwise).
 
 Exit codes of ``offboard design``: 0 report written and the pre-arm check passes, 1 the pre-arm check
 would refuse (the report is still printed), 2 a bad mission / scenario / argument (as every offboard
@@ -47,8 +57,11 @@ from .control.design import (
 from .control.params import ControllerConfig
 
 OFFBOARD_LAWS = ("l1", "l1-paper", "backstepping")
+INNER_LOOP_CHOICES = ("vehicle", "fopdt", "pid", "first_order")
 A_T_BOUNDARY_WARN = 0.85  # warn when |A_t| > 85 % of the sampled-data stability boundary
 SAG_WARN_M = 0.05
+GAIN_MARGIN_WARN = 2.0  # warn below 6 dB: k_hi < 2 or k_lo > 1/2
+DELAY_MARGIN_WARN_S = 0.020  # warn when 20 ms more dead time would destabilise the loop
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -128,6 +141,11 @@ def scenario_models(sc: Any, inner_loop: str | None = None, tau_r: float | None 
 # ------------------------------------------------------------------------------------------------------
 
 
+def _vehicle_rate_loop(mission: Any) -> RateLoopModel | None:
+    veh = getattr(mission, "vehicle", None)
+    return getattr(veh, "rate_loop", None)
+
+
 def design_report(
     mission: Any,
     scenario: Any = None,
@@ -136,16 +154,20 @@ def design_report(
     controller: str | None = None,
     inner_loop: str | None = None,
     tau_r: float | None = None,
-    delay_steps: int = 1,
+    delay_steps: int | None = None,
     rho_in_reading: str = "paper",
+    position_every: int = 1,
 ) -> dict[str, Any]:
     """Every figure of the design report for ``mission`` as JSON-serialisable data.
 
     scenario: None (the mission's), "none" (nominal only: no true-gain C, the nominal model as the
     plant of the loop analysis, a first-order rate loop), a preset name / YAML path, or a Scenario.
     rate_hz: the loop rate (default the mission's). controller: the law (default the mission's).
-    inner_loop: "pid" | "first_order" (default the scenario's); tau_r: its first-order time constant
-    (s); delay_steps: command delay in control periods (1 over MAVLink).
+    inner_loop: "vehicle" | "fopdt" (the vehicle file's rate_loop) | "pid" | "first_order" (the
+    scenario's); default: the loop that is flown (module docstring);
+    tau_r: the first-order time constant (s); delay_steps: command delay in control periods (None: 0
+    with the fitted FOPDT, whose dead time holds the transport, 1 otherwise); position_every: the
+    position refreshed every N periods (PX4 at 250 Hz delivers it at 125 Hz: 2).
     The result's "analysis" holds the figures; each norm, condition and bound names the C it used
     ("nominal" = C^ with kappa^, "true" = C with the true kappa); "preflight" holds the pre-arm verdict.
     """
@@ -153,17 +175,34 @@ def design_report(
     cfg = _controller_config(mission, ctrl, rate_hz)
     sc = _load_scenario(mission, scenario)
     inputs = DesignInputs.from_any(getattr(mission, "design", None))
+    if inner_loop is not None and inner_loop not in INNER_LOOP_CHOICES:
+        raise ValueError(f"inner_loop must be one of {', '.join(INNER_LOOP_CHOICES)}, got {inner_loop!r}")
+    vrl = _vehicle_rate_loop(mission)
+    twin = sc is not None and getattr(sc, "model", "generic") == "px4_sih"  # the emulator's SIH twin runs PX4's loop
+    use_vehicle = inner_loop in ("vehicle", "fopdt") or (inner_loop is None and vrl is not None
+                                                          and (sc is None or twin))
+    if use_vehicle and vrl is None:
+        raise ValueError(f"--inner-loop {inner_loop}: the vehicle file has no rate_loop block")
+    if use_vehicle and inner_loop == "fopdt" and vrl.kind != "fopdt":
+        raise ValueError(f"--inner-loop fopdt: the vehicle file's rate_loop is {vrl.kind!r}")
+    rl_vehicle = vrl if use_vehicle else None
+    if rl_vehicle is not None and tau_r is not None and rl_vehicle.kind == "first_order":
+        rl_vehicle = replace(rl_vehicle, tau_s=float(tau_r))
     if sc is not None:
-        sm = scenario_models(sc, inner_loop, tau_r)
+        sm = scenario_models(sc, None if use_vehicle else inner_loop, tau_r)
         kw = dict(kappa_v_true=sm["kappa_v"], kappa_omega_true=sm["kappa_omega"],
-                  hover_thrust_n=sm["hover_thrust_n"], plant=sm["plant"], rate_loop=sm["rate_loop"])
+                  hover_thrust_n=sm["hover_thrust_n"], plant=sm["plant"],
+                  rate_loop=rl_vehicle if rl_vehicle is not None else sm["rate_loop"])
         sc_name = getattr(sc, "name", str(scenario))
     else:
-        rl = RateLoopModel(kind=inner_loop or "first_order", tau_s=tau_r if tau_r is not None else 0.025)
-        kw = dict(plant=HoverPlant.nominal(cfg.nominal), rate_loop=rl)
+        rl = rl_vehicle or RateLoopModel(kind=inner_loop or "first_order",
+                                         tau_s=tau_r if tau_r is not None else 0.025)
+        motor = rl.thrust_tau_s if rl.thrust_tau_s is not None else 0.0
+        kw = dict(plant=HoverPlant.nominal(cfg.nominal, motor), rate_loop=rl)
         sc_name = None
     loop_modelled = ctrl in OFFBOARD_LAWS
-    a = analyse(cfg, inputs, delay_steps=delay_steps, loop=loop_modelled, rho_in_reading=rho_in_reading, **kw)
+    a = analyse(cfg, inputs, delay_steps=delay_steps, loop=loop_modelled, rho_in_reading=rho_in_reading,
+                position_every=position_every, **kw)
     d = analysis_to_dict(a)
     if sc is not None:
         d["hover_thrust_source"] = "true hover thrust g / kappa_v of the scenario"
@@ -174,7 +213,9 @@ def design_report(
         "scenario": sc_name,
         "controller": ctrl,
         "rate_hz": cfg.rate_hz,
-        "delay_steps": delay_steps,
+        "delay_steps": a.loop.delay_steps if a.loop is not None else delay_steps,
+        "rate_loop_source": "vehicle file" if rl_vehicle is not None else ("scenario" if sc is not None else "default"),
+        "position_every": position_every,
         "rho_in_reading": rho_in_reading,
         "analysis": d,
     }
@@ -211,7 +252,7 @@ def _verdict(report: dict[str, Any]) -> dict[str, Any]:
             hint = f"; A_t must be in [{rng:.1f}, 0)" if rng is not None else "; no stable A_t found"
             reasons.append(
                 f"the sampled-data offboard loop is unstable at {loop['rate_hz']:g} Hz with a "
-                f"{loop['delay_steps']}-sample delay (spectral radius {loop['spectral_radius']:.4f} on axis "
+                f"{loop['delay_steps']}-sample command delay (spectral radius {loop['spectral_radius']:.4f} on axis "
                 f"{loop['worst_axis']}, A_t = {loop['A_t']:g}){hint}"
             )
         else:
@@ -221,6 +262,23 @@ def _verdict(report: dict[str, Any]) -> dict[str, Any]:
                     f"A_t = {loop['A_t']:g} is within {100 * (1 - A_T_BOUNDARY_WARN):.0f} % of the sampled-data "
                     f"stability boundary A_t = {lo:.1f} at {loop['rate_hz']:g} Hz"
                 )
+            for ax, (k_lo, k_hi) in (loop.get("gain_margin") or {}).items():
+                if k_hi is not None and k_hi < GAIN_MARGIN_WARN:
+                    warnings.append(
+                        f"axis {ax}: gain margin {20 * np.log10(k_hi):.1f} dB (the loop goes unstable with the "
+                        f"command x{k_hi:.2f}) at {loop['rate_hz']:g} Hz: less than 6 dB"
+                    )
+                if k_lo is not None and k_lo > 1.0 / GAIN_MARGIN_WARN:
+                    warnings.append(
+                        f"axis {ax}: lower gain margin: unstable with the command x{k_lo:.2f} at "
+                        f"{loop['rate_hz']:g} Hz (less than 6 dB)"
+                    )
+            for ax, dm in (loop.get("delay_margin_s") or {}).items():
+                if dm is not None and dm < DELAY_MARGIN_WARN_S:
+                    warnings.append(
+                        f"axis {ax}: delay margin {1e3 * dm:.1f} ms at {loop['rate_hz']:g} Hz: "
+                        f"{1e3 * DELAY_MARGIN_WARN_S:.0f} ms more lag in the rate loop would destabilise it"
+                    )
     for label, c in a["condition_53"].items():
         if not c["holds"]:
             warnings.append(
@@ -253,12 +311,14 @@ def preflight_check(
     *,
     controller: str | None = None,
     inner_loop: str | None = None,
-    delay_steps: int = 1,
+    delay_steps: int | None = None,
+    position_every: int = 1,
 ) -> PreflightVerdict:
     """The pre-arm check (rule in the module docstring): refuse on a non-Hurwitz A or an unstable
-    sampled-data loop at the flight rate; warn on (53), gamma_1, A_t margin and hover sag."""
+    sampled-data loop at the flight rate; warn on gain and delay margins, (53), gamma_1, A_t margin and
+    hover sag. The rate loop is the vehicle file's when it has one (see :func:`design_report`)."""
     rep = design_report(mission, scenario, rate_hz, controller=controller, inner_loop=inner_loop,
-                        delay_steps=delay_steps)
+                        delay_steps=delay_steps, position_every=position_every)
     v = rep["preflight"]
     return PreflightVerdict(ok=bool(v["ok"]), reasons=list(v["reasons"]), report=rep, warnings=list(v["warnings"]))
 
@@ -381,16 +441,33 @@ def format_report(report: dict[str, Any]) -> str:
     if loop is None:
         L.append("Sampled-data offboard loop: not analysed")
     else:
+        pe = loop.get("position_every", 1)
         L.append(
-            f"Sampled-data offboard loop at {loop['rate_hz']:g} Hz, {loop['delay_steps']}-sample delay, "
-            f"{loop['rate_loop']}; plant: {loop['plant']}"
+            f"Sampled-data offboard loop at {loop['rate_hz']:g} Hz, {loop['delay_steps']}-sample command delay"
+            + (f", position every {pe} periods" if pe > 1 else "")
+            + f", {loop['rate_loop']}; plant: {loop['plant']}"
         )
+        gm, dm = loop.get("gain_margin") or {}, loop.get("delay_margin_s") or {}
         for ax, v in loop["axes"].items():
-            top = ", ".join(_c(z) for z in v["eigenvalues"][:3])
+            rho = v["spectral_radius"]
+            decay = -np.log(rho) * loop["rate_hz"] if rho > 0 else float("inf")
+            top = ", ".join(_c(z) for z in v["eigenvalues"][:2])
             L.append(
-                f"  axis {ax}: spectral radius {v['spectral_radius']:.5f} {'stable' if v['stable'] else 'UNSTABLE'}"
-                f"  (largest eigenvalues {top})"
+                f"  axis {ax}: spectral radius {rho:.5f} {'stable' if v['stable'] else 'UNSTABLE'}"
+                f" (slowest mode {'decays' if decay > 0 else 'grows'} at {abs(decay):.3g}/s; largest eigenvalues {top})"
             )
+            if ax in gm:
+                k_lo, k_hi = gm[ax]
+                hi_s = _f(k_hi, ".3g") if k_hi is not None else ">" + format(loop["gain_search"], "g")
+                lo_s = _f(k_lo, ".3g") if k_lo is not None else "<" + format(1 / loop["gain_search"], "g")
+                g_s = ("none (unstable)" if not v["stable"] else
+                       f"x{lo_s} .. x{hi_s}" + (f" ({20 * np.log10(k_hi):+.1f} dB)" if k_hi is not None else ""))
+                d = dm.get(ax)
+                d_s = ("not computed" if d is None and not v["stable"] else
+                       (f"{1e3 * d:.1f} ms" if d is not None else
+                        ("n/a (pid model)" if "PID" in loop["rate_loop"] and ax != "z"
+                         else f"> {1e3 * loop['delay_search_s']:.0f} ms")))
+                L.append(f"          gain margin (command factor) {g_s}; delay margin {d_s}")
         edge = -loop["A_t_search_abs"][0]
 
         def _hi(hi: float) -> str:
@@ -428,10 +505,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate", type=float, metavar="HZ", help="loop rate (default: the mission's)")
     p.add_argument("--controller", choices=OFFBOARD_LAWS + ("l1-onboard", "pid"),
                    help="law (default: the mission's)")
-    p.add_argument("--inner-loop", choices=("pid", "first_order"),
-                   help="rate-loop model of the loop analysis (default: the scenario's)")
+    p.add_argument("--inner-loop", choices=INNER_LOOP_CHOICES,
+                   help="rate-loop model of the loop analysis: vehicle/fopdt = the vehicle file's rate_loop, "
+                        "pid/first_order = the scenario's (default: the loop that is flown: the vehicle file's "
+                        "on a real PX4 or the SIH twin, else the scenario's)")
     p.add_argument("--tau-r", type=float, metavar="S", help="first-order rate-loop time constant (s)")
-    p.add_argument("--delay", type=int, default=1, metavar="N", help="command delay in periods (default 1)")
+    p.add_argument("--delay", type=int, default=None, metavar="N",
+                   help="command delay in periods (default 1; 0 with the vehicle's fitted FOPDT, whose dead time "
+                        "holds the transport)")
+    p.add_argument("--position-every", type=int, default=1, metavar="N",
+                   help="position refreshed every N periods (PX4 at 250 Hz delivers it at 125 Hz: 2)")
     p.add_argument("--rho-in", choices=RHO_IN_READINGS, default="paper",
                    help="reading of rho_in in (53) (default: paper, reproducing Table I)")
 
@@ -449,11 +532,13 @@ def design_main(args: argparse.Namespace) -> int:
         mission = load(path)
         if args.rate is not None and not (0 < args.rate <= 10000):
             raise ValueError(f"--rate: expected a positive rate in Hz, got {args.rate:g}")
-        if args.delay < 0:
+        if args.delay is not None and args.delay < 0:
             raise ValueError(f"--delay: expected >= 0, got {args.delay}")
+        if args.position_every < 1:
+            raise ValueError(f"--position-every: expected >= 1, got {args.position_every}")
         rep = design_report(mission, args.scenario, args.rate, controller=args.controller,
                             inner_loop=args.inner_loop, tau_r=args.tau_r, delay_steps=args.delay,
-                            rho_in_reading=args.rho_in)
+                            rho_in_reading=args.rho_in, position_every=args.position_every)
     except (MissionError, ScenarioError, ValueError, OSError) as e:
         print(f"offboard design: {e}", file=sys.stderr)
         return 2

@@ -18,7 +18,7 @@ import yaml
 
 from .control.backstepping import L1OffboardController, L1OnboardController
 from .control.baselines import PX4CascadedController
-from .control.design import DesignInputs
+from .control.design import DesignInputs, RateLoopModel
 from .control.params import ControllerConfig, L1Gains, NominalModel
 from .control.trajectory import CircleTrajectory, FigureEightTrajectory, SetpointTrajectory, Trajectory
 
@@ -183,12 +183,17 @@ class ThrustModel:
 
 @dataclass(frozen=True)
 class VehicleModel:
-    """What the companion computer knows about the airframe."""
+    """What the companion computer knows about the airframe.
+
+    rate_loop: the autopilot's body-rate loop as seen from the companion (the design check's and the
+    simulation's "fopdt" inner loop), or None when the vehicle file has no ``rate_loop`` block.
+    """
 
     name: str
     nominal: NominalModel
     thrust_model: ThrustModel
     description: str = ""
+    rate_loop: RateLoopModel | None = None
 
 
 def load_vehicle(name_or_path: str | Path) -> VehicleModel:
@@ -228,6 +233,7 @@ def parse_vehicle(data: Any, source: str | None = None) -> VehicleModel:
         hover_normalized=tm.number("hover_normalized", 0.5, min=0.05, max=0.95),
     )
     tm.done()
+    rate_loop = _parse_rate_loop(n.node("rate_loop")) if n.has("rate_loop") else None
     n.done()
     nominal = NominalModel(
         mass_kg=mass,
@@ -239,7 +245,41 @@ def parse_vehicle(data: Any, source: str | None = None) -> VehicleModel:
     )
     if nominal.hover_thrust_n >= t_max:
         raise MissionError("thrust_max_n", f"{t_max} N cannot hover the nominal {mass} kg", source)
-    return VehicleModel(name=name, nominal=nominal, thrust_model=model, description=desc)
+    return VehicleModel(name=name, nominal=nominal, thrust_model=model, description=desc, rate_loop=rate_loop)
+
+
+RATE_LOOP_TYPES = ("fopdt", "first_order")
+
+
+def _parse_rate_loop(n: _Node) -> RateLoopModel:
+    """The vehicle file's ``rate_loop`` block (see offboard/vehicles/px4_sih_quadx.yaml):
+
+    type fopdt: tau_s [roll, pitch, yaw] (s, > 0), delay_s [roll, pitch, yaw] (s, >= 0, counted from the
+    telemetry sample, so it holds the MAVLink transport), gain [roll, pitch, yaw] (default 1);
+    type first_order: tau_s (s). Both: thrust_tau_s (s, the thrust lag; default: the plant's motor lag),
+    thrust_delay_s (s, default 0), source (text: where the numbers come from).
+    """
+    kind = n.string("type", choices=RATE_LOOP_TYPES)
+    thrust_tau = n.number("thrust_tau_s", min=0.0) if n.has("thrust_tau_s") else None
+    thrust_delay = n.number("thrust_delay_s", 0.0, min=0.0, max=1.0)
+    source = n.string("source", "")
+    if kind == "first_order":
+        tau = n.number("tau_s", min=0.0, strict_min=True, max=5.0)
+        n.done()
+        return RateLoopModel(kind="first_order", tau_s=tau, thrust_tau_s=thrust_tau, thrust_delay_s=thrust_delay,
+                             source=source)
+    tau = n.vector("tau_s")
+    if np.any(tau <= 0) or np.any(tau > 5.0):
+        raise n.err("tau_s", f"expected 3 time constants in (0, 5] s (roll, pitch, yaw), got {tau.tolist()}")
+    delay = n.vector("delay_s")
+    if np.any(delay < 0) or np.any(delay > 1.0):
+        raise n.err("delay_s", f"expected 3 dead times in [0, 1] s (roll, pitch, yaw), got {delay.tolist()}")
+    gain = n.vector("gain", default=[1.0, 1.0, 1.0])
+    if np.any(gain <= 0):
+        raise n.err("gain", f"expected 3 positive gains, got {gain.tolist()}")
+    n.done()
+    return RateLoopModel.fopdt(tuple(tau.tolist()), tuple(delay.tolist()), tuple(gain.tolist()),
+                               thrust_tau_s=thrust_tau, thrust_delay_s=thrust_delay, source=source)
 
 
 # -- missions -------------------------------------------------------------------------------------------

@@ -1,15 +1,30 @@
 """In-process closed loop: a controller flying the plant_emulator physics, no MAVLink.
 
 The controller runs at the mission rate on the plant's measurements; offboard controllers' rate setpoints
-go through the plant's rate loop (a 1 kHz PID or a first-order lag) with an optional one-sample command
-delay, as over MAVLink; the onboard law's torques are applied directly.
+go through a rate loop with an optional command delay, as over MAVLink; the onboard law's torques are
+applied directly. The rate loop (``inner_loop``) is
+
+* None: the scenario's own (its ``rate_controller.mode``; PX4 SITL's SIH twin when the scenario's model
+  is ``px4_sih`` and plant_emulator provides it: the vehicle comes from ``plant_emulator.vehicle.make_vehicle``);
+* "pid" / "first_order": the plant_emulator's generic 1 kHz PID or its first-order lag (the scenario's
+  ``rate_controller`` block; also for a px4_sih scenario, whose twin is then not used);
+* "fopdt": the vehicle file's ``rate_loop`` model (first order plus dead time per axis, fitted to PX4):
+  each axis' body rate follows e^{-L s} / (tau s + 1) of the set point, the thrust goes through the
+  model's thrust dead time and the scenario's motor lag. Its dead time is counted from the telemetry
+  sample, so the default command delay is 0 periods (1 for the other loops).
+
+PX4-like impairments: ``position_every=N`` holds the position and velocity for N control periods (PX4
+delivers LOCAL_POSITION_NED at 125 Hz when 250 Hz is asked, attitude at ~240 Hz); ``rate_noise_std``
+adds body-rate noise of that standard deviation (rad/s, roll/pitch/yaw): with "fopdt" a first-order
+Gauss-Markov jitter (correlation ``rate_noise_tau_s``) on the rates the vehicle flies, otherwise the
+rate loop's gyro noise.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -17,10 +32,18 @@ import numpy as np
 from plant_emulator.scenario import Scenario, load_scenario
 from plant_emulator.vehicle import Vehicle
 
+from .control.design import RateLoopModel
 from .control.types import RateThrustSetpoint, VehicleState
 from .mission import Mission
 
+try:  # the factory that picks PX4 SITL's SIH twin for scenarios with model: px4_sih
+    from plant_emulator.vehicle import make_vehicle
+except ImportError:  # pragma: no cover - older plant_emulator
+    make_vehicle = None
+
 SUMMARY_SKIP_S = 0.5  # the summary's error figures are over t >= 0.5 s of the mission
+INNER_LOOPS = ("pid", "first_order", "fopdt")
+FOLLOW_TAU_S = 0.002  # "fopdt": the plant's first-order rate lag that follows the model's output
 
 
 @dataclass
@@ -37,6 +60,8 @@ class SimResult:
     sigma_hat: np.ndarray  # (n, 3)
     z_tilde: np.ndarray  # (n,) max |z~|
     summary: dict = field(default_factory=dict)
+    tilt_deg: np.ndarray | None = None  # (n,) true tilt (angle of body z from NED z), deg
+    measured_rates: np.ndarray | None = None  # (n, 3) measured body rates, rad/s
 
     @property
     def error(self) -> np.ndarray:
@@ -54,6 +79,69 @@ def _state_of(meas, offset: np.ndarray, with_acceleration: bool) -> VehicleState
     )
 
 
+class FopdtRateLoop:
+    """The "fopdt" inner loop: per axis y' = (K u(t - L) - y) / tau on the command history, stepped at the
+    physics rate h (exact first-order update, dead time resolved to h), plus optional Gauss-Markov noise
+    (std (3,), correlation tau_n). The thrust is the command of thrust_delay_s ago."""
+
+    def __init__(self, model: RateLoopModel, h: float, thrust0: float, follow_tau_s: float = FOLLOW_TAU_S,
+                 noise_std: tuple[float, float, float] | None = None, noise_tau_s: float = 0.008,
+                 rng: np.random.Generator | None = None):
+        if model.kind != "fopdt":
+            raise ValueError(f"expected a 'fopdt' rate-loop model, got {model.kind!r}")
+        self.h = float(h)
+        tau = np.maximum(np.asarray(model.fopdt_tau_s, dtype=float) - follow_tau_s, 1e-4)
+        self.alpha = 1.0 - np.exp(-self.h / tau)
+        self.K = np.asarray(model.fopdt_gain, dtype=float)
+        self.L = np.asarray(model.fopdt_delay_s, dtype=float)
+        self.Lt = float(model.thrust_delay_s)
+        self.y = np.zeros(3)
+        self._times: list[float] = [-math.inf]
+        self._rates: list[np.ndarray] = [np.zeros(3)]
+        self._thrust: list[float] = [float(thrust0)]
+        self._idx = [0, 0, 0, 0]  # per axis, and thrust
+        self.noise_std = None if noise_std is None else np.asarray(noise_std, dtype=float)
+        self.noise = np.zeros(3)
+        self._a_n = math.exp(-self.h / noise_tau_s) if noise_tau_s > 0 else 0.0
+        self._rng = rng or np.random.default_rng(0)
+        if self.noise_std is not None:
+            self.noise = self.noise_std * self._rng.standard_normal(3)
+
+    def push(self, t: float, rates: np.ndarray, thrust_n: float) -> None:
+        """A command issued at time t (s)."""
+        self._times.append(float(t))
+        self._rates.append(np.asarray(rates, dtype=float).copy())
+        self._thrust.append(float(thrust_n))
+        drop = min(self._idx)
+        if drop > 64:  # forget what no axis can reach any more
+            del self._times[:drop], self._rates[:drop], self._thrust[:drop]
+            self._idx = [i - drop for i in self._idx]
+
+    def _at(self, j: int, t_eff: float) -> int:
+        i = self._idx[j]
+        times = self._times
+        while i + 1 < len(times) and times[i + 1] <= t_eff + 1e-9:
+            i += 1
+        self._idx[j] = i
+        return i
+
+    def step(self, t: float) -> tuple[np.ndarray, float]:
+        """Advance over [t, t + h): returns (the rates the plant should follow, the thrust command)."""
+        u = np.array([self._rates[self._at(j, t - self.L[j])][j] for j in range(3)])
+        self.y = self.y + self.alpha * (self.K * u - self.y)
+        if self.noise_std is not None:
+            a = self._a_n
+            self.noise = a * self.noise + math.sqrt(1.0 - a * a) * self.noise_std * self._rng.standard_normal(3)
+            return self.y + self.noise, self._thrust[self._at(3, t - self.Lt)]
+        return self.y.copy(), self._thrust[self._at(3, t - self.Lt)]
+
+
+def _tilt_deg(q: np.ndarray) -> float:
+    w, x, y, z = (float(v) for v in q)
+    c = 1.0 - 2.0 * (x * x + y * y)  # R_33: body z . NED z
+    return math.degrees(math.acos(min(1.0, max(-1.0, c))))
+
+
 def run(
     mission: Mission,
     scenario: str | Scenario | None = None,
@@ -67,27 +155,69 @@ def run(
     use_acceleration: bool = True,
     diverge_m: float = 20.0,
     warmup_s: float = 0.0,
+    *,
+    rate_loop_model: RateLoopModel | None = None,
+    position_every: int = 1,
+    rate_noise_std: tuple[float, float, float] | None = None,
+    rate_noise_tau_s: float = 0.008,
 ) -> SimResult:
     """Fly ``mission`` in simulation and return the histories and summary.
 
     scenario: a plant_emulator scenario (name, path or object); default the mission's.
     controller: l1 | l1-paper | l1-onboard | backstepping | pid; default the mission's.
     rate_hz: control rate (default the mission's; the onboard law needs >= 1000 Hz).
-    inner_loop: the plant's rate loop, "pid" or "first_order" (default the scenario's).
+    inner_loop: the rate loop (module docstring): None (the scenario's, or its SIH twin), "pid",
+        "first_order", or "fopdt" (``rate_loop_model``, default the mission vehicle's ``rate_loop``).
     delay_steps: whole control periods between a measurement and its command taking effect
-        (default 1 for offboard controllers, as over MAVLink; 0 for the onboard law).
+        (default 1 for offboard controllers, as over MAVLink; 0 for the onboard law and for "fopdt",
+        whose dead time is counted from the measurement).
     diverge_m: stop early (summary ``diverged: true``) when the error exceeds this.
     warmup_s: fly this long holding the trajectory's first point before the mission clock starts (as the
         daemon does after take-off), so that the adaptation has converged at t = 0. Not logged.
+    A scenario that starts landed (px4_sih_quadx) is started hovering max(1 m, flight.takeoff_altitude_m)
+    above its ground instead (summary ``started_airborne``): the simulation flies the mission, not the
+    take-off.
+    position_every: the position and velocity are refreshed every N control periods and held between.
+    rate_noise_std: (3,) body-rate noise std, rad/s (roll, pitch, yaw); rate_noise_tau_s its correlation
+        time with "fopdt". Not applied to the SIH twin, which has SIH's gyro noise and PX4's filters.
     """
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario or mission.scenario)
+    started_airborne = bool(sc.initial.landed)
+    if started_airborne:  # a scenario that starts on the ground: start hovering above it, as after take-off
+        ini = sc.initial
+        z0 = float(sc.ground.z) - max(1.0, float(mission.flight.takeoff_altitude_m))
+        ini = replace(ini, landed=False, position=np.array([ini.position[0], ini.position[1], z0]),
+                      velocity=np.zeros(3), body_rates=np.zeros(3), thrust_n=float(sc.hover_thrust_n))
+        sc = replace(sc, initial=ini)
     name = controller or mission.controller
     rate = float(rate_hz or mission.rate_hz)
     ctrl = mission.build_controller(name, rate)
     onboard = name == "l1-onboard"
+    if inner_loop is not None and inner_loop not in INNER_LOOPS:
+        raise ValueError(f"inner_loop must be None or one of {INNER_LOOPS}, got {inner_loop!r}")
+    if position_every < 1:
+        raise ValueError(f"position_every must be >= 1, got {position_every}")
+    fopdt = inner_loop == "fopdt" and not onboard
+    model = None
+    if fopdt:
+        model = rate_loop_model or mission.vehicle.rate_loop
+        if model is None or model.kind != "fopdt":
+            raise ValueError(f"inner_loop 'fopdt' needs a vehicle file with a 'rate_loop: {{type: fopdt}}' block "
+                             f"(vehicle {mission.vehicle.name!r} has none)")
     if delay_steps is None:
-        delay_steps = 0 if onboard else 1
-    veh = Vehicle(sc, physics_hz=physics_hz, rate_loop=inner_loop, seed=seed)
+        delay_steps = 0 if (onboard or fopdt) else 1
+    run_sc = sc
+    if rate_noise_std is not None and not fopdt and (inner_loop is not None or getattr(sc, "model", "") != "px4_sih"):
+        std = tuple(float(x) for x in rate_noise_std)
+        run_sc = replace(run_sc, sensors=replace(run_sc.sensors, enabled=True, gyro_std_radps=np.array(std)))
+    if fopdt:
+        rc = replace(run_sc.rate_controller, mode="first_order", tau_s=FOLLOW_TAU_S)
+        run_sc = replace(run_sc, rate_controller=rc)
+        veh = Vehicle(run_sc, physics_hz=physics_hz, rate_loop="first_order", seed=seed)
+    elif inner_loop is None and make_vehicle is not None:
+        veh = make_vehicle(run_sc, physics_hz, None, seed)  # the scenario's plant: the SIH twin for px4_sih
+    else:  # an explicit generic loop ("pid" / "first_order"), also for a px4_sih scenario
+        veh = Vehicle(run_sc, physics_hz=physics_hz, rate_loop=inner_loop, seed=seed)
     Ts = 1.0 / rate
     T_end = float(duration if duration is not None else mission.trajectory.duration)
     n = int(round(T_end * rate)) + 1
@@ -100,6 +230,8 @@ def run(
     rates = np.zeros((n, 3))
     sig = np.zeros((n, 3))
     zt = np.zeros(n)
+    tilt = np.zeros(n)
+    wmeas = np.zeros((n, 3))
     hover = sc.hover_thrust_n
     queue: list[RateThrustSetpoint] = [RateThrustSetpoint(np.zeros(3), hover)] * delay_steps
     last_good = queue[0] if queue else RateThrustSetpoint(np.zeros(3), hover)
@@ -108,9 +240,21 @@ def run(
     k_last = n - 1
     n_warm = int(round(warmup_s * rate))
     r0 = mission.trajectory.sample(0.0)
+    h = 1.0 / physics_hz
+    n_phys = max(1, int(round(Ts * physics_hz)))
+    loop = None
+    if fopdt:
+        rng = np.random.default_rng(np.random.SeedSequence([0 if seed is None else int(seed), 0x5EED]))
+        loop = FopdtRateLoop(model, h, hover, noise_std=rate_noise_std, noise_tau_s=rate_noise_tau_s, rng=rng)
+    held = None
     for k in range(-n_warm, n):
         t = k * Ts
-        state = _state_of(veh.measure(), offset, use_acceleration)
+        meas = veh.measure()
+        if position_every > 1:
+            if held is None or (k + n_warm) % position_every == 0:
+                held = (np.array(meas.position), np.array(meas.velocity))
+            meas = replace(meas, position=held[0], velocity=held[1])
+        state = _state_of(meas, offset, use_acceleration)
         state.t = t
         r = mission.trajectory.sample(t) if k >= 0 else r0
         if k == -n_warm:
@@ -125,21 +269,43 @@ def run(
             t_log[k], pos[k], ref[k] = t, state.position, r.position
             thr[k], rates[k], sig[k] = sp.thrust_n, sp.body_rates, d.sigma_hat
             zt[k] = float(np.max(np.abs(d.z_tilde))) if d.z_tilde is not None else 0.0
+            tilt[k] = _tilt_deg(veh.state.quaternion)
+            wmeas[k] = meas.body_rates
             if np.linalg.norm(state.position - r.position) > diverge_m or not state.is_finite():
                 diverged, k_last = True, k
                 break
         queue.append(sp)
-        _apply(veh, queue.pop(0), onboard)
+        cmd = queue.pop(0)
         try:
-            veh.advance(Ts)
+            if loop is not None:
+                t_phys = veh.t
+                loop.push(t_phys, cmd.body_rates, cmd.thrust_n)
+                for j in range(n_phys):
+                    w_follow, thrust = loop.step(t_phys + j * h)
+                    veh.command_rates(w_follow, thrust)
+                    veh.advance(h)
+            else:
+                _apply(veh, cmd, onboard)
+                veh.advance(Ts)
         except FloatingPointError:  # the plant's state blew up: the loop diverged
             diverged, k_last = True, max(k, 0)
             break
     sl = slice(0, k_last + 1)
-    res = SimResult(name, rate, t_log[sl], pos[sl], ref[sl], thr[sl], rates[sl], sig[sl], zt[sl])
+    res = SimResult(name, rate, t_log[sl], pos[sl], ref[sl], thr[sl], rates[sl], sig[sl], zt[sl],
+                    tilt_deg=tilt[sl], measured_rates=wmeas[sl])
     res.summary = summarize(res, mission, sc, inner_loop or "scenario", delay_steps)
     res.summary["diverged"] = diverged
     res.summary["nonfinite_setpoints"] = nonfinite
+    res.summary["position_every"] = position_every
+    twin = type(veh).__name__ == "SihVehicle"
+    res.summary["rate_noise_std"] = (None if rate_noise_std is None or twin
+                                     else [float(x) for x in rate_noise_std])
+    if twin and rate_noise_std is not None:
+        res.summary["notes"] = ["rate_noise_std not applied: the SIH twin has SIH's own gyro noise"]
+    if model is not None:
+        res.summary["rate_loop"] = model.describe()
+    res.summary["vehicle_model"] = type(veh).__name__
+    res.summary["started_airborne"] = started_airborne
     return res
 
 
@@ -168,6 +334,9 @@ def summarize(res: SimResult, mission: Mission, sc: Scenario, inner_loop: str, d
         "max_body_rate_rad_s": fin(np.max(np.abs(res.body_rates))),
         "max_sigma_v": fin(np.max(np.linalg.norm(res.sigma_hat, axis=1))),
         "max_z_tilde": fin(np.max(res.z_tilde)),
+        "max_tilt_deg": fin(np.max(res.tilt_deg[mask])) if res.tilt_deg is not None and np.any(mask) else None,
+        "rms_body_rate_cmd_rad_s": fin(np.sqrt(np.mean(res.body_rates[mask, :2] ** 2)))
+        if np.any(mask) else None,
     }
 
 

@@ -481,16 +481,27 @@ def hover_sag(gains: L1Gains, kappa_v_hat: float, kappa_v: float, gravity: float
 # Sampled-data stability of the offboard loop
 # ------------------------------------------------------------------------------------------------------
 
+RATE_LOOP_KINDS = ("first_order", "pid", "fopdt")
+
 
 @dataclass(frozen=True)
 class RateLoopModel:
-    """PX4's body-rate loop under the offboard setpoints, per axis (roll, pitch, yaw).
+    """The autopilot's body-rate loop under the offboard setpoints, per axis (roll, pitch, yaw).
 
-    kind "first_order": w' = (w_sp - w) / tau_s. kind "pid": the discrete loop of
-    plant_emulator.actuators.RatePID at ``hz``: alpha = P e + I sum(e) h - D dw_f + FF w_sp with
-    e = w_sp - w, dw_f the backward difference of w low-passed at d_cutoff_hz, torque held over 1/hz,
-    optionally through a first-order lag torque_tau_s; w' = accel_gain alpha (accel_gain =
-    diag(J^-1 E J_ctrl), 1 when the loop knows the inertia and E = I). Units: P 1/s, I 1/s^2, D s.
+    kind "first_order": w' = (w_sp - w) / tau_s.
+    kind "pid": the discrete loop of plant_emulator.actuators.RatePID at ``hz``: alpha = P e + I sum(e) h
+    - D dw_f + FF w_sp with e = w_sp - w, dw_f the backward difference of w low-passed at d_cutoff_hz,
+    torque held over 1/hz, optionally through a first-order lag torque_tau_s; w' = accel_gain alpha
+    (accel_gain = diag(J^-1 E J_ctrl), 1 when the loop knows the inertia and E = I). Units: P 1/s,
+    I 1/s^2, D s.
+    kind "fopdt": first order plus dead time, w = K e^{-L s} / (tau s + 1) w_sp per axis, with
+    fopdt_tau_s, fopdt_delay_s, fopdt_gain = (roll, pitch, yaw); fitted from a recording of rate steps
+    (offboard.control.ratefit). Its dead time L is counted from the telemetry sample the command was
+    computed from, so it already holds the MAVLink transport: the loop analysis then adds no
+    command delay of its own (:attr:`default_delay_steps` = 0).
+
+    thrust_tau_s (s, None: the plant's motor_tau_s) and thrust_delay_s (s) describe the thrust path: a
+    dead time, then a first-order lag (any kind). source: where the numbers come from (for the report).
     """
 
     kind: str = "first_order"
@@ -503,21 +514,68 @@ class RateLoopModel:
     d_cutoff_hz: float = 30.0
     accel_gain: tuple[float, float, float] = (1.0, 1.0, 1.0)
     torque_tau_s: float = 0.0
+    fopdt_tau_s: tuple[float, float, float] = (0.025, 0.025, 0.025)
+    fopdt_delay_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    fopdt_gain: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    thrust_tau_s: float | None = None
+    thrust_delay_s: float = 0.0
+    source: str = ""
 
     def __post_init__(self) -> None:
-        if self.kind not in ("first_order", "pid"):
-            raise ValueError(f"RateLoopModel.kind must be 'first_order' or 'pid', got {self.kind!r}")
+        if self.kind not in RATE_LOOP_KINDS:
+            raise ValueError(f"RateLoopModel.kind must be one of {RATE_LOOP_KINDS}, got {self.kind!r}")
         if self.kind == "first_order" and not self.tau_s > 0:
             raise ValueError("tau_s must be positive")
         if self.kind == "pid" and not self.hz > 0:
             raise ValueError("hz must be positive")
+        if self.kind == "fopdt":
+            for name in ("fopdt_tau_s", "fopdt_delay_s", "fopdt_gain"):
+                v = getattr(self, name)
+                if len(v) != 3 or not all(np.isfinite(x) for x in v):
+                    raise ValueError(f"{name} must be 3 finite numbers (roll, pitch, yaw), got {v}")
+            if min(self.fopdt_tau_s) <= 0 or min(self.fopdt_delay_s) < 0 or min(self.fopdt_gain) <= 0:
+                raise ValueError("fopdt_tau_s and fopdt_gain must be positive, fopdt_delay_s >= 0")
+        if self.thrust_tau_s is not None and self.thrust_tau_s < 0:
+            raise ValueError("thrust_tau_s must be >= 0")
+        if self.thrust_delay_s < 0:
+            raise ValueError("thrust_delay_s must be >= 0")
+
+    @classmethod
+    def fopdt(
+        cls,
+        tau_s: tuple[float, float, float],
+        delay_s: tuple[float, float, float],
+        gain: tuple[float, float, float] = (1.0, 1.0, 1.0),
+        *,
+        thrust_tau_s: float | None = None,
+        thrust_delay_s: float = 0.0,
+        source: str = "",
+    ) -> RateLoopModel:
+        """A first-order-plus-dead-time model (per axis roll, pitch, yaw; s)."""
+        f3 = lambda v: tuple(float(x) for x in v)  # noqa: E731
+        return cls(kind="fopdt", fopdt_tau_s=f3(tau_s), fopdt_delay_s=f3(delay_s), fopdt_gain=f3(gain),
+                   thrust_tau_s=thrust_tau_s, thrust_delay_s=float(thrust_delay_s), source=source)
+
+    @property
+    def default_delay_steps(self) -> int:
+        """Command delay (control periods) the loop analysis adds by default: 1 (the one-sample MAVLink
+        delay) except for "fopdt", whose fitted dead time already contains it."""
+        return 0 if self.kind == "fopdt" else 1
 
     def describe(self) -> str:
+        src = f" ({self.source})" if self.source else ""
         if self.kind == "first_order":
-            return f"first-order rate loop, tau = {self.tau_s:g} s"
+            return f"first-order rate loop, tau = {self.tau_s:g} s{src}"
+        if self.kind == "fopdt":
+            ms = lambda v: "/".join(f"{1e3 * x:.1f}" for x in v)  # noqa: E731
+            th = "" if self.thrust_tau_s is None else f", thrust lag {1e3 * self.thrust_tau_s:.0f} ms"
+            thd = f", thrust dead time {1e3 * self.thrust_delay_s:.1f} ms" if self.thrust_delay_s else ""
+            return (f"FOPDT rate loop, tau = {ms(self.fopdt_tau_s)} ms, dead time = {ms(self.fopdt_delay_s)} ms "
+                    f"(roll/pitch/yaw){th}{thd}{src}")
         return (
             f"PID rate loop at {self.hz:g} Hz, P={tuple(self.p)}, I={tuple(self.i)}, D={tuple(self.d)}, "
             f"D cutoff {self.d_cutoff_hz:g} Hz, accel gain {tuple(round(x, 3) for x in self.accel_gain)}"
+            + (f", torque lag {self.torque_tau_s:g} s" if self.torque_tau_s else "") + src
         )
 
 
@@ -538,11 +596,11 @@ class HoverPlant:
     source: str = "nominal"
 
     @staticmethod
-    def nominal(model: NominalModel) -> HoverPlant:
+    def nominal(model: NominalModel, motor_tau_s: float = 0.0) -> HoverPlant:
         """The controller's own model as the plant (used when no scenario is given)."""
         return HoverPlant(
-            model.kappa_v_hat, model.hover_thrust_n, tuple(float(x) for x in model.drag_accel_per_mps), 0.0,
-            "nominal model",
+            model.kappa_v_hat, model.hover_thrust_n, tuple(float(x) for x in model.drag_accel_per_mps),
+            float(motor_tau_s), "nominal model",
         )
 
 
@@ -551,10 +609,11 @@ AXES = ("x", "y", "z")
 
 @dataclass(frozen=True)
 class AxisLoop:
-    """The linearised discrete closed loop of one axis: X(k+1) = M X(k).
+    """The linearised discrete closed loop of one axis: X(k + steps) = M X(k).
 
-    state_names: names of the entries of X; M (n, n); eigenvalues (n,) complex; spectral_radius;
-    stable: spectral_radius < 1.
+    state_names: names of the entries of X; M (n, n); eigenvalues (n,) complex of M; spectral_radius:
+    per control period, max |eig M|^(1/steps); stable: spectral_radius < 1; steps: control periods M
+    covers (position_every: the position is refreshed once per ``steps`` periods).
     """
 
     axis: str
@@ -563,22 +622,64 @@ class AxisLoop:
     eigenvalues: np.ndarray
     spectral_radius: float
     stable: bool
+    steps: int = 1
+
+
+def zoh_delayed(A: np.ndarray, B: np.ndarray, Ts: float, delay_s: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """Exact discretisation of x' = A x + B u(t - L) with u held over control periods [k Ts, (k+1) Ts).
+
+    A (n, n), B (n, 1), L = delay_s >= 0. With L = d Ts + delta (0 <= delta < Ts) the input over a period
+    is u(k-d-1) for its first delta seconds and u(k-d) for the rest, so
+        x(k+1) = e^{A Ts} x(k) + e^{A (Ts - delta)} Gamma(delta) u(k-d-1) + Gamma(Ts - delta) u(k-d),
+    Gamma(h) = int_0^h e^{A s} ds B. The state is augmented with the delay line [u(k-1), ..., u(k-D)],
+    D = d + (delta > 0). Returns (F, G, D): X = [x, u(k-1), ..., u(k-D)], X(k+1) = F X(k) + G u(k).
+    """
+    A = np.atleast_2d(np.asarray(A, dtype=float))
+    B = np.asarray(B, dtype=float).reshape(-1, 1)
+    n = A.shape[0]
+    if not (delay_s >= 0 and np.isfinite(delay_s)):
+        raise ValueError(f"delay must be finite and >= 0, got {delay_s}")
+    d = int(np.floor(delay_s / Ts + 1e-9))
+    delta = delay_s - d * Ts
+    if delta < 1e-9 * Ts:
+        delta = 0.0
+    Phi = expm(A * Ts)
+    Ga = zoh(A, B, Ts - delta)[1]
+    Gb = expm(A * (Ts - delta)) @ zoh(A, B, delta)[1] if delta > 0 else np.zeros((n, 1))
+    D = d + (1 if delta > 0 else 0)
+    N = n + D
+    F = np.zeros((N, N))
+    G = np.zeros((N, 1))
+    F[:n, :n] = Phi
+    if d == 0:
+        G[:n] += Ga
+    else:
+        F[:n, n + d - 1 : n + d] += Ga
+    if delta > 0:
+        F[:n, n + d : n + d + 1] += Gb
+    if D:
+        G[n, 0] = 1.0  # u(k-1) <- u(k)
+        for j in range(1, D):
+            F[n + j, n + j - 1] = 1.0  # u(k-j-1) <- u(k-j)
+    return F, G, D
 
 
 def hover_plant_discrete(
-    plant: HoverPlant, rate_loop: RateLoopModel, axis: str, Ts: float
+    plant: HoverPlant, rate_loop: RateLoopModel, axis: str, Ts: float, extra_delay_s: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray, list[str], int, int, int | None]:
     """Discrete plant over one control period with the command held: x(k+1) = F x(k) + G u(k).
 
     u is the body-rate setpoint (rad/s) of the axis' attitude angle (x: pitch, y: roll) or the thrust
     deviation (N, z). Returns F, G (n, 1), state names and the indices of position, velocity, angle.
+    extra_delay_s: an additional dead time at the input (s; "first_order", "fopdt" and the thrust path
+    only), used for the delay margin.
     """
     i_ax = {"x": 0, "y": 1, "z": 2}[axis]
     d = float(plant.drag_per_s[i_ax])
     g_eff = plant.kappa_v * plant.hover_thrust_n
     if axis == "z":
-        if plant.motor_tau_s > 0:
-            tm = plant.motor_tau_s
+        tm = plant.motor_tau_s if rate_loop.thrust_tau_s is None else rate_loop.thrust_tau_s
+        if tm > 0:
             Ac = np.array([[0.0, 1.0, 0.0], [0.0, -d, -plant.kappa_v], [0.0, 0.0, -1.0 / tm]])
             Bc = np.array([[0.0], [0.0], [1.0 / tm]])
             names = ["z", "v_z", "T_actual"]
@@ -586,18 +687,23 @@ def hover_plant_discrete(
             Ac = np.array([[0.0, 1.0], [0.0, -d]])
             Bc = np.array([[0.0], [-plant.kappa_v]])
             names = ["z", "v_z"]
-        F, G = zoh(Ac, Bc, Ts)
-        return F, G, names, 0, 1, None
+        F, G, D = zoh_delayed(Ac, Bc, Ts, rate_loop.thrust_delay_s + extra_delay_s)
+        return F, G, names + [f"T_sp[k-{j}]" for j in range(1, D + 1)], 0, 1, None
     s = -1.0 if axis == "x" else 1.0  # v_x' = -kappa_v T theta, v_y' = +kappa_v T phi
     ang, rate = ("theta", "w_y") if axis == "x" else ("phi", "w_x")
     r_idx = 1 if axis == "x" else 0  # pitch / roll channel of the rate loop
     base = [axis, f"v_{axis}", ang, rate]
-    if rate_loop.kind == "first_order":
-        tau = rate_loop.tau_s
+    if rate_loop.kind in ("first_order", "fopdt"):
+        if rate_loop.kind == "first_order":
+            tau, K, L = rate_loop.tau_s, 1.0, 0.0
+        else:
+            tau, K, L = rate_loop.fopdt_tau_s[r_idx], rate_loop.fopdt_gain[r_idx], rate_loop.fopdt_delay_s[r_idx]
         Ac = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, -d, s * g_eff, 0.0], [0.0, 0.0, 0.0, 1.0], [0, 0, 0, -1 / tau]])
-        Bc = np.array([[0.0], [0.0], [0.0], [1.0 / tau]])
-        F, G = zoh(Ac, Bc, Ts)
-        return F, G, base, 0, 1, 2
+        Bc = np.array([[0.0], [0.0], [0.0], [K / tau]])
+        F, G, D = zoh_delayed(Ac, Bc, Ts, L + extra_delay_s)
+        return F, G, base + [f"rate_sp[k-{j}]" for j in range(1, D + 1)], 0, 1, 2
+    if extra_delay_s:
+        raise ValueError("extra_delay_s is not supported with the 'pid' rate loop")
     # discrete PID at rate_loop.hz: N inner steps per control period
     N = max(1, int(round(Ts * rate_loop.hz)))
     h = Ts / N
@@ -636,39 +742,37 @@ def hover_plant_discrete(
     return F, G.reshape(n, 1), names, 0, 1, 2
 
 
-def offboard_loop(
+def _filter_zoh(config: ControllerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """C^_v (17) in companion form, ZOH over Ts (exact: sigma^ is held over the period (61))."""
+    g = config.gains
+    a2, a1, a0 = (float(c) for c in g.dv_den)
+    b = config.nominal.kappa_v_hat * g.dv_num
+    Af = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-(a0 + b), -a1, -a2]])
+    return zoh(Af, np.array([[0.0], [0.0], [b]]), config.Ts)
+
+
+def _one_step(
     config: ControllerConfig,
     plant: HoverPlant,
-    rate_loop: RateLoopModel,
+    disc: tuple[np.ndarray, np.ndarray, list[str], int, int, int | None],
     axis: str,
-    delay_steps: int = 1,
-    A_t: float | None = None,
-) -> AxisLoop:
-    """The linearised discrete closed loop of :class:`L1OffboardController` for one axis around hover.
+    delay_steps: int,
+    At: float,
+    loop_gain: float,
+    hold: bool,
+    use_held: bool,
+    filt: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[list[str], np.ndarray]:
+    """One control period of the linearised loop (see :func:`offboard_loop`): (state names, M).
 
-    One control step (period Ts = config.Ts), in the controller's order:
-      z_x = x, z_v = v - A_x x (8)-(9); z~ = z^ - z_v, sigma^ = -Phi^-1 e^{A_v Ts} z~ (62)-(64)
-      (adaptive=False: the nominal sigma of the baseline); sigma_in = e^{-A_v Ts} sigma^ when
-      bias_compensation; T_d = -y / kappa^, T_d' = -y' / kappa^ from the filter state (16), (24);
-      T_vec = -T_h theta (x), +T_h phi (y), -T (z); z_t = T_vec - T_d;
-      xi = T_d' + A_t z_t - kappa^ z_v, [w_xd, w_yd, T'] = N(T_h)^-1 xi (23) at R = I;
-      z: T <- T + Ts T' (the command is the new T); filter y <- Ad y + Bd sigma_in (ZOH of C^_v);
-      predictor z^ <- e^{A_v Ts} z^ + Phi (-z_x + kappa^ T_vec + sigma^) (58);
-      the command enters the plant ``delay_steps`` periods later and is held over a period.
-    Horizontal axes: x uses pitch (theta, w_y), y roll (phi, w_x). Constant disturbances shift the
-    equilibrium only and drop out. Saturations (rate clamp, thrust limits) are not modelled.
-    """
-    if axis not in AXES:
-        raise ValueError(f"axis must be one of {AXES}")
-    if delay_steps < 0:
-        raise ValueError("delay_steps must be >= 0")
+    hold: the state carries the last position/velocity sample (held_pos, held_vel); use_held: this period
+    the law sees the held sample (no new position), otherwise a fresh one (stored into the hold)."""
     g = config.gains
     Ts = config.Ts
-    At = g.A_t if A_t is None else float(A_t)
     kv = config.nominal.kappa_v_hat
     Ax, Av = g.A_x, g.A_v
     T0 = plant.hover_thrust_n
-    F, G, pnames, ip, iv, ia = hover_plant_discrete(plant, rate_loop, axis, Ts)
+    F, G, pnames, ip, iv, ia = disc
     npl = F.shape[0]
 
     names = list(pnames) + ["filter_y", "filter_y'", "filter_y''"]
@@ -681,30 +785,31 @@ def offboard_loop(
     if axis == "z":
         iT = len(names)
         names.append("T_ctrl")
+    ih = None
+    if hold:
+        ih = len(names)
+        names += ["held_pos", "held_vel"]
     iq = len(names)
     names += [f"cmd[k-{j}]" for j in range(delay_steps, 0, -1)]
     n = len(names)
     X = np.eye(n)
 
-    # filter C^_v (17) in companion form, ZOH (exact: sigma^ is held over the period (61))
-    a2, a1, a0 = (float(c) for c in g.dv_den)
-    b = kv * g.dv_num
-    Af = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-(a0 + b), -a1, -a2]])
-    Fd, Gd = zoh(Af, np.array([[0.0], [0.0], [b]]), Ts)
+    Fd, Gd = filt if filt is not None else _filter_zoh(config)
     E = float(np.exp(Av * Ts))
     Ph = (E - 1.0) / Av  # (63), scalar per axis
     gain = -E / Ph  # (62), (64)
 
-    z_x = X[ip]
-    z_v = X[iv] - Ax * X[ip]
+    pos, vel = (X[ih], X[ih + 1]) if use_held else (X[ip], X[iv])
+    z_x = pos
+    z_v = vel - Ax * pos  # (8)-(9)
     if g.adaptive:
         sigma = gain * (X[iz] - z_v)
         sigma_in = sigma / E if g.bias_compensation else sigma
     else:
         d_hat = float(config.nominal.drag_accel_per_mps[AXES.index(axis)])
-        sigma = -d_hat * X[iv] - Ax * X[iv] - Av * z_v + z_x  # nominal sigma (linear part)
+        sigma = -d_hat * vel - Ax * vel - Av * z_v + z_x  # nominal sigma (linear part)
         sigma_in = sigma
-    T_d, T_d_dot = -X[iy] / kv, -X[iy + 1] / kv
+    T_d, T_d_dot = -X[iy] / kv, -X[iy + 1] / kv  # (16), (24)
     if axis == "z":
         T_vec = -X[iT]
     else:
@@ -722,6 +827,8 @@ def offboard_loop(
     M[iy : iy + 3] = Fd @ X[iy : iy + 3] + np.outer(Gd[:, 0], sigma_in)
     if g.adaptive:
         M[iz] = E * X[iz] + Ph * (-z_x + kv * T_vec + sigma)  # (58)
+    if hold:
+        M[ih], M[ih + 1] = pos, vel  # a fresh sample is stored, a held one kept
     if delay_steps == 0:
         u = cmd
     else:
@@ -729,10 +836,95 @@ def offboard_loop(
         for j in range(delay_steps - 1):
             M[iq + j] = X[iq + j + 1]
         M[iq + delay_steps - 1] = cmd
-    M[:npl] = F @ X[:npl] + np.outer(G[:, 0], u)
+    M[:npl] = F @ X[:npl] + np.outer(G[:, 0], loop_gain * u)
+    return names, M
+
+
+class _AxisModel:
+    """The pieces of one axis' loop with the plant discretised once; M is affine in A_t (and in the loop
+    gain) for each of the (fresh, held) periods, which the scans use."""
+
+    def __init__(self, config: ControllerConfig, plant: HoverPlant, rate_loop: RateLoopModel, axis: str,
+                 delay_steps: int, position_every: int, extra_delay_s: float = 0.0):
+        if axis not in AXES:
+            raise ValueError(f"axis must be one of {AXES}")
+        if delay_steps < 0:
+            raise ValueError("delay_steps must be >= 0")
+        if position_every < 1:
+            raise ValueError("position_every must be >= 1")
+        self.config, self.plant, self.axis = config, plant, axis
+        self.delay_steps, self.N = int(delay_steps), int(position_every)
+        self.disc = hover_plant_discrete(plant, rate_loop, axis, config.Ts, extra_delay_s)
+        self.filt = _filter_zoh(config)
+
+    def periods(self, At: float, k: float = 1.0) -> tuple[list[str], list[np.ndarray]]:
+        """(names, [M_fresh] or [M_fresh, M_held]) at A_t = At, loop gain k."""
+        hold = self.N > 1
+        args = (self.config, self.plant, self.disc, self.axis, self.delay_steps, At, k, hold)
+        names, Mf = _one_step(*args, False, self.filt)
+        if not hold:
+            return names, [Mf]
+        _, Mh = _one_step(*args, True, self.filt)
+        return names, [Mf, Mh]
+
+    def monodromy(self, Ms: list[np.ndarray]) -> np.ndarray:
+        M = Ms[0]
+        for _ in range(self.N - 1):
+            M = Ms[-1] @ M
+        return M
+
+    def rho(self, Ms: list[np.ndarray]) -> float:
+        return float(np.max(np.abs(np.linalg.eigvals(self.monodromy(Ms))))) ** (1.0 / self.N)
+
+    def affine_in_A_t(self, k: float = 1.0) -> list[tuple[np.ndarray, np.ndarray]]:
+        _, P0 = self.periods(0.0, k)
+        _, P1 = self.periods(1.0, k)
+        return [(a, b - a) for a, b in zip(P0, P1)]
+
+    def affine_in_gain(self, At: float) -> list[tuple[np.ndarray, np.ndarray]]:
+        _, P0 = self.periods(At, 0.0)
+        _, P1 = self.periods(At, 1.0)
+        return [(a, b - a) for a, b in zip(P0, P1)]
+
+    def rho_affine(self, parts: list[tuple[np.ndarray, np.ndarray]], x: float) -> float:
+        return self.rho([a + x * b for a, b in parts])
+
+
+def offboard_loop(
+    config: ControllerConfig,
+    plant: HoverPlant,
+    rate_loop: RateLoopModel,
+    axis: str,
+    delay_steps: int = 1,
+    A_t: float | None = None,
+    *,
+    loop_gain: float = 1.0,
+    position_every: int = 1,
+) -> AxisLoop:
+    """The linearised discrete closed loop of :class:`L1OffboardController` for one axis around hover.
+
+    One control step (period Ts = config.Ts), in the controller's order:
+      z_x = x, z_v = v - A_x x (8)-(9); z~ = z^ - z_v, sigma^ = -Phi^-1 e^{A_v Ts} z~ (62)-(64)
+      (adaptive=False: the nominal sigma of the baseline); sigma_in = e^{-A_v Ts} sigma^ when
+      bias_compensation; T_d = -y / kappa^, T_d' = -y' / kappa^ from the filter state (16), (24);
+      T_vec = -T_h theta (x), +T_h phi (y), -T (z); z_t = T_vec - T_d;
+      xi = T_d' + A_t z_t - kappa^ z_v, [w_xd, w_yd, T'] = N(T_h)^-1 xi (23) at R = I;
+      z: T <- T + Ts T' (the command is the new T); filter y <- Ad y + Bd sigma_in (ZOH of C^_v);
+      predictor z^ <- e^{A_v Ts} z^ + Phi (-z_x + kappa^ T_vec + sigma^) (58);
+      the command enters the plant ``delay_steps`` periods later and is held over a period, times
+      ``loop_gain`` (1: the loop as designed; the gain margin scans it).
+    position_every = N > 1: the position and velocity (LOCAL_POSITION_NED) are refreshed only every N-th
+    period and held in between while the attitude is fresh every period; M is then the N-period map.
+    Horizontal axes: x uses pitch (theta, w_y), y roll (phi, w_x). Constant disturbances shift the
+    equilibrium only and drop out. Saturations (rate clamp, thrust limits) are not modelled.
+    """
+    am = _AxisModel(config, plant, rate_loop, axis, delay_steps, position_every)
+    At = config.gains.A_t if A_t is None else float(A_t)
+    names, Ms = am.periods(At, loop_gain)
+    M = am.monodromy(Ms)
     ev = np.linalg.eigvals(M)
-    rho = float(np.max(np.abs(ev)))
-    return AxisLoop(axis, tuple(names), M, ev, rho, bool(rho < 1.0))
+    rho = float(np.max(np.abs(ev))) ** (1.0 / am.N)
+    return AxisLoop(axis, tuple(names), M, ev, rho, bool(rho < 1.0), am.N)
 
 
 @dataclass(frozen=True)
@@ -743,6 +935,11 @@ class LoopStability:
     A_t_stable_intervals: [(A_t_lo, A_t_hi)] (1/s, negative) where all axes are stable, searched over
     |A_t| in [A_t_search[0], A_t_search[1]]; A_t_most_negative_stable: the most negative stable A_t found
     (None if none); A_t_current_interval: the interval holding the configured A_t (None if unstable).
+    gain_margin: axis -> (k_lo, k_hi), the factors on the command entering the plant (rate set point,
+    thrust) between which the loop stays stable (None: none found within [1/GAIN_SEARCH, GAIN_SEARCH]);
+    gain_margin_db: axis -> 20 log10 k_hi. delay_margin_s: axis -> the extra input dead time (s) that
+    makes it unstable (None: not computed for a "pid" rate loop, or stable up to DELAY_SEARCH_S).
+    position_every: position refreshed every N control periods.
     """
 
     rate_hz: float
@@ -758,10 +955,67 @@ class LoopStability:
     A_t_most_negative_stable: float | None
     A_t_current_interval: tuple[float, float] | None
     A_t_search: tuple[float, float]
+    gain_margin: dict[str, tuple[float | None, float | None]] = field(default_factory=dict)
+    gain_margin_db: dict[str, float | None] = field(default_factory=dict)
+    delay_margin_s: dict[str, float | None] = field(default_factory=dict)
+    position_every: int = 1
 
 
-def _rho_all(M0: dict[str, np.ndarray], M1: dict[str, np.ndarray], At: float) -> float:
-    return max(float(np.max(np.abs(np.linalg.eigvals(M0[a] + At * M1[a])))) for a in M0)
+GAIN_SEARCH = 100.0
+DELAY_SEARCH_S = 0.25
+
+
+def _boundary(rho, lo: float, hi: float, geometric: bool = True, tol: float = 1e-6) -> float:
+    """Bisect the stability boundary between lo (stable) and hi (unstable) of the function rho(x), to the
+    relative (geometric) or absolute tolerance tol."""
+    for _ in range(60):
+        mid = float(np.sqrt(lo * hi)) if geometric else 0.5 * (lo + hi)
+        if rho(mid) < 1.0:
+            lo = mid
+        else:
+            hi = mid
+        if (geometric and abs(np.log(hi / lo)) < tol) or (not geometric and abs(hi - lo) < tol):
+            break
+    return float(np.sqrt(lo * hi)) if geometric else 0.5 * (lo + hi)
+
+
+def _gain_margin(am: _AxisModel, At: float) -> tuple[float | None, float | None]:
+    parts = am.affine_in_gain(At)
+    rho = lambda k: am.rho_affine(parts, k)  # noqa: E731
+    if rho(1.0) >= 1.0:
+        return None, None
+    out: list[float | None] = []
+    for end in (1.0 / GAIN_SEARCH, GAIN_SEARCH):
+        grid = np.geomspace(1.0, end, 41)[1:]
+        prev, found = 1.0, None
+        for k in grid:
+            if rho(float(k)) >= 1.0:
+                found = _boundary(rho, prev, float(k))
+                break
+            prev = float(k)
+        out.append(found)
+    return out[0], out[1]
+
+
+def _delay_margin(config: ControllerConfig, plant: HoverPlant, rate_loop: RateLoopModel, axis: str,
+                  delay_steps: int, position_every: int) -> float | None:
+    if rate_loop.kind == "pid" and axis != "z":
+        return None
+
+    def rho(extra: float) -> float:
+        am = _AxisModel(config, plant, rate_loop, axis, delay_steps, position_every, extra)
+        return am.rho(am.periods(config.gains.A_t)[1])
+
+    if rho(0.0) >= 1.0:
+        return 0.0
+    step = 0.02  # coarse scan (the loop's margins are tens of ms), then bisection to 0.1 ms
+    prev = 0.0
+    x = step
+    while x <= DELAY_SEARCH_S + 1e-12:
+        if rho(x) >= 1.0:
+            return _boundary(rho, prev, x, geometric=False, tol=1e-4)
+        prev, x = x, x + step
+    return None
 
 
 def stable_A_t_intervals(
@@ -771,25 +1025,28 @@ def stable_A_t_intervals(
     delay_steps: int = 1,
     search: tuple[float, float] = (0.1, 1000.0),
     n_grid: int = 160,
+    position_every: int = 1,
 ) -> list[tuple[float, float]]:
     """Intervals of A_t (negative, 1/s) over which every axis of :func:`offboard_loop` is stable.
 
-    The closed-loop matrix is affine in A_t (M = M0 + A_t M1), so it is built twice per axis; the
-    spectral radius is scanned on a log grid of |A_t| and each boundary refined by bisection (1e-6
-    relative). Returns [(most negative, least negative), ...] sorted from the least negative.
+    The closed-loop matrix of a period is affine in A_t (M = M0 + A_t M1), so it is built twice per axis
+    and period; the spectral radius is scanned on a log grid of |A_t| and each boundary refined by
+    bisection (1e-6 relative). Returns [(most negative, least negative), ...] sorted from the least
+    negative.
     """
-    M0, M1 = {}, {}
-    for a in AXES:
-        L0 = offboard_loop(config, plant, rate_loop, a, delay_steps, A_t=0.0).M
-        L1 = offboard_loop(config, plant, rate_loop, a, delay_steps, A_t=1.0).M
-        M0[a], M1[a] = L0, L1 - L0
+    models = [_AxisModel(config, plant, rate_loop, a, delay_steps, position_every) for a in AXES]
+    parts = [am.affine_in_A_t() for am in models]
+
+    def rho_all(At: float) -> float:
+        return max(am.rho_affine(p, At) for am, p in zip(models, parts))
+
     mags = np.geomspace(search[0], search[1], n_grid)
-    ok = np.array([_rho_all(M0, M1, -m) < 1.0 for m in mags])
+    ok = np.array([rho_all(-m) < 1.0 for m in mags])
 
     def refine(lo: float, hi: float, ok_lo: bool) -> float:
         for _ in range(60):
             mid = np.sqrt(lo * hi)
-            if (_rho_all(M0, M1, -mid) < 1.0) == ok_lo:
+            if (rho_all(-mid) < 1.0) == ok_lo:
                 lo = mid
             else:
                 hi = mid
@@ -815,16 +1072,31 @@ def loop_stability(
     config: ControllerConfig,
     plant: HoverPlant,
     rate_loop: RateLoopModel,
-    delay_steps: int = 1,
+    delay_steps: int | None = None,
     search: tuple[float, float] = (0.1, 1000.0),
+    position_every: int = 1,
+    margins: bool = True,
 ) -> LoopStability:
-    """Eigenvalues of every axis at the configured A_t and the stable A_t intervals."""
-    axes = {a: offboard_loop(config, plant, rate_loop, a, delay_steps) for a in AXES}
+    """Eigenvalues of every axis at the configured A_t, the stable A_t intervals and (margins=True) the
+    gain and delay margins per axis. delay_steps None: the rate loop's default (1, or 0 for "fopdt")."""
+    if delay_steps is None:
+        delay_steps = rate_loop.default_delay_steps
+    axes = {a: offboard_loop(config, plant, rate_loop, a, delay_steps, position_every=position_every) for a in AXES}
     worst = max(axes, key=lambda a: axes[a].spectral_radius)
     rho = axes[worst].spectral_radius
-    intervals = stable_A_t_intervals(config, plant, rate_loop, delay_steps, search)
+    intervals = stable_A_t_intervals(config, plant, rate_loop, delay_steps, search, position_every=position_every)
     At = config.gains.A_t
     current = next((iv for iv in intervals if iv[0] <= At <= iv[1]), None) if rho < 1 else None
+    gm: dict[str, tuple[float | None, float | None]] = {}
+    gm_db: dict[str, float | None] = {}
+    dm: dict[str, float | None] = {}
+    if margins:
+        for a in AXES:
+            am = _AxisModel(config, plant, rate_loop, a, delay_steps, position_every)
+            gm[a] = _gain_margin(am, At)
+            hi = gm[a][1]
+            gm_db[a] = float(20 * np.log10(hi)) if hi is not None else None
+            dm[a] = _delay_margin(config, plant, rate_loop, a, delay_steps, position_every)
     return LoopStability(
         rate_hz=config.rate_hz,
         delay_steps=delay_steps,
@@ -839,6 +1111,10 @@ def loop_stability(
         A_t_most_negative_stable=min((iv[0] for iv in intervals), default=None),
         A_t_current_interval=current,
         A_t_search=search,
+        gain_margin=gm,
+        gain_margin_db=gm_db,
+        delay_margin_s=dm,
+        position_every=position_every,
     )
 
 
@@ -882,17 +1158,22 @@ def analyse(
     hover_thrust_n: float | None = None,
     plant: HoverPlant | None = None,
     rate_loop: RateLoopModel | None = None,
-    delay_steps: int = 1,
+    delay_steps: int | None = None,
     loop: bool = True,
     rho_in_reading: str = "paper",
     tol: float = 1e-6,
+    position_every: int = 1,
+    margins: bool = True,
 ) -> DesignAnalysis:
     """Compute the whole design report for ``config`` (its nominal model, gains and rate_hz).
 
     kappa_v_true (1/kg), kappa_omega_true (3, 3): the true gains; when both are given the "true" set
     (C and kappa of Lemma 1) is added. hover_thrust_n (N): the T of M_H, default g / kappa_v_true if
     known, else the nominal hover thrust. plant / rate_loop: the sampled-data model (default: the
-    nominal model with a first-order 0.025 s rate loop). loop=False skips the sampled-data analysis.
+    nominal model with a first-order 0.025 s rate loop). delay_steps: the command delay in periods (None:
+    the rate loop's default, 1, or 0 for a fitted "fopdt" loop whose dead time holds the transport).
+    position_every: the position refreshed every N periods. margins: compute the gain and delay margins.
+    loop=False skips the sampled-data analysis.
     """
     inputs = inputs or DesignInputs()
     nom, gains = config.nominal, config.gains
@@ -943,7 +1224,7 @@ def analyse(
                 f"the {rate_loop.hz:g} Hz rate loop does not divide the {config.rate_hz:g} Hz period: the loop model "
                 f"runs {max(1, round(ratio))} PID steps of Ts/{max(1, round(ratio))} per period (approximation)"
             )
-        ls = loop_stability(config, plant, rate_loop, delay_steps)
+        ls = loop_stability(config, plant, rate_loop, delay_steps, position_every=position_every, margins=margins)
     return DesignAnalysis(
         config, inputs, es, source, ev, hurwitz, sup, norms, cond, bnds, filters, samp, sag, ls, notes
     )
@@ -1064,6 +1345,7 @@ def analysis_to_dict(a: DesignAnalysis) -> dict[str, Any]:
                     "stable": v.stable,
                     "eigenvalues": np.asarray(v.eigenvalues[np.argsort(-np.abs(v.eigenvalues))], dtype=complex),
                     "state_names": v.state_names,
+                    "periods_per_M": v.steps,
                 }
                 for k, v in ls.axes.items()
             },
@@ -1071,6 +1353,12 @@ def analysis_to_dict(a: DesignAnalysis) -> dict[str, Any]:
             "A_t_most_negative_stable": ls.A_t_most_negative_stable,
             "A_t_current_interval": ls.A_t_current_interval,
             "A_t_search_abs": ls.A_t_search,
+            "position_every": ls.position_every,
+            "gain_margin": {k: list(v) for k, v in ls.gain_margin.items()},
+            "gain_margin_db": ls.gain_margin_db,
+            "delay_margin_s": ls.delay_margin_s,
+            "gain_search": GAIN_SEARCH,
+            "delay_search_s": DELAY_SEARCH_S,
         }
     return to_jsonable(out)
 

@@ -10,3 +10,16 @@ thrust_max_n: 19.0
 thrust_model:
   type: linear                           # 0.49 hovers in SIH: 9.81 / 20
   thrust_max_n: 20.0                     # 4 x SIH_T_MAX
+rate_loop:                               # PX4's body-rate loop as the companion sees it (design check, simulate)
+  # Fitted (bench/fit_rate_loop.py, least squares, K = 1) to PX4 v1.15.2 SITL SIH rate steps: 1 rad/s
+  # steps streamed at 250 Hz with SET_ATTITUDE_TARGET type_mask 128 (tests/data/rate_steps_px4_sih.csv.gz).
+  # Model per axis: w = e^{-L s} / (tau s + 1) w_sp. PX4's recorded 63 % times: 104 / 98 / 398 ms
+  # (model 94 / 94 / 401 ms). PX4's loop is 3x slower than the emulator's 1 kHz PID (63 % at 35 ms).
+  type: fopdt
+  tau_s: [0.0464, 0.0492, 0.3609]        # roll, pitch, yaw time constants, s
+  delay_s: [0.0477, 0.0444, 0.0399]      # dead times, s, from the telemetry sample: MAVLink transport included
+  thrust_tau_s: 0.05                     # SIH_T_TAU: first-order motor lag of the collective thrust
+  thrust_delay_s: 0.005                  # not measured: the rate path's transport (recorded 63 % time, ~100 ms,
+                                         # minus PX4's loop structure simulated without transport, 90 ms)
+                                         # less the 40 Hz gyro filter's ~4 ms, rounded
+  source: PX4 v1.15.2 SITL SIH rate steps, tests/data/rate_steps_px4_sih.csv.gz

@@ -350,3 +350,172 @@ def test_nonadaptive_baseline_loop_is_modelled():
     L = offboard_loop(cfg, TABLE_PLANT, PID, "x", 1)
     assert "z_hat_v" not in L.state_names
     assert np.isfinite(L.spectral_radius)
+
+
+# ------------------------------------------------------------------------------------------------------
+# the rate loop with dead time (FOPDT), position held between samples, gain and delay margins
+# ------------------------------------------------------------------------------------------------------
+
+SIH_NOM = NominalModel(mass_kg=1.0, inertia=(0.025, 0.025, 0.030), drag_accel_per_mps=(1.0, 1.0, 1.0),
+                       thrust_min_n=1.0, thrust_max_n=19.0)
+SIH_PLANT = HoverPlant(1.0, 9.81, (1.0, 1.0, 1.0), 0.05, "SIH")
+# offboard/vehicles/px4_sih_quadx.yaml's fit of PX4 v1.15.2 SITL (tests/control/test_ratefit.py)
+PX4_FOPDT = RateLoopModel.fopdt((0.0464, 0.0492, 0.3609), (0.0477, 0.0444, 0.0399), thrust_tau_s=0.05,
+                                thrust_delay_s=0.005)
+SIH_GAINS = L1Gains(A_x=-1.3, A_v=-2.0, A_t=-8.0, dv_num=1393.4, dv_den=(33.6, 375.9, 0.0))  # missions/hover.yaml
+
+
+def test_zoh_delayed_is_the_exact_sampled_delay():
+    """Against a fine integration of x' = A x + B u(t - L) with u piecewise constant over Ts."""
+    from offboard.control.design import zoh_delayed
+
+    A = np.array([[0.0, 1.0, 0.0], [0.0, -0.5, 2.0], [0.0, 0.0, -1 / 0.04]])
+    B = np.array([[0.0], [0.0], [1 / 0.04]])
+    Ts = 0.01
+    rng = np.random.default_rng(1)
+    u = rng.standard_normal(30)
+    for L in (0.0, 0.004, 0.01, 0.0237, 0.05):
+        F, G, D = zoh_delayed(A, B, Ts, L)
+        assert D == int(np.ceil(L / Ts - 1e-9))
+        X = np.zeros(F.shape[0])
+        xs = []
+        for k in range(30):
+            xs.append(X[:3].copy())
+            X = F @ X + G[:, 0] * u[k]
+        # reference: exact steps of h = Ts / 400 with the delayed input
+        h = Ts / 400
+        Eh = expm(A * h)
+        x = np.zeros(3)
+        ref = []
+        for j in range(30 * 400):
+            if j % 400 == 0:
+                ref.append(x.copy())
+            tq = (j + 0.5) * h - L
+            uk = u[int(np.floor(tq / Ts))] if tq >= 0 else 0.0
+            x = Eh @ x + h * (B[:, 0] * uk)  # midpoint input; h^2 error
+        assert np.max(np.abs(np.array(xs) - np.array(ref))) < 2e-3 * np.max(np.abs(ref)), L
+
+
+def test_fopdt_without_dead_time_is_the_first_order_loop():
+    fo = RateLoopModel(kind="first_order", tau_s=0.03)
+    fd = RateLoopModel.fopdt((0.03, 0.03, 0.2), (0.0, 0.0, 0.0))
+    for a in ("x", "y"):
+        F1, G1, *_ = hover_plant_discrete(SIH_PLANT, fo, a, 0.004)
+        F2, G2, *_ = hover_plant_discrete(SIH_PLANT, fd, a, 0.004)
+        assert np.allclose(F1, F2) and np.allclose(G1, G2)
+    assert fd.default_delay_steps == 0 and fo.default_delay_steps == 1
+    with pytest.raises(ValueError):
+        RateLoopModel.fopdt((0.03, -1.0, 0.2), (0.0, 0.0, 0.0))
+
+
+def _fly_linear_plant_held(cfg, plant, rate_loop, delay, kick, steps, every, settle=400):
+    """As _fly_linear_plant, with the position and velocity refreshed every ``every`` steps."""
+    from scipy.spatial.transform import Rotation
+
+    pl = {a: hover_plant_discrete(plant, rate_loop, a, cfg.Ts) for a in AXES}
+    xp = {a: np.zeros(pl[a][0].shape[0]) for a in AXES}
+    ctrl = L1OffboardController(cfg)
+    ref = Reference.hold(np.zeros(3))
+    queue = [(np.zeros(3), plant.hover_thrust_n)] * delay
+    out = []
+    held = (np.zeros(3), np.zeros(3))
+    for k in range(settle + steps):
+        if k == settle:
+            for i, a in enumerate(AXES):
+                xp[a][0] += kick[i]
+        pos = np.array([xp[a][0] for a in AXES])
+        vel = np.array([xp[a][1] for a in AXES])
+        if k % every == 0:
+            held = (pos, vel)
+        R = Rotation.from_euler("ZYX", [0.0, xp["x"][2], xp["y"][2]]).as_matrix()
+        st = VehicleState(t=k * cfg.Ts, position=held[0], velocity=held[1], attitude=rotmat_to_quat(R),
+                          body_rates=[xp["y"][3], xp["x"][3], 0.0])
+        sp = ctrl.update(st, ref)
+        queue.append((sp.body_rates.copy(), sp.thrust_n))
+        rates, thrust = queue.pop(0)
+        if k >= settle:
+            out.append(pos)
+        for a in AXES:
+            F, G = pl[a][0], pl[a][1]
+            u = {"x": rates[1], "y": rates[0], "z": thrust - plant.hover_thrust_n}[a]
+            xp[a] = F @ xp[a] + G[:, 0] * u
+    return np.array(out)
+
+
+@pytest.mark.parametrize(
+    "rate,gains,every,steps",
+    [
+        (250, SIH_GAINS, 1, 300),
+        (100, SIH_GAINS, 1, 200),
+        (250, SIH_GAINS, 2, 300),  # PX4 at 250 Hz: position at 125 Hz
+        (100, L1Gains(), 1, 120),  # Table I's gains: unstable on PX4's loop (compared while still small)
+    ],
+)
+def test_fopdt_loop_matches_the_controller(rate, gains, every, steps):
+    """The linear model with PX4's fitted dead time (0 command delay: the dead time holds the transport)
+    and the held position is the real controller's loop on the same linear plant."""
+    cfg = ControllerConfig(nominal=SIH_NOM, gains=gains, rate_hz=rate)
+    kick = np.array([1e-4, -8e-5, 6e-5])
+    diff = (_fly_linear_plant_held(cfg, SIH_PLANT, PX4_FOPDT, 0, kick, steps, every)
+            - _fly_linear_plant_held(cfg, SIH_PLANT, PX4_FOPDT, 0, 0 * kick, steps, every))
+    horizontal_stable = offboard_loop(cfg, SIH_PLANT, PX4_FOPDT, "x", 0, position_every=every).stable
+    for i, a in enumerate(AXES):
+        L = offboard_loop(cfg, SIH_PLANT, PX4_FOPDT, a, 0, position_every=every)
+        assert L.steps == every
+        x = np.zeros(L.M.shape[0])
+        x[0] = kick[i]
+        lin = []
+        for _ in range(steps // every):
+            lin.append(x[0])
+            x = L.M @ x
+        lin = np.array(lin)
+        tol = 2e-3 if (a != "z" or horizontal_stable) else 2e-2
+        assert np.abs(diff[::every, i][: len(lin)] - lin).max() < tol * np.abs(lin).max(), a
+
+
+def test_table1_gains_are_unstable_on_px4s_loop_and_the_sih_gains_have_margin():
+    """The design check's verdicts on PX4's fitted rate loop (what the PX4 SITL flights showed: Table I's
+    gains limit-cycle at 250 Hz and 100 Hz)."""
+    for rate, every in ((250, 1), (250, 2), (100, 1), (50, 1)):
+        old = loop_stability(ControllerConfig(nominal=SIH_NOM, gains=L1Gains(), rate_hz=rate), SIH_PLANT,
+                             PX4_FOPDT, position_every=every)
+        assert old.delay_steps == 0 and not old.stable and old.worst_axis in ("x", "y")
+        assert -25.0 < old.A_t_most_negative_stable < -19.0  # -30 lies outside the stable range
+        assert all(v == (None, None) for a, v in old.gain_margin.items() if a != "z")
+        new = loop_stability(ControllerConfig(nominal=SIH_NOM, gains=SIH_GAINS, rate_hz=rate), SIH_PLANT,
+                             PX4_FOPDT, position_every=every)
+        assert new.stable and new.A_t_current_interval is not None
+        for a in AXES:
+            k_lo, k_hi = new.gain_margin[a]
+            assert k_hi > 2.4 and k_lo < 0.2, (rate, a)  # more than 7.6 dB both ways
+            assert new.delay_margin_s[a] > 0.09, (rate, a)
+    # the unstable mode of Table I's gains: a few hertz (PX4's saturated limit cycle was at ~2 Hz)
+    L = offboard_loop(ControllerConfig(nominal=SIH_NOM, gains=L1Gains(), rate_hz=250), SIH_PLANT, PX4_FOPDT, "y", 0)
+    top = L.eigenvalues[np.argmax(np.abs(L.eigenvalues))]
+    assert 1.5 < abs(np.angle(top)) * 250 / (2 * np.pi) < 4.0
+
+
+def test_gain_and_delay_margins_are_the_stability_boundaries():
+    cfg = ControllerConfig(nominal=SIH_NOM, gains=SIH_GAINS, rate_hz=100)
+    ls = loop_stability(cfg, SIH_PLANT, PX4_FOPDT)
+    for a in AXES:
+        k_lo, k_hi = ls.gain_margin[a]
+        rho = lambda k, a=a: offboard_loop(cfg, SIH_PLANT, PX4_FOPDT, a, 0, loop_gain=k).spectral_radius  # noqa: E731
+        assert rho(k_hi * 0.999) < 1.0 < rho(k_hi * 1.001)
+        assert rho(k_lo * 1.001) < 1.0 < rho(k_lo * 0.999)
+        dm = ls.delay_margin_s[a]
+        i = {"x": 1, "y": 0, "z": None}[a]
+
+        def slower(extra: float, i=i) -> RateLoopModel:
+            if i is None:
+                return replace(PX4_FOPDT, thrust_delay_s=PX4_FOPDT.thrust_delay_s + extra)
+            d = list(PX4_FOPDT.fopdt_delay_s)
+            d[i] += extra
+            return replace(PX4_FOPDT, fopdt_delay_s=tuple(d))
+
+        assert offboard_loop(cfg, SIH_PLANT, slower(dm - 1e-4), a, 0).stable
+        assert not offboard_loop(cfg, SIH_PLANT, slower(dm + 1e-4), a, 0).stable
+    d = analysis_to_dict(analyse(cfg, plant=SIH_PLANT, rate_loop=PX4_FOPDT))
+    json.dumps(d, allow_nan=False)
+    assert d["loop"]["delay_steps"] == 0 and set(d["loop"]["gain_margin"]) == set(AXES)
+    assert d["loop"]["gain_margin_db"]["x"] == pytest.approx(20 * np.log10(ls.gain_margin["x"][1]))

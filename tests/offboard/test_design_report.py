@@ -157,3 +157,101 @@ def test_predicted_hover_sag_matches_simulation(rate):
     assert lit.position[-1, 2] == pytest.approx(sag["static_error_m"], rel=0.01)
     comp = simulate.run(m, scenario=sc, controller="l1", rate_hz=rate)
     assert abs(comp.position[-1, 2]) < 1e-3
+
+
+# ------------------------------------------------------------------------------------------------------
+# PX4's rate loop (the vehicle file's FOPDT fitted to PX4 v1.15.2 SITL SIH)
+# ------------------------------------------------------------------------------------------------------
+
+HOVER = ROOT / "missions" / "hover.yaml"
+
+
+def sih_hover(**gains):
+    """missions/hover.yaml (SIH vehicle) with other gains; no gains given: Table I's (the old defaults)."""
+    data = yaml.safe_load(HOVER.read_text())
+    data["gains"] = gains
+    return missions.parse_mission(data, source="test")
+
+
+@pytest.mark.parametrize("rate", [250.0, 100.0])
+def test_old_gains_are_refused_on_px4s_rate_loop(rate):
+    """What PX4 SITL showed with Table I's gains on the SIH vehicle: a ~2 Hz limit cycle at 250 Hz (the
+    body-rate failsafe tripped) and at 100 Hz. The pre-arm check of `offboard fly --connect` (no
+    scenario: the vehicle file's rate loop and nominal model) refuses both."""
+    old = sih_hover()
+    v = preflight_check(old, "none", rate)
+    assert not v.ok and "unstable" in v.reasons[0] and "A_t must be in" in v.reasons[0]
+    loop = v.report["analysis"]["loop"]
+    assert "FOPDT" in loop["rate_loop"] and loop["delay_steps"] == 0
+    assert v.report["rate_loop_source"] == "vehicle file"
+    # with the mission's scenario (the emulator's SIH twin, PX4's own rate loop) the vehicle's loop too
+    rep = design_report(old, None, rate)
+    assert rep["rate_loop_source"] == "vehicle file" and not rep["preflight"]["ok"]
+    # the emulator's generic 1 kHz PID would have hidden it; a generic scenario is checked on its own loop
+    assert preflight_check(old, None, rate, inner_loop="pid").ok
+    gen = design_report(old, "paper_table1_ground", rate)
+    assert gen["rate_loop_source"] == "scenario" and "PID rate loop" in gen["analysis"]["loop"]["rate_loop"]
+
+
+@pytest.mark.parametrize(
+    "name,rate,every",
+    [(n, 250.0, 2) for n in ("hover", "square", "figure8", "gust_payload", "paper_fig3_sih")]
+    + [(n, r, 1) for n in ("hover", "figure8") for r in (100.0, 50.0)],  # square/gust/fig3_sih share figure8's
+)
+def test_sih_missions_pass_with_margin(name, rate, every):
+    m = missions.load(ROOT / "missions" / f"{name}.yaml")
+    rep = design_report(m, "none", rate, position_every=every)
+    loop = rep["analysis"]["loop"]
+    assert rep["preflight"]["ok"] and loop["stable"] and loop["position_every"] == every
+    assert not [w for w in rep["preflight"]["warnings"] if "margin" in w and "(53)" not in w]
+    for ax in ("x", "y", "z"):
+        k_lo, k_hi = loop["gain_margin"][ax]
+        assert k_hi > 2.4 and k_lo < 0.25, ax  # at least 7.6 dB up and down
+        assert loop["delay_margin_s"][ax] > 0.05, ax
+    lo, hi = loop["A_t_current_interval"]
+    assert lo < 2.0 * loop["A_t"]  # A_t could double before the sampled-data boundary
+
+
+def test_design_cli_inner_loop_choices(tmp_path, capsys):
+    from offboard.cli import main
+
+    out = tmp_path / "d.json"
+    assert main(["design", str(HOVER), "--scenario", "none", "--json", str(out), "--position-every", "2"]) == 0
+    text = capsys.readouterr().out
+    assert "FOPDT rate loop" in text and "gain margin" in text and "delay margin" in text
+    assert "position every 2 periods" in text
+    data = json.loads(out.read_text())
+    assert data["analysis"]["loop"]["delay_steps"] == 0 and data["position_every"] == 2
+    assert main(["design", str(HOVER), "--inner-loop", "pid"]) == 0
+    assert "PID rate loop" in capsys.readouterr().out
+    assert main(["design", str(FIG3), "--inner-loop", "fopdt"]) == 2  # the paper vehicle has no rate_loop
+    assert "no rate_loop" in capsys.readouterr().err
+
+
+def _twin_available() -> bool:
+    from plant_emulator.vehicle import make_vehicle
+
+    return type(make_vehicle(load_scenario("px4_sih_quadx"))).__name__ == "SihVehicle"
+
+
+@pytest.mark.skipif(not _twin_available(), reason="plant_emulator has no SIH twin")
+@pytest.mark.parametrize("old", [True, False])
+def test_verdict_agrees_with_the_sih_twin(old):
+    """The design check on the fitted FOPDT predicts what the SIH twin (PX4's mc_rate_control, allocation,
+    SIH motors at 250 Hz) does at 250 Hz with the position at 125 Hz: Table I's gains limit-cycle with the
+    rate commands at the +-4 rad/s clamp and ~30 deg of tilt (PX4: 32 deg, failsafe), the new ones hover.
+    The estimator errors are fixed to a small EKF-like spec (position 1 cm, velocity 2 cm/s) so that the
+    figures test the loop, not the twin's noise model."""
+    m = sih_hover() if old else missions.load(HOVER)
+    v = preflight_check(m, "none", 250.0, position_every=2)
+    assert v.ok is (not old)
+    sc = load_scenario("px4_sih_quadx", overrides={"sensors": {
+        "enabled": True, "position_std_m": 0.01, "position_tau_s": 1.0, "velocity_std_mps": 0.02,
+        "velocity_tau_s": 0.2, "attitude_std_rad": 0.002}})
+    res = simulate.run(m, scenario=sc, rate_hz=250.0, position_every=2, duration=6.0, warmup_s=1.0)
+    assert res.summary["vehicle_model"] == "SihVehicle"
+    late = res.t > 2.0
+    if old:
+        assert np.abs(res.body_rates[late, :2]).max() >= 3.99 and res.tilt_deg[late].max() > 20.0
+    else:
+        assert res.tilt_deg[late].max() < 3.0 and res.summary["max_position_error_m"] < 0.1

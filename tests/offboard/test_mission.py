@@ -140,3 +140,52 @@ def test_parametric_trajectories_parse():
     with pytest.raises(MissionError) as e:
         mission.parse_mission(data)
     assert e.value.field == "trajectory.radius_m"  # a circle's field on a figure eight: unknown
+
+
+def test_vehicle_rate_loop_block():
+    sih = mission.load_vehicle("px4_sih_quadx")
+    rl = sih.rate_loop
+    assert rl.kind == "fopdt" and rl.default_delay_steps == 0
+    assert 0.04 < rl.fopdt_tau_s[0] < 0.06 and 0.3 < rl.fopdt_tau_s[2] < 0.4  # PX4's yaw loop is slow
+    assert rl.thrust_tau_s == 0.05 and "rate steps" in rl.source
+    assert mission.load_vehicle("paper").rate_loop is None  # no block: the scenario's loop is used
+    base = yaml.safe_load(Path("offboard/vehicles/px4_sih_quadx.yaml").read_text())
+    for key, value, words in [
+        ("tau_s", [0.05, 0.0, 0.3], "time constants"),
+        ("delay_s", [0.05, 0.05], "list of 3"),
+        ("type", "pid", "expected one of"),
+        ("bogus", 1, "unknown field"),
+    ]:
+        bad = copy.deepcopy(base)
+        bad["rate_loop"][key] = value
+        with pytest.raises(MissionError) as e:
+            mission.parse_vehicle(bad)
+        assert e.value.field == f"rate_loop.{key}" and words in str(e.value), key
+    fo = copy.deepcopy(base)
+    fo["rate_loop"] = {"type": "first_order", "tau_s": 0.03}
+    assert mission.parse_vehicle(fo).rate_loop.tau_s == 0.03
+
+
+SIH_MISSIONS = ("hover", "square", "figure8", "gust_payload", "paper_fig3_sih")
+
+
+@pytest.mark.parametrize("name", SIH_MISSIONS)
+def test_sih_missions_fly_the_sih_vehicle_with_gains_for_px4(name):
+    m = mission.load(Path("missions") / f"{name}.yaml")
+    assert m.vehicle.name == "px4_sih_quadx" and m.vehicle.rate_loop is not None
+    g = m.gains
+    assert g.A_t == -8.0 and g.bias_compensation  # not Table I's -30 (unstable on PX4's rate loop)
+    # C^_v with kappa^_v = 1/kg keeps a unit DC gain (a0 = 0) and sits below the A_t loop
+    assert g.dv_den[2] == 0.0 and g.dv_num < 18280.0
+
+
+def test_paper_missions_keep_table1_and_fig3_sih_keeps_fig3s_set_points():
+    for name, A_t in (("paper_fig3", -30.0), ("paper_fig3_50hz", -20.0)):
+        m = mission.load(Path("missions") / f"{name}.yaml")
+        g = m.gains
+        assert m.vehicle.name == "paper" and (g.A_x, g.A_v, g.A_t, g.dv_num) == (-1.0, -3.0, A_t, 18280.0)
+    fig3 = mission.load(FIG3).trajectory
+    sih = mission.load("missions/paper_fig3_sih.yaml")
+    assert sih.scenario == "px4_sih_quadx" and sih.rate_hz == 250
+    for t in np.linspace(0.0, 25.0, 51):
+        assert np.allclose(sih.trajectory.sample(t).position, fig3.sample(t).position)

@@ -95,3 +95,146 @@ def test_summary_keys_and_json(fig3, tmp_path):
         assert k in r.summary
     simulate.write_summary(r.summary, tmp_path / "s.json")
     assert (tmp_path / "s.json").read_text().startswith("{")
+
+
+# ------------------------------------------------------------------------------------------------------
+# PX4's rate loop: the "fopdt" inner loop, the held position, the SIH missions' targets
+# ------------------------------------------------------------------------------------------------------
+
+PX4_RATE_NOISE = (0.088, 0.033, 0.015)  # PX4 SITL SIH's body-rate std in hover (ATTITUDE_QUATERNION), rad/s
+
+
+def test_fopdt_inner_loop_reproduces_the_vehicle_files_step_response():
+    """A 1 rad/s roll step and a thrust step through FopdtRateLoop into the plant (as simulate.run does):
+    the true roll rate reaches 63 % at L + tau and 90 % at L + tau ln 10 of the vehicle file's model."""
+    from dataclasses import replace
+
+    from plant_emulator.scenario import load_scenario
+    from plant_emulator.vehicle import Vehicle
+
+    model = mission.load_vehicle("px4_sih_quadx").rate_loop
+    sc = load_scenario("paper_table1", overrides={"sensors": {"enabled": False},
+                                                  "zeta_v": {"constant": [0, 0, 0], "sines": []},
+                                                  "zeta_omega": {"constant": [0, 0, 0], "sines": []}})
+    sc = replace(sc, rate_controller=replace(sc.rate_controller, mode="first_order", tau_s=simulate.FOLLOW_TAU_S))
+    veh = Vehicle(sc, physics_hz=1000.0, rate_loop="first_order")
+    h = 1e-3
+    loop = simulate.FopdtRateLoop(model, h, sc.hover_thrust_n)
+    loop.push(0.0, np.array([1.0, 0.0, 0.0]), sc.hover_thrust_n + 1.0)
+    t, w, thrust = [], [], []
+    for j in range(400):
+        rates, T = loop.step(j * h)
+        veh.command_rates(rates, T)
+        veh.advance(h)
+        t.append(veh.t)
+        w.append(veh.state.body_rates[0])
+        thrust.append(T)
+    t, w = np.array(t), np.array(w)
+    L, tau = model.fopdt_delay_s[0], model.fopdt_tau_s[0]
+    assert t[np.argmax(w >= 0.632)] == pytest.approx(L + tau, abs=0.003)
+    assert t[np.argmax(w >= 0.9)] == pytest.approx(L + tau * np.log(10), abs=0.004)
+    assert np.all(np.abs(w[t < L]) < 1e-9)  # nothing before the dead time
+    k = int(np.argmax(np.array(thrust) > sc.hover_thrust_n + 0.5))
+    assert k * h == pytest.approx(model.thrust_delay_s, abs=1.5 * h)
+
+
+def test_position_every_holds_position_and_velocity():
+    m = mission.load("missions/hover.yaml")
+    r = simulate.run(m, inner_loop="fopdt", duration=0.4, position_every=2)
+    assert r.summary["position_every"] == 2 and r.summary["delay_steps"] == 0
+    assert np.array_equal(r.position[0::2][:-1], r.position[1::2][: len(r.position[0::2]) - 1])
+    assert not np.array_equal(r.position[1::2], r.position[2::2][: len(r.position[1::2])])
+    with pytest.raises(ValueError, match="fopdt"):
+        simulate.run(mission.load(FIG3), inner_loop="fopdt", duration=0.1)  # the paper vehicle has no rate_loop
+
+
+def _twin_available() -> bool:
+    from plant_emulator.scenario import load_scenario
+    from plant_emulator.vehicle import make_vehicle
+
+    return type(make_vehicle(load_scenario("px4_sih_quadx"))).__name__ == "SihVehicle"
+
+
+# Estimator errors of the test runs, fixed here so that the figures test the gains, not a noise model
+# that may change: LOW is the emulator's earlier EKF-like spec (position 1 cm drifting over 1 s, velocity
+# 2 cm/s over 0.2 s, attitude 2 mrad); None keeps the scenario's own (px4_sih_quadx today: position
+# 5/5/8 cm over 1.3 s and velocity 4 cm/s over 0.5 s, fitted to PX4 SITL's EKF2 against SIH's truth).
+LOW = {"enabled": True, "position_std_m": 0.01, "position_tau_s": 1.0, "velocity_std_mps": 0.02,
+       "velocity_tau_s": 0.2, "attitude_std_rad": 0.002}
+
+
+def _sih_scenario(case: str, sensors: dict | None = LOW):
+    from plant_emulator.scenario import load_scenario
+
+    over = {"nominal": {}, "mass1.25": {"mass_kg": 1.25, "px4_params": {"SIH_MASS": 1.25}},
+            "P0.7": {"px4_params": {"MC_ROLLRATE_P": 0.105, "MC_PITCHRATE_P": 0.105}},
+            "P1.3": {"px4_params": {"MC_ROLLRATE_P": 0.195, "MC_PITCHRATE_P": 0.195}}}[case]
+    over = dict(over)
+    if sensors is not None:
+        over["sensors"] = sensors
+    if not _twin_available():
+        over.pop("px4_params", None)
+    return load_scenario("px4_sih_quadx", overrides=over)
+
+
+# the targets of PX4 SITL (docs/px4-sitl.md): hover <= 5 cm RMS, <= 10 cm max, tilt <= 3 deg; figure8 and
+# paper_fig3_sih <= 10 cm RMS
+TARGETS = {"hover": (0.05, 0.10, 3.0), "figure8": (0.10, None, None), "paper_fig3_sih": (0.10, None, None)}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "name,rate,every,inner,case",
+    [
+        ("hover", 250.0, 2, "fopdt", "nominal"),
+        ("hover", 50.0, 1, "fopdt", "mass1.25"),
+        ("hover", 250.0, 2, "twin", "nominal"),
+        ("hover", 100.0, 1, "twin", "P0.7"),
+        ("hover", 50.0, 1, "twin", "P1.3"),
+        ("figure8", 250.0, 2, "fopdt", "nominal"),
+        ("figure8", 50.0, 1, "twin", "mass1.25"),
+        ("paper_fig3_sih", 250.0, 2, "twin", "P0.7"),
+    ],
+)
+def test_sih_missions_meet_the_px4_targets(name, rate, every, inner, case):
+    """The SIH missions' gains in the in-process loop with the LOW estimator errors: on the vehicle file's
+    FOPDT (PX4's fitted rate loop) with PX4's body-rate noise as jitter, or on the SIH twin (PX4's
+    mc_rate_control, allocation and SIH at 250 Hz, with SIH's gyro noise); the position at 125 Hz when
+    flying at 250 Hz."""
+    if inner == "twin" and not _twin_available():
+        pytest.skip("plant_emulator has no SIH twin")
+    m = mission.load(f"missions/{name}.yaml")
+    # 5 s of warm-up at the first point stand for the daemon's take-off and settling (4 s + 1 s), during
+    # which the adaptation absorbs an unknown mass before the mission clock starts
+    r = simulate.run(m, scenario=_sih_scenario(case), rate_hz=rate, position_every=every, warmup_s=5.0,
+                     inner_loop="fopdt" if inner == "fopdt" else None,
+                     rate_noise_std=PX4_RATE_NOISE if inner == "fopdt" else None)
+    s = r.summary
+    assert not s["diverged"] and s["vehicle_model"] == ("SihVehicle" if inner == "twin" else "Vehicle")
+    rms, mx, tilt = TARGETS[name]
+    assert s["rms_position_error_m"] <= rms
+    if mx is not None:
+        assert s["max_position_error_m"] <= mx
+    if tilt is not None:
+        assert s["max_tilt_deg"] <= tilt
+    assert s["max_body_rate_rad_s"] < 2.0  # far from the 4-5 rad/s clamp of a limit cycle
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not _twin_available(), reason="plant_emulator has no SIH twin")
+@pytest.mark.parametrize("name,rate,every", [("hover", 250.0, 2), ("hover", 50.0, 1), ("figure8", 250.0, 2)])
+def test_sih_missions_on_the_twins_own_estimator_errors(name, rate, every):
+    """With px4_sih_quadx's own (larger) estimator errors: the error against the estimate is then set by
+    the EKF's 5-8 cm drift the vehicle has to chase (about 8-10 cm RMS in hover for any gains that keep
+    the tilt near 3 deg), so the PX4 targets are not asserted; what is: no limit cycle, bounded tilt, and
+    the figures stay near today's (regression pins, 25 % above the values simulated with seed 0)."""
+    m = mission.load(f"missions/{name}.yaml")
+    r = simulate.run(m, scenario=_sih_scenario("nominal", sensors=None), rate_hz=rate, position_every=every,
+                     warmup_s=5.0)
+    s = r.summary
+    pins = {("hover", 250.0): (0.092, 3.7), ("hover", 50.0): (0.110, 3.9), ("figure8", 250.0): (0.097, None)}
+    rms, tilt = pins[(name, rate)]
+    assert not s["diverged"] and s["max_body_rate_rad_s"] < 2.0
+    assert s["rms_position_error_m"] <= 1.25 * rms
+    if tilt is not None:
+        assert s["max_tilt_deg"] <= 1.25 * tilt
