@@ -2,12 +2,16 @@
 
     plant-emulator [--scenario NAME|FILE] [--lockstep | --speed X] [--bind HOST:PORT] [--peer HOST:PORT]
                    [--seed N] [--physics-hz N] [--param NAME=VALUE ...] [--duration S]
-                   [--impairment FILE.yaml] [--ready-delay S] [--local-z-offset M] [--quiet]
+                   [--impairment FILE.yaml] [--estimator-startup-s S] [--local-z-offset M] [--quiet]
 
 Defaults mimic PX4 SITL's onboard link: bound on 127.0.0.1:14580, sending to 127.0.0.1:14540 (and to
 whoever last sent to us). Prints a one-line live status (mode, armed, landed state, altitude, simulated
 time, real-time factor): rewritten in place on a terminal, one plain line per second otherwise.
 Ctrl-C or SIGTERM stops it cleanly (exit code 0).
+
+``--estimator-startup-s`` overrides the scenario's EKF2 start-up (``px4_sih_quadx``: 36 s as on PX4 SITL,
+during which there is no attitude or position telemetry and arming is refused); ``--param`` also sets
+the vehicle's own PX4 parameters (the SIH twin's MC_ROLLRATE_P, SIH_MASS, ...).
 """
 
 from __future__ import annotations
@@ -39,6 +43,16 @@ def _parse_param(text: str) -> tuple[str, float]:
         raise argparse.ArgumentTypeError(f"{name}: value {value!r} is not a number") from exc
 
 
+def _nonneg_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from exc
+    if not (v >= 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return v
+
+
 def _hostport(text: str) -> tuple[str, int]:
     try:
         return parse_hostport(text)
@@ -62,14 +76,17 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--peer", default="127.0.0.1:14540", metavar="HOST:PORT",
                     help="where to send until a client sends to us (default 127.0.0.1:14540; 'none': wait)")
     ap.add_argument("--seed", type=int, default=0, help="random seed (sensor noise, gusts, link impairment)")
-    ap.add_argument("--physics-hz", type=float, default=1000.0, help="physics rate, Hz (default 1000)")
+    ap.add_argument("--physics-hz", type=float, default=1000.0,
+                    help="physics rate, Hz (default 1000; the SIH twin runs at its IMU_INTEG_RATE)")
     ap.add_argument("--param", type=_parse_param, action="append", default=[], metavar="NAME=VALUE",
                     help="PX4 parameter override, repeatable (e.g. COM_OBL_RC_ACT=4)")
     ap.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S simulated seconds")
     ap.add_argument("--impairment", type=Path, default=None, metavar="FILE",
                     help="YAML file with uplink/downlink/cuts/sensor_dropouts (see plant_emulator.wire)")
-    ap.add_argument("--ready-delay", type=float, default=1.0, metavar="S",
-                    help="simulated seconds until the estimator is ready (default 1)")
+    ap.add_argument("--estimator-startup-s", "--ready-delay", dest="estimator_startup_s", type=_nonneg_float,
+                    default=None, metavar="S",
+                    help="EKF2 start-up, simulated s: no attitude/position telemetry and no arming before it "
+                         "(default: the scenario's estimator.startup_s, 36 for px4_sih_quadx)")
     ap.add_argument("--local-z-offset", type=float, default=0.0, metavar="M",
                     help="offset added to reported local z (PX4 SITL shows about +1 m; default 0)")
     ap.add_argument("--status-hz", type=float, default=4.0, help="status line refresh rate on a terminal")
@@ -82,7 +99,7 @@ def _status_line(srv: Any) -> str:
     stats = srv.stats()
     return (f"t={st.t:8.2f}s  {st.mode:<9} {'ARMED   ' if st.armed else 'disarmed'} "
             f"{_LANDED.get(st.landed_state, '?'):<9} alt={st.altitude_m:7.2f}m  "
-            f"{'FAILSAFE ' if st.failsafe else ''}rtf={stats.rtf:5.1f}x")
+            f"{'FAILSAFE ' if st.failsafe else ''}{'' if st.ready else 'EKF2 starting '}rtf={stats.rtf:5.1f}x")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -105,7 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         srv = EmulatorServer(scenario=a.scenario, bind=a.bind, peer=peer, lockstep=a.lockstep, speed=a.speed,
                              seed=a.seed, physics_hz=a.physics_hz, impairment=impairment, params=dict(a.param),
-                             ready_delay_s=a.ready_delay, local_z_offset_m=a.local_z_offset,
+                             estimator_startup_s=a.estimator_startup_s, local_z_offset_m=a.local_z_offset,
                              lockstep_engaged_timeout_s=a.lockstep_timeout)
         srv.open()
     except ScenarioError as exc:
@@ -133,10 +150,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not a.quiet:
         ep = srv.endpoint
         print(f"plant-emulator: scenario {srv.scenario.name}, {'lockstep' if a.lockstep else f'speed {a.speed:g}x'}, "
-              f"physics {a.physics_hz:g} Hz, listening on {ep.bound_address[0]}:{ep.bound_port}, "  # type: ignore[union-attr]
+              f"physics {srv.physics_hz:g} Hz, listening on {ep.bound_address[0]}:{ep.bound_port}, "  # type: ignore[union-attr]
               f"sending to {peer[0] + ':' + str(peer[1]) if peer else 'the first client'}", flush=True)
     code = 0
-    srv.start()
+    srv.start(a.duration)
     try:
         period = 1.0 / max(a.status_hz, 0.1) if tty else 1.0
         next_print = time.monotonic()

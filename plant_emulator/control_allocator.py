@@ -110,30 +110,10 @@ class ControlAllocator:
         self._tz = m[:, 5].tolist()
         # normalized torque the allocation produces per unit command (for the unallocated-torque report)
         self._eff_n = (self.effectiveness[:3] @ self.mix[:, :3]).diagonal().tolist()
-
-    @staticmethod
-    def _gain(vec: list[float], sp: list[float], lo: float, hi: float) -> float:
-        k_min = k_max = 0.0
-        for v, s in zip(vec, sp):
-            if abs(v) < 0.2:
-                continue
-            if s < lo:
-                k = (lo - s) / v
-                k_min, k_max = min(k_min, k), max(k_max, k)
-            if s > hi:
-                k = (hi - s) / v
-                k_min, k_max = min(k_min, k), max(k_max, k)
-        return k_min + k_max
-
-    def _desaturate(self, sp: list[float], vec: list[float], hi: float = 1.0, increase_only: bool = False) -> None:
-        g = self._gain(vec, sp, 0.0, hi)
-        if increase_only and g < 0.0:
-            return
-        for i in range(self.n):
-            sp[i] += g * vec[i]
-        g = 0.5 * self._gain(vec, sp, 0.0, hi)
-        for i in range(self.n):
-            sp[i] += g * vec[i]
+        self._eff_rows = [self.effectiveness[k].tolist() for k in range(3)]
+        # entries that take part in the desaturation gains (|v| >= 0.2, as PX4)
+        self._active = tuple([(i, v) for i, v in enumerate(vec) if not abs(v) < 0.2]
+                             for vec in (self._roll, self._pitch, self._yaw, self._tz))
 
     def allocate(self, torque: tuple[float, float, float], thrust: float) -> list[float]:
         """Motor commands 0..1 for a normalized torque (3,) and collective thrust 0..1 (thrust_body z = -thrust).
@@ -142,18 +122,60 @@ class ControlAllocator:
         """
         r, p, y = torque
         tz = -thrust
-        n = self.n
-        sp = [self._roll[i] * r + self._pitch[i] * p + self._tz[i] * tz for i in range(n)]
-        self._desaturate(sp, self._tz, increase_only=True)
-        self._desaturate(sp, self._roll)
-        self._desaturate(sp, self._pitch)
-        for i in range(n):
-            sp[i] += self._yaw[i] * y
-        self._desaturate(sp, self._yaw, hi=1.15)
-        self._desaturate(sp, self._tz, increase_only=True)
+        roll, pitch, yaw, tzv = self._roll, self._pitch, self._yaw, self._tz
+        sp = [roll[i] * r + pitch[i] * p + tzv[i] * tz for i in range(self.n)]
+        a_roll, a_pitch, a_yaw, a_tz = self._active
+        _desaturate(sp, tzv, a_tz, 1.0, True)
+        _desaturate(sp, roll, a_roll, 1.0, False)
+        _desaturate(sp, pitch, a_pitch, 1.0, False)
+        sp = [a + b * y for a, b in zip(sp, yaw)]
+        _desaturate(sp, yaw, a_yaw, 1.15, False)
+        _desaturate(sp, tzv, a_tz, 1.0, True)
         u = [min(max(v, 0.0), 1.0) for v in sp]
-        eff = self.effectiveness
+        un = self.unallocated
         for k, asked in enumerate((r, p, y)):
-            got = sum(eff[k, i] * u[i] for i in range(n)) / self._eff_n[k] if self._eff_n[k] else 0.0
-            self.unallocated[k] = asked - got
+            e = self._eff_n[k]
+            if e:
+                got = 0.0
+                for a, b in zip(self._eff_rows[k], u):
+                    got += a * b
+                un[k] = asked - got / e
+            else:
+                un[k] = asked - 0.0
         return u
+
+
+def _gain(active: list[tuple[int, float]], sp: list[float], hi: float) -> float:
+    """PX4's desaturation gain (ControlAllocationSequentialDesaturation::computeDesaturationGain) along a
+    vector given by its entries with |v| >= 0.2 (``active``: (index, v)), for outputs sp in [0, hi]."""
+    k_min = k_max = 0.0
+    for i, v in active:
+        s = sp[i]
+        if s < 0.0:
+            k = (0.0 - s) / v
+            if k < k_min:
+                k_min = k
+            if k > k_max:
+                k_max = k
+        if s > hi:
+            k = (hi - s) / v
+            if k < k_min:
+                k_min = k
+            if k > k_max:
+                k_max = k
+    return k_min + k_max
+
+
+def _desaturate(sp: list[float], vec: list[float], active: list[tuple[int, float]], hi: float,
+                increase_only: bool) -> None:
+    """Shift sp (in place) along vec by PX4's two-pass gain (desaturateActuators)."""
+    g = _gain(active, sp, hi)
+    if increase_only and g < 0.0:
+        return
+    if g != 0.0:
+        for i, v in enumerate(vec):
+            sp[i] += g * v
+    g = 0.5 * _gain(active, sp, hi)
+    if g != 0.0:
+        for i, v in enumerate(vec):
+            sp[i] += g * v

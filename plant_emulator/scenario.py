@@ -33,6 +33,7 @@ import yaml
 __all__ = [
     "ActuatorParams",
     "Disturbance",
+    "EstimatorParams",
     "GroundParams",
     "InitialState",
     "RateControllerParams",
@@ -226,6 +227,22 @@ class GroundParams:
     z: float
 
 
+@dataclass(frozen=True)
+class EstimatorParams:
+    """Timing of PX4 EKF2's outputs (``plant_emulator.estimator``), not the vehicle's truth.
+
+    startup_s: EKF2's start-up, s: no attitude / position telemetry and no arming before it (PX4 v1.15
+        SITL SIH: 35-38 s). attitude_startup_s: an earlier attitude start, s (None: startup_s).
+    imu_hz: IMU_INTEG_RATE, Hz (vehicle_attitude's rate). position_every_n_imu: the filter update
+        (vehicle_local_position) every n IMU samples (None: from EKF2_PREDICT_US, 2 at 250 Hz).
+    """
+
+    startup_s: float = 1.0
+    attitude_startup_s: float | None = None
+    imu_hz: float = 250.0
+    position_every_n_imu: int | None = None
+
+
 @dataclass(frozen=True, eq=False)
 class Scenario:
     """The true plant, validated. See the module docstring for the model and the YAML presets.
@@ -259,6 +276,7 @@ class Scenario:
     source: str | None = None
     model: str = "generic"
     px4_params: Mapping[str, float] = field(default_factory=dict)
+    estimator: EstimatorParams = field(default_factory=EstimatorParams)
 
     @property
     def kappa_v(self) -> float:
@@ -437,7 +455,7 @@ class _Fields:
 _TOP_KEYS_DOC = (
     "name, description, seed, mass_kg, inertia, gravity, drag_n_per_mps, thrust_efficiency, "
     "torque_effectiveness, zeta_v, zeta_omega, wind, mass_changes, actuator, rate_controller, sensors, "
-    "initial, ground, model, px4_params"
+    "initial, ground, model, px4_params, estimator"
 )
 
 
@@ -641,6 +659,23 @@ def _parse_px4_params(f: _Fields) -> dict[str, float]:
     return out
 
 
+def _parse_estimator(f: _Fields) -> EstimatorParams:
+    """``estimator``: {startup_s, attitude_startup_s, imu_hz, position_every_n_imu}, see EstimatorParams."""
+    e = f.sub("estimator")
+    startup = e.num("startup_s", 1.0, lo=0.0)
+    att = None
+    if e.has("attitude_startup_s"):
+        att = e.num("attitude_startup_s", lo=0.0, hi=startup)
+    e.used.add("attitude_startup_s")
+    imu_hz = e.num("imu_hz", 250.0, lo=0.0, lo_open=True)
+    every_n = None
+    if e.has("position_every_n_imu"):
+        every_n = e.integer("position_every_n_imu", lo=1)
+    e.used.add("position_every_n_imu")
+    e.finish()
+    return EstimatorParams(startup_s=startup, attitude_startup_s=att, imu_hz=imu_hz, position_every_n_imu=every_n)
+
+
 def scenario_from_dict(data: Mapping[str, Any], name: str = "custom", source: str | None = None) -> Scenario:
     """Validate a scenario given as a mapping (the parsed YAML) and build the :class:`Scenario`.
 
@@ -673,6 +708,7 @@ def scenario_from_dict(data: Mapping[str, Any], name: str = "custom", source: st
     px4_params = _parse_px4_params(f)
     if px4_params and model != "px4_sih":
         raise f.err("px4_params", dict(px4_params), "no PX4 parameters unless model is px4_sih (the SIH twin)")
+    estimator = _parse_estimator(f)
     f.finish()
 
     # Cross-field checks: the rotors must be able to hover every mass the scenario uses.
@@ -691,6 +727,7 @@ def scenario_from_dict(data: Mapping[str, Any], name: str = "custom", source: st
         drag_n_per_mps=_ro(drag), thrust_efficiency=eta, torque_effectiveness=_ro(e_mat), zeta_v=zeta_v,
         zeta_omega=zeta_w, wind=wind, mass_changes=mass_changes, actuator=actuator, rate_controller=rate,
         sensors=sensors, initial=initial, ground=ground, source=source, model=model, px4_params=px4_params,
+        estimator=estimator,
     )
 
 

@@ -112,7 +112,19 @@ class AngularVelocityFilter:
             return
         inv_dt = self.sample_hz
         prev = self._prev
+        rates, der = self.rates, self.derivative
         for k in range(3):
-            self.rates[k] = self._lp[k].apply(gyro[k])
-            self.derivative[k] = self._dlp[k].apply((gyro[k] - prev[k]) * inv_dt)
-            prev[k] = gyro[k]
+            x = gyro[k]
+            lp = self._lp[k]
+            if lp.enabled:  # LowPassFilter2p.apply, inlined
+                d1, d2 = lp._d1, lp._d2
+                d0 = x - d1 * lp.a1 - d2 * lp.a2
+                rates[k] = d0 * lp.b0 + d1 * lp.b1 + d2 * lp.b2
+                lp._d2 = d1
+                lp._d1 = d0
+            else:
+                rates[k] = x
+            dl = self._dlp[k]  # AlphaFilter.apply, inlined
+            dl.y += dl.alpha * ((x - prev[k]) * inv_dt - dl.y)
+            der[k] = dl.y
+            prev[k] = x

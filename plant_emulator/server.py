@@ -1,4 +1,5 @@
-"""The MAVLink plant emulator: a :class:`~plant_emulator.vehicle.Vehicle`, the PX4 model of
+"""The MAVLink plant emulator: the simulated vehicle (:func:`plant_emulator.vehicle.make_vehicle`: the
+generic :class:`~plant_emulator.vehicle.Vehicle` or PX4 SITL's SIH twin), the PX4 model of
 :mod:`plant_emulator.px4` and the wire of :mod:`plant_emulator.wire`, in one event loop.
 
 Usage (tests run it in a background thread)::
@@ -10,9 +11,10 @@ Usage (tests run it in a background thread)::
 
 Event loop
 ----------
-Physics advances in whole steps of ``1/physics_hz`` from one event to the next; events are the
-autopilot's control ticks (250 Hz), telemetry due times, delayed packets of the impaired link, and
-lockstep sync points. At each event instant, in order: delayed uplink packets are handled, the
+Physics advances in whole steps of ``1/physics_hz`` from one event to the next (the SIH twin runs its
+own IMU_INTEG_RATE ticks: its rate is the physics rate); events are the autopilot's control ticks
+(250 Hz), the estimator's IMU samples (250 Hz), telemetry due times, delayed packets of the impaired
+link, and lockstep sync points. At each event instant, in order: delayed uplink packets are handled, the
 autopilot ticks, telemetry due at that instant is sent (ATTITUDE_QUATERNION last), delayed downlink
 packets are sent. Received datagrams are read between events and handled at the current simulated time.
 
@@ -34,7 +36,9 @@ Lockstep contract (what a lockstep client may rely on)
 3. While the clock is stopped, received setpoints take effect at the stopped instant: a client that
    answers each ATTITUDE_QUATERNION sees no extra telemetry period of command delay. Uplink latency
    of the impairment (simulated seconds) delays setpoints on purpose.
-4. With ATTITUDE_QUATERNION disabled, sync points fall every 20 ms of simulated time.
+4. With ATTITUDE_QUATERNION disabled, sync points fall every 20 ms of simulated time. Before the
+   estimator's start-up (scenario ``estimator.startup_s``, 36 s for ``px4_sih_quadx`` as on PX4 SITL)
+   there is no ATTITUDE_QUATERNION and hence no sync point: the clock runs as fast as the CPU allows.
 5. A client runs one control step per ATTITUDE_QUATERNION, which it requests at its control rate
    with MAV_CMD_SET_MESSAGE_INTERVAL.
 """
@@ -52,7 +56,7 @@ from typing import Any
 
 from .px4 import MSG_ATTITUDE_QUATERNION, MSG_SET_ATTITUDE_TARGET, Px4, Px4Config, Px4Status, crc_x25, mavlink
 from .scenario import Scenario, load_scenario
-from .vehicle import Vehicle
+from .vehicle import make_vehicle
 from .wire import (
     DirectionImpairment,
     Impairment,
@@ -137,11 +141,14 @@ class EmulatorServer:
         lockstep: lockstep mode (see the module docstring) instead of real time.
         speed: real-time speed factor (ignored in lockstep).
         seed: seed of the vehicle (gusts, sensor noise) and of the link impairment.
-        physics_hz: physics step rate; also the highest telemetry rate.
+        physics_hz: physics step rate; also the highest telemetry rate. A vehicle with its own rate
+            (the SIH twin: IMU_INTEG_RATE) sets it.
         impairment: an :class:`Impairment`, or a mapping for :meth:`Impairment.from_dict`.
-        params: PX4 parameter overrides, e.g. ``{"COM_OBL_RC_ACT": 4}``.
+        params: PX4 parameter overrides, e.g. ``{"COM_OBL_RC_ACT": 4}``; the vehicle's own parameters
+            (``vehicle.px4_params()``, e.g. MC_ROLLRATE_P of the SIH twin) included.
         rate_loop: the vehicle's rate loop (None: the scenario's choice).
-        ready_delay_s: simulated seconds until the emulated estimator is ready (arming possible).
+        estimator_startup_s: EKF2's start-up in simulated seconds (no attitude / position telemetry,
+            arming refused before it), overriding the scenario's ``estimator.startup_s`` (None).
         local_z_offset_m: offset added to reported local z (PX4 SITL reports about +1 m at rest).
         lockstep_timeout_s: wall-clock timeout of a lockstep sync point (None: one AQ period, or
             ``lockstep_engaged_timeout_s`` while the client answers every sync point).
@@ -156,23 +163,25 @@ class EmulatorServer:
                  peer: tuple[str, int] | None = ("127.0.0.1", 14540), lockstep: bool = False, speed: float = 1.0,
                  seed: int = 0, physics_hz: float = 1000.0, impairment: Impairment | Mapping[str, Any] | None = None,
                  params: Mapping[str, float] | None = None, rate_loop: str | None = None,
-                 ready_delay_s: float = 1.0, local_z_offset_m: float = 0.0,
+                 estimator_startup_s: float | None = None, local_z_offset_m: float = 0.0,
                  lockstep_timeout_s: float | None = None, control_hz: float = 250.0,
                  lockstep_engaged_timeout_s: float = 0.5,
                  pack_datagrams: bool = True, max_datagram_bytes: int = 1200) -> None:
         self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-        self.physics_hz = float(physics_hz)
-        if not (math.isfinite(self.physics_hz) and self.physics_hz > 0):
+        physics_hz = float(physics_hz)
+        if not (math.isfinite(physics_hz) and physics_hz > 0):
             raise ValueError(f"physics_hz must be positive, got {physics_hz!r}")
         self.seed = int(seed)
-        self.vehicle = Vehicle(self.scenario, physics_hz=self.physics_hz, rate_loop=rate_loop, seed=self.seed)
+        self.vehicle = make_vehicle(self.scenario, physics_hz=physics_hz, rate_loop=rate_loop, seed=self.seed)
+        self.physics_hz = float(getattr(self.vehicle, "physics_hz", physics_hz))
         if impairment is None:
             impairment = Impairment()
         elif not isinstance(impairment, Impairment):
             impairment = Impairment.from_dict(impairment)
         self.impairment: Impairment = impairment
-        cfg = Px4Config(ready_delay_s=float(ready_delay_s), local_z_offset_m=float(local_z_offset_m),
-                        control_hz=float(control_hz), max_stream_hz=self.physics_hz)
+        cfg = Px4Config(estimator_startup_s=None if estimator_startup_s is None else float(estimator_startup_s),
+                        local_z_offset_m=float(local_z_offset_m), control_hz=float(control_hz),
+                        max_stream_hz=self.physics_hz)
         self.px4 = Px4(self.vehicle, params=params, config=cfg, stream_suppressed=self._stream_suppressed)
         self._up, self._down = make_channels(self.impairment, self.seed)
         self.bind = (bind[0], int(bind[1]))
@@ -216,13 +225,15 @@ class EmulatorServer:
         assert self.endpoint is not None
         return self.endpoint.bound_port
 
-    def start(self) -> EmulatorServer:
-        """Run the loop in a daemon thread. Returns self."""
+    def start(self, duration_s: float | None = None) -> EmulatorServer:
+        """Run the loop in a daemon thread (for ``duration_s`` of simulated time, None: until
+        :meth:`stop`). Returns self."""
         if self._thread is not None and self._thread.is_alive():
             return self
         self.open()
         self._stop.clear()
-        self._thread = threading.Thread(target=self._run_safe, name="plant-emulator", daemon=True)
+        self._thread = threading.Thread(target=self._run_safe, args=(duration_s,), name="plant-emulator",
+                                        daemon=True)
         self._thread.start()
         return self
 
@@ -254,9 +265,9 @@ class EmulatorServer:
         self._stop.clear()
         self._loop(duration_s)
 
-    def _run_safe(self) -> None:
+    def _run_safe(self, duration_s: float | None = None) -> None:
         try:
-            self._loop(None)
+            self._loop(duration_s)
         except BaseException as exc:  # noqa: BLE001 - report, do not vanish silently
             self.error = exc
             log.exception("plant emulator loop stopped by an error")

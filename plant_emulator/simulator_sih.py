@@ -9,7 +9,7 @@ SITL, so 4 ms), in PX4's order:
    ``SIH_Q_MAX (u0 + u1 - u2 - u3)``; drag ``-SIH_KDV (v - wind)`` and angular damping ``-SIH_KDW w``;
    forward-Euler rigid body (body rates clamped to +-6 pi); SIH's ground (below z = 0 while moving down:
    velocity and rates zeroed); gyro and accelerometer with SIH's white noise (gyro std 0.14 / 0.07 /
-   0.03 rad/s, accelerometer 0.5 / 1.7 / 1.4 m/s^2).
+   0.03 rad/s, accelerometer 0.5 / 1.7 / 1.4 m/s^2, reported as the mean of two samples like vehicle_imu).
 2. ``sensors`` (:mod:`plant_emulator.sensors`): IMU_GYRO_CUTOFF / IMU_DGYRO_CUTOFF filters.
 3. ``mc_rate_control`` (:mod:`plant_emulator.mc_rate_control`): the normalized-torque PID.
 4. ``control_allocator`` (:mod:`plant_emulator.control_allocator`): motor commands for the next tick.
@@ -33,7 +33,7 @@ import numpy as np
 
 from .control_allocator import CA_PARAMS, ControlAllocator
 from .control_allocator import INT_PARAMS as CA_INT_PARAMS
-from .dynamics import GustProcess, SineSum, quat_from_rotvec, quat_multiply, quat_to_rotmat
+from .dynamics import GustProcess, SineSum
 from .mc_rate_control import MC_RATE_PARAMS, RateControl
 from .scenario import Scenario
 from .sensors import AngularVelocityFilter
@@ -58,6 +58,7 @@ _MAV_PARAM_TYPE_REAL32 = 9
 SIH_GYRO_NOISE = (0.14, 0.07, 0.03)   # rad/s
 SIH_ACCEL_NOISE = (0.5, 1.7, 1.4)     # m/s^2
 _W_MAX = 6.0 * math.pi
+_F32_EPS = float(np.finfo(np.float32).eps)
 
 
 class SihVehicle:
@@ -135,9 +136,19 @@ class SihVehicle:
         self._Jinv = 100.0 * np.linalg.inv(100.0 * self._J)  # sih.cpp guards the inverse the same way
         self._tmax = p["SIH_T_MAX"]
         self._filt_cfg = (p["IMU_GYRO_CUTOFF"], p["IMU_DGYRO_CUTOFF"])
+        # the hot loop's constants as Python floats (the tick runs on floats, not small numpy arrays)
+        tau = p["SIH_T_TAU"]
+        self._a_mot = min(self._dt / tau, 1.0) if tau > 0 else 1.0
+        self._k_roll = p["SIH_L_ROLL"] * self._tmax
+        self._k_pitch = p["SIH_L_PITCH"] * self._tmax
+        self._k_yaw = p["SIH_Q_MAX"]
+        self._kdw = p["SIH_KDW"]
+        self._fa_k = tuple(float(x) for x in -p["SIH_KDV"] * self._drag_axes)
+        self._Jf = tuple(tuple(float(x) for x in row) for row in self._J)
+        self._Jinvf = tuple(tuple(float(x) for x in row) for row in self._Jinv)
         if hasattr(self, "_filt"):
             self._filt = AngularVelocityFilter(self._hz, *self._filt_cfg)
-            self._filt.reset(self._w.tolist())
+            self._filt.reset(list(self._w))
 
     # Lifecycle -------------------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
@@ -151,16 +162,27 @@ class SihVehicle:
         self._gust = GustProcess(sc.wind, self._dt, g_rng)
         self._meas_rng = m_rng
         self._noise_rng = n_rng
+        # draws are taken from blocks (the same sequence as drawing 6 / 9 at a time)
+        self._noise_buf: list[float] = []
+        self._noise_i = 0
+        self._meas_buf: list[float] = []
+        self._meas_i = 0
         self._noise = bool(sc.sensors.enabled)
+        sens = sc.sensors
+        self._sens_f = (tuple(float(x) for x in sens.position_std_m), tuple(float(x) for x in sens.velocity_std_mps),
+                        tuple(float(x) for x in sens.attitude_std_rad), float(sens.position_tau_s),
+                        float(sens.velocity_tau_s))
+        self._g = float(sc.gravity)
+        self._mean_wind = tuple(float(x) for x in sc.wind.mean_mps)
         self._zv = SineSum(sc.zeta_v)
         self._zw = SineSum(sc.zeta_omega)
         self._k = 0
         self._acc = 0.0
-        self._p = np.array(ini.position, dtype=float)
-        self._v = np.array(ini.velocity, dtype=float)
-        self._q = np.array(ini.quaternion, dtype=float)
-        self._w = np.array(ini.body_rates, dtype=float)
-        self._vdot = np.zeros(3)
+        self._p = [float(x) for x in ini.position]
+        self._v = [float(x) for x in ini.velocity]
+        self._q = [float(x) for x in ini.quaternion]
+        self._w = [float(x) for x in ini.body_rates]
+        self._vdot = [0.0, 0.0, 0.0]
         self._gz = float(sc.ground.z) if sc.ground.enabled else math.inf
         self._grounded = bool(ini.landed)
         u0 = 0.0 if ini.landed else min(max(ini.thrust_n / (4.0 * self._tmax), 0.0), 1.0)
@@ -173,13 +195,14 @@ class SihVehicle:
         self._apply_mass_changes(0.0)
         self._rc.reset_integral()
         self._filt = AngularVelocityFilter(self._hz, *self._filt_cfg)
-        self._filt.reset(self._w.tolist())
-        self._gyro_raw = self._w.copy()
-        self._accel = np.zeros(3)
+        self._filt.reset(list(self._w))
+        self._gyro_raw = list(self._w)
+        self._accel = [0.0, 0.0, 0.0]
+        self._accel_raw: list[float] | None = None
         self._gm_t: float | None = None
-        self._gm_pos = np.zeros(3)
-        self._gm_vel = np.zeros(3)
-        self._torque = np.zeros(3)
+        self._gm_pos = [0.0, 0.0, 0.0]
+        self._gm_vel = [0.0, 0.0, 0.0]
+        self._torque = (0.0, 0.0, 0.0)
         self._update_imu()
 
     def _apply_mass_changes(self, t: float) -> None:
@@ -194,7 +217,7 @@ class SihVehicle:
 
     def command_normalized(self, body_rates_sp, thrust_01: float) -> None:
         """Offboard rate setpoint with PX4's normalized thrust 0..1 (vehicle_rates_setpoint)."""
-        r = [float(x) for x in np.asarray(body_rates_sp, dtype=float).reshape(-1)]
+        r = _floats(body_rates_sp)
         if len(r) != 3 or not all(math.isfinite(x) for x in r) or not math.isfinite(float(thrust_01)):
             raise ValueError(f"rates/thrust must be 3 finite rates and a finite thrust, got {body_rates_sp!r}, "
                              f"{thrust_01!r}")
@@ -205,7 +228,7 @@ class SihVehicle:
     def command_torques(self, torque_nm, thrust_n: float) -> None:
         """Body torques (3,) N m bypassing the rate loop (the paper's onboard law), through the
         allocation: the normalized torque is torque / (torque per unit of normalized command)."""
-        t = [float(x) for x in np.asarray(torque_nm, dtype=float).reshape(-1)]
+        t = _floats(torque_nm)
         if len(t) != 3 or not all(math.isfinite(x) for x in t) or not math.isfinite(float(thrust_n)):
             raise ValueError(f"torque/thrust must be finite, got {torque_nm!r}, {thrust_n!r}")
         per_unit = self._torque_per_unit()
@@ -233,91 +256,158 @@ class SihVehicle:
         self._acc += d
         n = int(math.floor(self._acc / self._dt + 1e-6))
         self._acc = max(0.0, self._acc - n * self._dt)
+        tick = self._tick
         for _ in range(n):
-            self._tick()
-        if not (np.all(np.isfinite(self._p)) and np.all(np.isfinite(self._v)) and np.all(np.isfinite(self._q))):
+            tick()
+        if not math.isfinite(sum(self._p) + sum(self._v) + sum(self._q)):  # NaN and inf propagate
             raise FloatingPointError(f"SIH state became non-finite at t = {self.t:.4f} s")
 
     def _tick(self) -> None:
+        """One lockstep tick on Python floats (the same arithmetic as sih.cpp, in its order)."""
         dt = self._dt
-        p = self._params
         t = (self._k + 1) * dt
         if self._mass_changes:
             self._apply_mass_changes(t)
         # simulator_sih: read_motors (the outputs of the previous tick), forces, equations of motion
         u, usp = self._u, self._u_sp
-        a = dt / p["SIH_T_TAU"] if p["SIH_T_TAU"] > 0 else 1.0
-        for i in range(4):
-            u[i] += min(a, 1.0) * (usp[i] - u[i])
-        tm = self._tmax
-        thrust = tm * (u[0] + u[1] + u[2] + u[3])
-        torque = np.array([p["SIH_L_ROLL"] * tm * (-u[0] + u[1] + u[2] - u[3]),
-                           p["SIH_L_PITCH"] * tm * (u[0] - u[1] + u[2] - u[3]),
-                           p["SIH_Q_MAX"] * (u[0] + u[1] - u[2] - u[3])])
-        self._torque = torque
-        mw = self.scenario.wind.mean_mps
+        a = self._a_mot
+        u[0] += a * (usp[0] - u[0])
+        u[1] += a * (usp[1] - u[1])
+        u[2] += a * (usp[2] - u[2])
+        u[3] += a * (usp[3] - u[3])
+        u0, u1, u2, u3 = u
+        thrust = self._tmax * (u0 + u1 + u2 + u3)
+        tq0 = self._k_roll * (-u0 + u1 + u2 - u3)
+        tq1 = self._k_pitch * (u0 - u1 + u2 - u3)
+        tq2 = self._k_yaw * (u0 + u1 - u2 - u3)
+        self._torque = (tq0, tq1, tq2)
+        mw = self._mean_wind
         gv = self._gust.value
-        wind = np.array([mw[0] + gv[0], mw[1] + gv[1], mw[2] + gv[2]])
-        r = quat_to_rotmat(self._q)
-        g = self.scenario.gravity
-        fa = -p["SIH_KDV"] * self._drag_axes * (self._v - wind)
-        vdot = (np.array([0.0, 0.0, self._mass * g]) + fa + r @ np.array([0.0, 0.0, -thrust])) / self._mass
-        vdot = vdot + np.asarray(self._zv(t), dtype=float)
-        w = self._w
-        wdot = self._Jinv @ (torque - p["SIH_KDW"] * w - np.cross(w, self._J @ w))
-        wdot = wdot + np.asarray(self._zw(t), dtype=float)
-        if self._p[2] > self._gz and (vdot[2] > 0.0 or self._v[2] > 0.0):
+        qw, qx, qy, qz = self._q
+        nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        qw, qx, qy, qz = qw / nq, qx / nq, qy / nq, qz / nq
+        # third column of R (body z in NED): the thrust direction
+        r02 = 2 * (qx * qz + qw * qy)
+        r12 = 2 * (qy * qz - qw * qx)
+        r22 = 1 - 2 * (qx * qx + qy * qy)
+        m = self._mass
+        vx, vy, vz = self._v
+        fk = self._fa_k
+        zv = self._zv(t)
+        mt = -thrust
+        vd0 = ((0.0 + fk[0] * (vx - (mw[0] + gv[0]))) + r02 * mt) / m + zv[0]
+        vd1 = ((0.0 + fk[1] * (vy - (mw[1] + gv[1]))) + r12 * mt) / m + zv[1]
+        vd2 = ((m * self._g + fk[2] * (vz - (mw[2] + gv[2]))) + r22 * mt) / m + zv[2]
+        w0, w1, w2 = self._w
+        (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = self._Jf
+        h0 = j00 * w0 + j01 * w1 + j02 * w2
+        h1 = j10 * w0 + j11 * w1 + j12 * w2
+        h2 = j20 * w0 + j21 * w1 + j22 * w2
+        kdw = self._kdw
+        e0 = tq0 - kdw * w0 - (w1 * h2 - w2 * h1)
+        e1 = tq1 - kdw * w1 - (w2 * h0 - w0 * h2)
+        e2 = tq2 - kdw * w2 - (w0 * h1 - w1 * h0)
+        (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = self._Jinvf
+        zw = self._zw(t)
+        wd0 = (i00 * e0 + i01 * e1 + i02 * e2) + zw[0]
+        wd1 = (i10 * e0 + i11 * e1 + i12 * e2) + zw[1]
+        wd2 = (i20 * e0 + i21 * e1 + i22 * e2) + zw[2]
+        p = self._p
+        if p[2] > self._gz and (vd2 > 0.0 or vz > 0.0):
             # sih.cpp's fake ground: stop, and an accelerometer reading that stops the body in one step
-            vdot = -self._v / dt if not self._grounded else np.zeros(3)
-            self._v = np.zeros(3)
-            self._w = np.zeros(3)
+            if not self._grounded:
+                vd0, vd1, vd2 = -vx / dt, -vy / dt, -vz / dt
+            else:
+                vd0 = vd1 = vd2 = 0.0
+            self._v = [0.0, 0.0, 0.0]
+            self._w = [0.0, 0.0, 0.0]
             self._grounded = True
         else:
-            self._p = self._p + self._v * dt
-            self._v = self._v + vdot * dt
-            self._q = quat_multiply(self._q, quat_from_rotvec(w * dt))
-            self._q = self._q / np.linalg.norm(self._q)
-            if self._q[0] < 0:
-                self._q = -self._q
-            self._w = np.clip(w + wdot * dt, -_W_MAX, _W_MAX)
+            self._p = [p[0] + vx * dt, p[1] + vy * dt, p[2] + vz * dt]
+            self._v = [vx + vd0 * dt, vy + vd1 * dt, vz + vd2 * dt]
+            # q (x) quat_from_rotvec(w dt), normalized, w >= 0
+            a0, a1, a2 = w0 * dt, w1 * dt, w2 * dt
+            qw, qx, qy, qz = self._q
+            ang = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+            if ang < 1e-12:
+                c = math.sqrt(1.0 + 0.25 * ang * ang)
+                bw, bx, by, bz = 1.0 / c, 0.5 * a0 / c, 0.5 * a1 / c, 0.5 * a2 / c
+            else:
+                sn = math.sin(0.5 * ang) / ang
+                bw, bx, by, bz = math.cos(0.5 * ang), sn * a0, sn * a1, sn * a2
+            nw = qw * bw - qx * bx - qy * by - qz * bz
+            nx = qw * bx + qx * bw + qy * bz - qz * by
+            ny = qw * by - qx * bz + qy * bw + qz * bx
+            nz = qw * bz + qx * by - qy * bx + qz * bw
+            nq = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+            if nw / nq < 0:
+                nq = -nq
+            self._q = [nw / nq, nx / nq, ny / nq, nz / nq]
+            lo, hi = -_W_MAX, _W_MAX
+            self._w = [min(max(w0 + wd0 * dt, lo), hi), min(max(w1 + wd1 * dt, lo), hi),
+                       min(max(w2 + wd2 * dt, lo), hi)]
             self._grounded = False
-        self._vdot = vdot
+        self._vdot = [vd0, vd1, vd2]
         self._k += 1
         self._gust.step()
         self._update_imu()
         self._control()
 
     def _update_imu(self) -> None:
-        r = quat_to_rotmat(self._q)
-        f = r.T @ (self._vdot - np.array([0.0, 0.0, self.scenario.gravity]))
+        qw, qx, qy, qz = self._q
+        nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        qw, qx, qy, qz = qw / nq, qx / nq, qy / nq, qz / nq
+        d0, d1, d2 = self._vdot
+        d2 = d2 - self._g
+        # f = R' (v_dot - g e_z)
+        f0 = (1 - 2 * (qy * qy + qz * qz)) * d0 + 2 * (qx * qy + qw * qz) * d1 + 2 * (qx * qz - qw * qy) * d2
+        f1 = 2 * (qx * qy - qw * qz) * d0 + (1 - 2 * (qx * qx + qz * qz)) * d1 + 2 * (qy * qz + qw * qx) * d2
+        f2 = 2 * (qx * qz + qw * qy) * d0 + 2 * (qy * qz - qw * qx) * d1 + (1 - 2 * (qx * qx + qy * qy)) * d2
+        w = self._w
         if self._noise:
-            n = self._noise_rng.standard_normal(6)
-            self._gyro_raw = self._w + np.array(SIH_GYRO_NOISE) * n[0:3]
-            self._accel = f + np.array(SIH_ACCEL_NOISE) * n[3:6]
+            i = self._noise_i
+            if i + 6 > len(self._noise_buf):
+                self._noise_buf = self._noise_rng.standard_normal(6 * 4096).tolist()
+                i = 0
+            n = self._noise_buf
+            self._noise_i = i + 6
+            gn, an = SIH_GYRO_NOISE, SIH_ACCEL_NOISE
+            g = (w[0] + gn[0] * n[i], w[1] + gn[1] * n[i + 1], w[2] + gn[2] * n[i + 2])
+            raw = [f0 + an[0] * n[i + 3], f1 + an[1] * n[i + 4], f2 + an[2] * n[i + 5]]
         else:
-            self._gyro_raw = self._w.copy()
-            self._accel = f
-        self._filt.update(tuple(self._gyro_raw.tolist()))
+            g = (w[0], w[1], w[2])
+            raw = [f0, f1, f2]
+        # HIGHRES_IMU's accelerometer (vehicle_imu) is the mean of the last two SIH samples: its noise on PX4
+        # SITL is SIH's divided by sqrt(2) (0.34 / 1.2 / 0.95 m/s^2 measured at rest)
+        prev = self._accel_raw if self._accel_raw is not None else raw
+        self._accel_raw = raw
+        self._accel = [0.5 * (raw[0] + prev[0]), 0.5 * (raw[1] + prev[1]), 0.5 * (raw[2] + prev[2])]
+        self._gyro_raw = g
+        self._filt.update(g)
 
     def _control(self) -> None:
         # mc_rate_control on the new vehicle_angular_velocity, then control_allocator
-        motors_off = self._grounded and self._thrust01 <= 0.0
-        if motors_off:  # disarmed on the ground: PX4 outputs the disarmed value, integrators reset
-            self._rc.reset_integral()
+        rc = self._rc
+        if self._grounded and self._thrust01 <= 0.0:
+            # disarmed on the ground: PX4 outputs the disarmed value, integrators reset
+            rc.reset_integral()
             self._u_sp = [0.0, 0.0, 0.0, 0.0]
             return
         if self._direct_torque is not None:
             tq = self._direct_torque
         else:
-            tq = self._rc.update(self._filt.rates, self._rate_sp, self._filt.derivative, self._dt,
-                                 landed=self._grounded)
+            tq = rc.update(self._filt.rates, self._rate_sp, self._filt.derivative, self._dt,
+                           landed=self._grounded)
         self._u_sp = self._ca.allocate(tq, self._thrust01)
         un = self._ca.unallocated
         achieved = un[0] * un[0] + un[1] * un[1] + un[2] * un[2] <= 1e-6
-        eps = float(np.finfo(np.float32).eps)
-        for k in range(3):
-            self._rc.saturation_positive[k] = not achieved and un[k] > eps
-            self._rc.saturation_negative[k] = not achieved and un[k] < -eps
+        sp, sn = rc.saturation_positive, rc.saturation_negative
+        if achieved:
+            sp[0] = sp[1] = sp[2] = sn[0] = sn[1] = sn[2] = False
+        else:
+            for k in range(3):
+                sp[k] = un[k] > _F32_EPS
+                sn[k] = un[k] < -_F32_EPS
 
     # Read-out --------------------------------------------------------------------------------------
     @property
@@ -344,7 +434,7 @@ class SihVehicle:
 
     @property
     def torque_nm(self) -> np.ndarray:
-        return self._torque.copy()
+        return np.array(self._torque)
 
     @property
     def motor_outputs(self) -> list[float]:
@@ -353,45 +443,90 @@ class SihVehicle:
 
     @property
     def wind_ned(self) -> np.ndarray:
-        mw, gv = self.scenario.wind.mean_mps, self._gust.value
+        mw, gv = self._mean_wind, self._gust.value
         return np.array([mw[0] + gv[0], mw[1] + gv[1], mw[2] + gv[2]])
 
     @property
     def state(self) -> RigidBodyState:
-        return RigidBodyState(t=self.t, position=self._p.copy(), velocity=self._v.copy(),
-                              quaternion=self._q.copy(), body_rates=self._w.copy())
+        return RigidBodyState(t=self.t, position=np.array(self._p), velocity=np.array(self._v),
+                              quaternion=np.array(self._q), body_rates=np.array(self._w))
 
     def true_acceleration_ned(self) -> np.ndarray:
-        return np.zeros(3) if self._grounded else self._vdot.copy()
+        return np.zeros(3) if self._grounded else np.array(self._vdot)
 
-    def _gauss_markov(self, e: np.ndarray, std: np.ndarray, tau: float, n: np.ndarray, dt: float | None
-                      ) -> np.ndarray:
-        if tau <= 0.0 or dt is None:
-            return std * n
-        if dt <= 0.0:
-            return e
-        a = math.exp(-dt / tau)
-        return a * e + math.sqrt(1.0 - a * a) * std * n
+    def _meas_noise(self) -> tuple[list[float], int]:
+        i = self._meas_i
+        if i + 9 > len(self._meas_buf):
+            self._meas_buf = self._meas_rng.standard_normal(9 * 4096).tolist()
+            i = 0
+        self._meas_i = i + 9
+        return self._meas_buf, i
 
     def measure(self) -> Measurement:
         """What PX4 publishes at the last tick: estimator position/velocity/attitude (with the scenario's
         errors), the filtered body rates, the accelerometer and the kinematic acceleration."""
-        pos, vel, q = self._p.copy(), self._v.copy(), self._q.copy()
-        rates = np.array(self._filt.rates)
-        f = self._accel.copy()
-        r = quat_to_rotmat(self._q)
-        acc = r @ f + np.array([0.0, 0.0, self.scenario.gravity])
+        p, v, q = self._p, self._v, self._q
+        f0, f1, f2 = self._accel
+        qw, qx, qy, qz = q
+        nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        qw, qx, qy, qz = qw / nq, qx / nq, qy / nq, qz / nq
+        acc = np.array([
+            (1 - 2 * (qy * qy + qz * qz)) * f0 + 2 * (qx * qy - qw * qz) * f1 + 2 * (qx * qz + qw * qy) * f2,
+            2 * (qx * qy + qw * qz) * f0 + (1 - 2 * (qx * qx + qz * qz)) * f1 + 2 * (qy * qz - qw * qx) * f2,
+            2 * (qx * qz - qw * qy) * f0 + 2 * (qy * qz + qw * qx) * f1 + (1 - 2 * (qx * qx + qy * qy)) * f2
+            + self._g])
         if self._noise:
-            sens = self.scenario.sensors
-            n = self._meas_rng.standard_normal(9)
+            pos_std, vel_std, att_std, pos_tau, vel_tau = self._sens_f
+            n, i = self._meas_noise()
             dt = None if self._gm_t is None else self.t - self._gm_t
-            self._gm_pos = self._gauss_markov(self._gm_pos, sens.position_std_m, sens.position_tau_s, n[0:3], dt)
-            self._gm_vel = self._gauss_markov(self._gm_vel, sens.velocity_std_mps, sens.velocity_tau_s, n[3:6], dt)
+            self._gm_pos = _gauss_markov(self._gm_pos, pos_std, pos_tau, n, i, dt)
+            self._gm_vel = _gauss_markov(self._gm_vel, vel_std, vel_tau, n, i + 3, dt)
             self._gm_t = self.t
-            pos = pos + self._gm_pos
-            vel = vel + self._gm_vel
-            qm = quat_multiply(q, quat_from_rotvec(sens.attitude_std_rad * n[6:9]))
-            qm = qm / np.linalg.norm(qm)
-            q = qm if qm[0] >= 0 else -qm
-        return Measurement(t=self.t, position=pos, velocity=vel, quaternion=q, body_rates=rates,
-                           specific_force_body=f, acceleration_ned=acc, landed=self._grounded)
+            gp, gv = self._gm_pos, self._gm_vel
+            pos = np.array([p[0] + gp[0], p[1] + gp[1], p[2] + gp[2]])
+            vel = np.array([v[0] + gv[0], v[1] + gv[1], v[2] + gv[2]])
+            # q (x) quat_from_rotvec(attitude_std n), normalized, w >= 0
+            a0, a1, a2 = att_std[0] * n[i + 6], att_std[1] * n[i + 7], att_std[2] * n[i + 8]
+            qw, qx, qy, qz = q
+            ang = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+            if ang < 1e-12:
+                c = math.sqrt(1.0 + 0.25 * ang * ang)
+                bw, bx, by, bz = 1.0 / c, 0.5 * a0 / c, 0.5 * a1 / c, 0.5 * a2 / c
+            else:
+                sn = math.sin(0.5 * ang) / ang
+                bw, bx, by, bz = math.cos(0.5 * ang), sn * a0, sn * a1, sn * a2
+            nw = qw * bw - qx * bx - qy * by - qz * bz
+            nx = qw * bx + qx * bw + qy * bz - qz * by
+            ny = qw * by - qx * bz + qy * bw + qz * bx
+            nz = qw * bz + qx * by - qy * bx + qz * bw
+            nq = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+            if nw / nq < 0:
+                nq = -nq
+            qm = np.array([nw / nq, nx / nq, ny / nq, nz / nq])
+        else:
+            pos, vel, qm = np.array(p), np.array(v), np.array(q)
+        return Measurement(t=self.t, position=pos, velocity=vel, quaternion=qm, body_rates=np.array(self._filt.rates),
+                           specific_force_body=np.array(self._accel), acceleration_ned=acc, landed=self._grounded)
+
+
+def _floats(v) -> list[float]:
+    """A flat list of floats from a sequence or array (fast path for lists and tuples of 3)."""
+    if isinstance(v, list | tuple) and len(v) == 3:
+        try:
+            return [float(v[0]), float(v[1]), float(v[2])]
+        except TypeError:
+            pass
+    return [float(x) for x in np.asarray(v, dtype=float).reshape(-1)]
+
+
+def _gauss_markov(e: list[float], std: tuple[float, ...], tau: float, n: list[float], i: int, dt: float | None
+                  ) -> list[float]:
+    """First-order Gauss-Markov error with stationary std (white when tau <= 0), over dt since the last
+    read-out (unchanged at the same instant), from the normals n[i:i + 3]."""
+    if tau <= 0.0 or dt is None:
+        return [std[0] * n[i], std[1] * n[i + 1], std[2] * n[i + 2]]
+    if dt <= 0.0:
+        return e
+    a = math.exp(-dt / tau)
+    c = math.sqrt(1.0 - a * a)
+    return [a * e[0] + c * std[0] * n[i], a * e[1] + c * std[1] * n[i + 1], a * e[2] + c * std[2] * n[i + 2]]

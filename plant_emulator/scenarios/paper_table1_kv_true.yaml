@@ -75,3 +75,9 @@ initial:
 ground:
   enabled: false
   z: 0.0
+
+estimator:                    # timing of PX4 EKF2's outputs (plant_emulator.estimator)
+  startup_s: 1.0              # s: position valid and arming possible after 1 s (PX4 SITL SIH: 36 s)
+  attitude_startup_s: 0.0     # s: attitude telemetry from boot
+  imu_hz: 250.0               # IMU_INTEG_RATE: vehicle_attitude at every IMU sample
+  position_every_n_imu: 2     # filter update every 2nd sample (EKF2_PREDICT_US 10000): position at 125 Hz

@@ -49,15 +49,15 @@ rate_controller:
   d_cutoff_hz: 30.0           # Hz
   tau_s: 0.02                 # first_order mode only
 
-sensors:                      # Gaussian noise, 1-sigma per axis (PX4-EKF-like magnitudes)
-  enabled: true
-  position_std_m: 0.01
-  velocity_std_mps: 0.02
-  position_tau_s: 1.0         # EKF-like: the errors drift (Gauss-Markov) instead of jumping
-  velocity_tau_s: 0.2
+sensors:                      # EKF2's errors against SIH's truth, measured on PX4 v1.15.2 SITL SIH hovers
+  enabled: true               # (LOCAL_POSITION_NED minus HIL_STATE_QUATERNION, four 10 s hovers): std 2-7 cm
+  position_std_m: [0.05, 0.05, 0.08]   # north/east, 6-13 cm down, drifting with a correlation time of 0.7-2.4 s;
+  position_tau_s: 1.3         # offsets of up to 20 cm (mostly down) over a flight are not modelled
+  velocity_std_mps: 0.04
+  velocity_tau_s: 0.5
   attitude_std_rad: 0.002
-  gyro_std_radps: 0.003       # also seen by the rate loop
-  accel_std_mps2: 0.05
+  gyro_std_radps: 0.0         # not used by the SIH twin: it has SIH's own gyro and accelerometer noise
+  accel_std_mps2: 0.0
   gyro_bias_radps: 0.0
   accel_bias_mps2: 0.0
 
@@ -72,3 +72,8 @@ initial:
 ground:
   enabled: true
   z: 0.0                      # NED z of the ground plane, m
+
+estimator:                    # timing of PX4 EKF2's outputs (plant_emulator.estimator), PX4 v1.15.2 SITL SIH
+  startup_s: 36.0             # s: first ATTITUDE_QUATERNION 35-38 s after boot; arming refused before
+  imu_hz: 250.0               # IMU_INTEG_RATE 250 (set by the SITL start-up): attitude at 250 Hz
+  position_every_n_imu: 2     # filter update every 2nd sample (EKF2_PREDICT_US 10000): position at 125 Hz

@@ -25,6 +25,11 @@ from plant_emulator.vehicle import Vehicle  # noqa: E402
 M = mavlink
 RATES_ONLY = M.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE  # 128
 IGNORE_ALL = 0xFF  # neither attitude nor rates: not a setpoint, not a proof of life
+ACC, TMP, DEN, UNS, FAIL = (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_TEMPORARILY_REJECTED, M.MAV_RESULT_DENIED,
+                            M.MAV_RESULT_UNSUPPORTED, M.MAV_RESULT_FAILED)
+ARM = M.MAV_CMD_COMPONENT_ARM_DISARM
+SET_MODE = M.MAV_CMD_DO_SET_MODE
+NAN = float("nan")
 
 
 def decode_all(data: bytes) -> list[Any]:
@@ -34,11 +39,15 @@ def decode_all(data: bytes) -> list[Any]:
 
 
 class Harness:
-    """Px4 + Vehicle driven without sockets, exactly like the server's event loop (no impairment)."""
+    """Px4 + Vehicle driven without sockets, exactly like the server's event loop (no impairment).
+
+    The vehicle is the generic :class:`Vehicle` (the PX4 logic is under test, not the SIH twin); EKF2's
+    start-up is 1 s unless ``estimator_startup_s`` says otherwise (px4_sih_quadx's own is 36 s)."""
 
     def __init__(self, scenario: str = "px4_sih_quadx", params: dict[str, float] | None = None,
-                 sysid: int = 255, compid: int = 190, **cfg: Any) -> None:
-        self.vehicle = Vehicle(load_scenario(scenario), physics_hz=1000.0, seed=0)
+                 sysid: int = 255, compid: int = 190, vehicle: Any = None, **cfg: Any) -> None:
+        cfg.setdefault("estimator_startup_s", 1.0)
+        self.vehicle = vehicle if vehicle is not None else Vehicle(load_scenario(scenario), physics_hz=1000.0, seed=0)
         self.px4 = Px4(self.vehicle, params=params, config=Px4Config(**cfg))
         self.tx = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.rx = mavlink.MAVLink(None)
@@ -106,6 +115,27 @@ class Harness:
 @pytest.fixture
 def harness() -> Callable[..., Harness]:
     return Harness
+
+
+def stream(h: Harness) -> None:
+    """A proof-of-life rate setpoint with zero thrust."""
+    h.sat(RATES_ONLY, (0, 0, 0), 0.0)
+
+
+def armed_offboard(h: Harness, thrust: float = 0.0) -> None:
+    h.run(1.1, stream)
+    assert h.command(SET_MODE, 1, 6) == ACC
+    assert h.command(ARM, 1) == ACC
+    assert h.px4.mode == "OFFBOARD" and h.px4.armed
+
+
+def climb(h: Harness, z_target: float = -3.0, duration: float = 6.0) -> None:
+    """Fly an altitude P loop in OFFBOARD rate mode (the SIH quad hovers at 0.49)."""
+    def ctrl(hh: Harness) -> None:
+        st = hh.vehicle.state
+        thr = 0.49 + 0.12 * (st.position[2] - z_target) + 0.08 * st.velocity[2]
+        hh.sat(RATES_ONLY, (0, 0, 0), min(max(thr, 0.0), 1.0))
+    h.run(duration, ctrl, 0.004)
 
 
 class MavClient:
@@ -251,17 +281,28 @@ class MavClient:
 @pytest.fixture
 def emulator() -> Iterator[Callable[..., tuple[EmulatorServer, MavClient]]]:
     """Factory: ``srv, cli = emulator(lockstep=True, **kw)`` - started on a free port, with a
-    connected client; everything is stopped at teardown."""
+    connected client; everything is stopped at teardown. EKF2's start-up is 1 s unless
+    ``estimator_startup_s`` says otherwise (px4_sih_quadx's own 36 s would slow every test down).
+
+    The client's socket is the emulator's peer from the start: in lockstep the clock runs freely until
+    the first ATTITUDE_QUATERNION (the estimator's start-up), and the client must not miss that instant
+    (otherwise it would connect at a sim time that depends on the machine's load)."""
     made: list[tuple[EmulatorServer, MavClient]] = []
 
     def make(**kw: Any) -> tuple[EmulatorServer, MavClient]:
         kw.setdefault("bind", ("127.0.0.1", 0))
-        kw.setdefault("peer", None)
         kw.setdefault("lockstep", True)
-        srv = EmulatorServer(**kw)
-        srv.start()
-        cli = MavClient(srv.bound_port)
+        kw.setdefault("estimator_startup_s", 1.0)
+        cli = MavClient(0)
+        kw.setdefault("peer", ("127.0.0.1", cli.port))
+        try:
+            srv = EmulatorServer(**kw)
+            cli.dest = ("127.0.0.1", srv.bound_port)
+        except BaseException:
+            cli.close()
+            raise
         made.append((srv, cli))
+        srv.start()
         cli.connect()
         return srv, cli
 

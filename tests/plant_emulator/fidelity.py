@@ -9,14 +9,17 @@ rates, rad/s) and ``qw, qx, qy, qz``. Only ``t``, ``sp_*`` and ``p, q, r`` are n
 Definitions (``step_metrics``):
 
 - a *step* is a change of ``sp_p``, ``sp_q`` or ``sp_r`` between consecutive attitude rows; its instant
-  ``t0`` is the time of the first row recorded with the new setpoint (the setpoint was sent at most one
-  sample earlier), and it lasts until the next setpoint change on any axis (or the end of the data);
-- the *pre-step value* ``pre`` is the measured rate of the last row before ``t0``; the step *amplitude* is
-  ``sp_to - pre``, so that the response is measured from where the rate actually was;
+  ``t0`` is the time of the first row recorded with the new setpoint (``bench/px4_rate_steps.py`` sends it
+  when it starts labelling rows with it), and it lasts until the next change of any axis' setpoint or of
+  the phase, at most ``max_window_s`` (1 s);
+- the *pre-step value* ``pre`` is the mean measured rate over the ``pre_window_s`` (0.1 s) before ``t0``
+  (at least the last row: a single sample would carry the gyro noise, 0.02-0.09 rad/s in PX4 SITL); the
+  step *amplitude* is ``sp_to - pre``, so that the response is measured from where the rate actually was;
 - ``t63_s`` / ``t90_s``: from ``t0`` to the first row within the step whose ``(rate - pre) / amplitude``
   reaches 0.63 / 0.90 (None if it never does);
 - ``peak``: the measured rate furthest in the step's direction within the step, at ``t_peak_s`` after
-  ``t0``; ``peak_ratio`` = ``(peak - pre) / amplitude`` (above 1: overshoot);
+  ``t0``; ``peak_ratio`` = ``(peak - pre) / amplitude`` (above 1: overshoot); ``peak_ratio_smooth``: the
+  same on a centred 5-sample moving mean of the rate (PX4 SITL's gyro noise is 0.02-0.09 rad/s);
 - ``cross_max``: the largest |rate| of the other two axes within the step (coupling);
 - ``roll``, ``pitch``, ``yaw``: the first step of that axis (from rest, 0 -> +1 rad/s in the protocol).
 
@@ -78,20 +81,21 @@ def step_events(rows: Sequence[Row]) -> list[dict[str, Any]]:
 
 
 def _step_figures(att: Sequence[Row], t: np.ndarray, rates: dict[str, np.ndarray], ev: dict[str, Any],
-                  end: int) -> dict[str, Any]:
+                  end: int, pre_window_s: float) -> dict[str, Any]:
     i0 = ev["index"]
     key = dict(AXES)[ev["axis"]]
     x = rates[key]
     t0 = float(t[i0])
-    pre = float(x[i0 - 1])
+    i_pre = min(int(np.searchsorted(t, t0 - pre_window_s - 1e-9, side="left")), i0 - 1)
+    pre = float(np.mean(x[i_pre:i0]))
     amp = ev["to"] - pre
     seg = slice(i0, max(end, i0 + 1))
-    xs, ts = x[seg], t[seg] - t0
+    xs, ts = x[seg], np.round(t[seg] - t0, 6)  # the recorded times have 1 ms resolution
     out: dict[str, Any] = {"axis": ev["axis"], "phase": str(att[i0].get("phase", "")), "t0": t0,
                            "sp_from": ev["from"], "sp_to": ev["to"], "pre": pre, "amplitude": float(amp),
-                           "duration_s": float(t[min(end, len(t) - 1)] - t0) if end < len(t) else float(ts[-1])}
+                           "duration_s": round(float(t[end] - t0), 6) if end < len(t) else float(ts[-1])}
     if amp == 0.0:
-        out.update(t63_s=None, t90_s=None, peak=None, peak_ratio=None, t_peak_s=None)
+        out.update(t63_s=None, t90_s=None, peak=None, peak_ratio=None, t_peak_s=None, peak_ratio_smooth=None)
     else:
         frac = (xs - pre) / amp
         for name, level in (("t63_s", 0.63), ("t90_s", 0.90)):
@@ -99,12 +103,16 @@ def _step_figures(att: Sequence[Row], t: np.ndarray, rates: dict[str, np.ndarray
             out[name] = float(ts[hit[0]]) if hit.size else None
         k = int(np.argmax(frac))
         out.update(peak=float(xs[k]), peak_ratio=float(frac[k]), t_peak_s=float(ts[k]))
+        # the same on a centred 5-sample moving mean (less sensitive to the gyro noise); edges use what exists
+        lo, hi = max(0, i0 - 2), min(len(x), (end if end > i0 else i0 + 1) + 2)
+        sm = np.convolve(x[lo:hi], np.ones(5) / 5.0, mode="same")[i0 - lo:i0 - lo + len(xs)]
+        out["peak_ratio_smooth"] = float(np.max((sm - pre) / amp))
     others = [rates[k2][seg] for _, k2 in AXES if k2 != key]
     out["cross_max"] = float(max(np.max(np.abs(o)) for o in others))
     return out
 
 
-def step_responses(rows: Sequence[Row]) -> list[dict[str, Any]]:
+def step_responses(rows: Sequence[Row], max_window_s: float = 1.0, pre_window_s: float = 0.1) -> list[dict[str, Any]]:
     """Figures of every body-rate step, in time order (see the module's definitions)."""
     att = attitude_rows(rows)
     if len(att) < 2:
@@ -112,13 +120,16 @@ def step_responses(rows: Sequence[Row]) -> list[dict[str, Any]]:
     t = _col(att, "t")
     rates = {k: _col(att, k) for _, k in AXES}
     events = step_events(att)
-    # a step lasts until the next change of any axis' setpoint
-    change_idx = sorted({e["index"] for e in events})
+    # a step lasts until the next change of any axis' setpoint or of the phase, at most max_window_s
+    phases = [r.get("phase", "") for r in att]
+    bounds = {e["index"] for e in events} | {i for i in range(1, len(att)) if phases[i] != phases[i - 1]}
+    change_idx = sorted(bounds)
     out = []
     for ev in events:
         later = [i for i in change_idx if i > ev["index"]]
         end = later[0] if later else len(att)
-        out.append(_step_figures(att, t, rates, ev, end))
+        end = min(end, int(np.searchsorted(t, t[ev["index"]] + max_window_s, side="right")))
+        out.append(_step_figures(att, t, rates, ev, end, pre_window_s))
     return out
 
 
@@ -203,11 +214,12 @@ def _fmt(x: float | None, scale: float = 1.0, digits: int = 3) -> str:
 
 def format_metrics(m: Mapping[str, Any]) -> str:
     """A short human-readable table of ``step_metrics``' figures."""
-    lines = ["step               t63 [ms]  t90 [ms]  peak [rad/s]  peak ratio  t_peak [ms]  cross max"]
+    lines = ["step               t63 [ms]  t90 [ms]  peak [rad/s]  peak ratio  (smoothed)  t_peak [ms]  cross max"]
     for s in m["steps"]:
         label = f"{s['axis']} {s['sp_from']:+g}->{s['sp_to']:+g}"
         lines.append(f"{label:<18} {_fmt(s['t63_s'], 1e3, 1):>8}  {_fmt(s['t90_s'], 1e3, 1):>8}  "
-                     f"{_fmt(s['peak']):>12}  {_fmt(s['peak_ratio']):>10}  {_fmt(s['t_peak_s'], 1e3, 1):>11}  "
+                     f"{_fmt(s['peak']):>12}  {_fmt(s['peak_ratio']):>10}  {_fmt(s['peak_ratio_smooth']):>10}  "
+                     f"{_fmt(s['t_peak_s'], 1e3, 1):>11}  "
                      f"{_fmt(s['cross_max']):>9}")
     h = m.get("hover")
     if h:

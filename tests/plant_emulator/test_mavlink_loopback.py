@@ -164,15 +164,20 @@ def test_offboard_climb_with_rate_setpoints(emulator) -> None:
     srv, cli = emulator()
     w0 = time.monotonic()
     fly_up(cli, 3.0)
-    cli.pump_for_sim(8.0)
+    cli.pump_for_sim(7.0)
+    zacc: list[float] = []
+    cli.on_message = lambda c, m: zacc.append(m.zacc) if m.get_type() == "HIGHRES_IMU" else None
+    cli.pump_for_sim(1.0)
     lp = cli.last["LOCAL_POSITION_NED"]
     assert -lp.z == pytest.approx(3.0, abs=0.15)
     assert abs(lp.vz) < 0.2
     armed, main, _ = cli.heartbeat_state()
     assert armed and main == 6
     assert cli.last["EXTENDED_SYS_STATE"].landed_state == M.MAV_LANDED_STATE_IN_AIR
-    imu = cli.last["HIGHRES_IMU"]
-    assert imu.zacc == pytest.approx(-9.81, abs=0.6)  # hovering: specific force ~ -g in body z
+    # hovering: specific force ~ -g in body z (averaged over 1 s: the SIH twin's accelerometer is noisy,
+    # 1.7 m/s^2 in z)
+    assert len(zacc) > 200
+    assert sum(zacc) / len(zacc) == pytest.approx(-9.81, abs=0.45)
     assert time.monotonic() - w0 < 0.8 * cli.sim_t  # lockstep: faster than real time
     assert srv.status().mode == "OFFBOARD"
 
@@ -221,6 +226,7 @@ def test_malformed_input_does_not_break_the_server(emulator) -> None:
 
 def test_timesync_and_params_over_the_wire(emulator) -> None:
     srv, cli = emulator()
+    assert cli.pump_until(lambda c: c.sim_t > 1.05)  # the estimator is up: telemetry carries the sim time
     mark = len(cli.log)
     cli.send(cli.tx.timesync_encode(0, 123456789))
     ts = cli.wait("TIMESYNC", lambda m: m.tc1 != 0, after=mark)

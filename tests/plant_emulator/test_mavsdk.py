@@ -66,8 +66,10 @@ async def _flow(srv: EmulatorServer, port: int) -> dict[str, object]:
         seen["velocity_down"] = pv.velocity.down_m_s
         q = await _first(tel.subscribe_attitude_quaternion())
         seen["q"] = (q.w, q.x, q.y, q.z)
-        imu = await _first(tel.subscribe_imu())
-        seen["imu_down"] = imu.acceleration_frd.down_m_s2
+        await tel.set_rate_imu(200.0)
+        downs: list[float] = []  # averaged over 1 s: the SIH twin's accelerometer is noisy (1.7 m/s^2 in z)
+        await _first(tel.subscribe_imu(), lambda i: downs.append(i.acceleration_frd.down_m_s2) or len(downs) >= 200)
+        seen["imu_down"] = sum(downs) / len(downs)
         seen["armed0"] = await _first(tel.subscribe_armed())
         seen["mode0"] = await _first(tel.subscribe_flight_mode())
         seen["in_air0"] = await _first(tel.subscribe_in_air())
@@ -97,7 +99,9 @@ async def _flow(srv: EmulatorServer, port: int) -> dict[str, object]:
 def test_mavsdk_connect_arm_offboard_climb_hold() -> None:
     log_subscribe(lambda level, message, file, line: True)  # keep MAVSDK's console output quiet
     port = _free_udp_port()
-    srv = EmulatorServer(bind=("127.0.0.1", 0), peer=("127.0.0.1", port), lockstep=False, speed=1.0, seed=0)
+    # real time: a 1 s EKF2 start-up instead of px4_sih_quadx's 36 s
+    srv = EmulatorServer(bind=("127.0.0.1", 0), peer=("127.0.0.1", port), lockstep=False, speed=1.0, seed=0,
+                         estimator_startup_s=1.0)
     srv.start()
     w0 = time.monotonic()
     try:

@@ -229,7 +229,9 @@ def test_impaired_run_replays_from_its_seed(emulator) -> None:
     same simulated times. The client sends its commands while the lockstep clock is stopped (before
     answering an ATTITUDE_QUATERNION), so nothing depends on the wall clock."""
     def run(imp_seed: int) -> dict[int, float]:
-        srv, cli = emulator(seed=0, lockstep_timeout_s=0.5,
+        # EKF2 up at once: ATTITUDE_QUATERNION (and with it the lockstep pacing) from t = 0, so that the
+        # client's connection (its heartbeats are uplink packets too) does not race a free-running start-up
+        srv, cli = emulator(seed=0, lockstep_timeout_s=0.5, estimator_startup_s=0.0,
                             impairment={"uplink": {"loss": 0.3}, "downlink": {"jitter_s": 0.003}, "seed": imp_seed})
         state = {"offboard": False, "armed": False}
         zs: dict[int, float] = {}
