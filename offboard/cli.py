@@ -4,6 +4,7 @@
     offboard simulate MISSION ...                in-process closed loop, no MAVLink
     offboard design MISSION ...                  the L1 design report: norms, bounds, sampled-data stability
     offboard plot LOGDIR [--out FILE.png]        plot a flight log
+    offboard campaign CAMPAIGN.yaml ...          robustness campaign over an uncertainty set (docs/campaigns.md)
 """
 
 from __future__ import annotations
@@ -23,7 +24,11 @@ def _simulate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle", help="nominal airframe: vehicle name or YAML (default: the mission's)")
     p.add_argument("--controller", choices=mission_mod.CONTROLLERS, help="default: the mission's")
     p.add_argument("--rate", type=float, help="control rate in Hz (default: the mission's; l1-onboard: 1000)")
-    p.add_argument("--inner-loop", choices=("pid", "first_order"), help="plant rate loop (default: scenario's)")
+    p.add_argument("--inner-loop", choices=("pid", "first_order", "fopdt"),
+                   help="plant rate loop (default: the scenario's, PX4's on the SIH twin; fopdt: the vehicle "
+                        "file's fitted rate_loop)")
+    p.add_argument("--position-every", type=int, default=1, metavar="N",
+                   help="refresh position/velocity every N control periods (PX4 at 250 Hz asked: 2)")
     p.add_argument("--delay", type=int, help="command delay in control periods (default 1; l1-onboard 0)")
     p.add_argument("--warmup", type=float, default=0.0,
                    help="seconds of hover at the first reference point before the mission clock starts")
@@ -45,7 +50,8 @@ def simulate_main(args: argparse.Namespace) -> int:
         name = args.controller or m.controller
         rate = args.rate or (1000.0 if name == "l1-onboard" else None)
         kw = dict(scenario=args.scenario, rate_hz=rate, inner_loop=args.inner_loop, delay_steps=args.delay,
-                  physics_hz=args.physics_hz, seed=args.seed, warmup_s=args.warmup)
+                  physics_hz=args.physics_hz, seed=args.seed, warmup_s=args.warmup,
+                  position_every=args.position_every)
         res = simulate.run(m, controller=name, **kw)
     except (mission_mod.MissionError, ScenarioError) as e:
         print(f"offboard simulate: {e}", file=sys.stderr)
@@ -85,6 +91,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plot", help="plot a flight log directory")
     plotlog.add_arguments(p)
     p.set_defaults(func=plotlog.plot_main)
+
+    from .campaign import cli as campaign_cli
+
+    p = sub.add_parser("campaign", help="robustness campaign: many runs over an uncertainty set, with a report")
+    campaign_cli.add_arguments(p)
+    p.set_defaults(func=campaign_cli.campaign_main)
     return ap
 
 

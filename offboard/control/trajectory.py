@@ -7,11 +7,10 @@ mission origin), with ``duration`` in seconds. Past ``duration`` a trajectory ho
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from math import comb
+from math import comb, exp
 from typing import Protocol
 
 import numpy as np
-from scipy.linalg import expm
 
 from .types import Reference
 
@@ -37,7 +36,10 @@ class SetpointTrajectory:
 
     This is Section IV's "desired trajectory x_T in C^4 by way of a linear filter". Each axis is filtered
     separately; the filter starts at rest at the first set point. Evaluation is exact (matrix exponential
-    from the last set-point change), so ``sample`` may be called at any t in any order.
+    from the last set-point change), so ``sample`` may be called at any t in any order. The filter's
+    companion matrix A has the single eigenvalue -omega, so (A + omega I)^n = 0 and
+    e^{A t} = e^{-omega t} sum_{k<n} t^k (A + omega I)^k / k! in closed form (a few microseconds, where a
+    general expm costs milliseconds on the control loop's hot path).
 
     setpoints: list of (t_s, (3,) position m), times strictly increasing, the first at t = 0.
     bandwidth: omega in rad/s; order: n >= 5 so that x, ..., x^(4) are continuous.
@@ -54,6 +56,7 @@ class SetpointTrajectory:
     _targets: np.ndarray = field(init=False, repr=False)
     _starts: list[np.ndarray] = field(init=False, repr=False)
     _A: np.ndarray = field(init=False, repr=False)
+    _terms: list[np.ndarray] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.order < 5:
@@ -68,6 +71,11 @@ class SetpointTrajectory:
         self._times = times
         self._targets = np.array([np.asarray(p, dtype=float).reshape(3) for _, p in self.setpoints])
         self._A = _filter_matrix(self.order, self.bandwidth)
+        nil = self._A + self.bandwidth * np.eye(self.order)  # nilpotent: (A + omega I)^order = 0
+        terms = [np.eye(self.order)]
+        for k in range(1, self.order):
+            terms.append(terms[-1] @ nil / k)
+        self._terms = terms
         # filter state (order x 3) at each set-point change; rest at the first set point
         s = np.zeros((self.order, 3))
         s[0] = self._targets[0] if self.start is None else np.asarray(self.start, dtype=float).reshape(3)
@@ -77,11 +85,18 @@ class SetpointTrajectory:
             starts.append(s)
         self._starts = starts
 
+    def _expm(self, dt: float) -> np.ndarray:
+        """e^{A dt} by the closed form of the class docstring (Horner in dt)."""
+        acc = self._terms[-1]
+        for m in reversed(self._terms[:-1]):
+            acc = acc * dt + m
+        return exp(-self.bandwidth * dt) * acc
+
     def _propagate(self, s0: np.ndarray, target: np.ndarray, dt: float) -> np.ndarray:
         # the equilibrium for a constant input x_C is [x_C, 0, ..., 0]
         e = s0.copy()
         e[0] -= target
-        e = expm(self._A * dt) @ e
+        e = self._expm(dt) @ e
         e[0] += target
         return e
 

@@ -100,3 +100,12 @@ def test_bad_trajectories_raise():
     with pytest.raises(ValueError):
         CircleTrajectory(radius=-1)
     assert isinstance(SetpointTrajectory([(0.0, [0, 0, 0])]).sample(-1.0), Reference)
+
+
+def test_setpoint_filter_closed_form_equals_expm():
+    """The closed-form e^{A t} of SetpointTrajectory against scipy's general expm (an independent method)."""
+    from scipy.linalg import expm
+
+    tr = SetpointTrajectory(setpoints=[(0.0, np.zeros(3)), (1.0, np.array([1.0, -2.0, 0.5]))], bandwidth=2.5)
+    for dt in (0.0, 1e-9, 0.004, 0.37, 3.0, 11.0):
+        np.testing.assert_allclose(tr._expm(dt), expm(tr._A * dt), rtol=1e-10, atol=1e-12)
