@@ -5,13 +5,21 @@ with exactly one SET_ATTITUDE_TARGET, which also keeps a lockstep emulator's clo
 
 1. **connect**: wait for the autopilot's heartbeat (its system/component IDs; others are ignored).
 2. **streams**: MAV_CMD_SET_MESSAGE_INTERVAL for ATTITUDE_QUATERNION, LOCAL_POSITION_NED (or ODOMETRY)
-   and HIGHRES_IMU at the control rate, EXTENDED_SYS_STATE at min(rate, 50 Hz).
+   and HIGHRES_IMU at the control rate, EXTENDED_SYS_STATE at min(rate, 50 Hz), and with ``--truth``
+   HIL_STATE_QUATERNION at 50 Hz (PX4 SIH's ground truth; a refusal or silence is noted, never fatal).
 3. **preflight**: telemetry must be fresh (position no older than the stale limit, vehicle clock), finite
    and sane (unit quaternion, at rest), the vehicle disarmed and not in the air, for 0.3 s.
+   Steps 1-3 are *the wait*: a companion computer boots with PX4, whose EKF2 publishes attitude only
+   about 36 s after boot, so the session waits for as long as it takes (``wait_s`` bounds it: exit 3),
+   with a status line every ``wait_status_period_s`` (5 s) saying what it waits for. Nothing but neutral
+   setpoints is sent before the wait ends: no OFFBOARD request, no arming. A signal ends it (exit 6).
 4. **prestream**: neutral setpoints (zero rates, zero thrust) for ``max(1 s, flight.prestream_s)`` of
-   vehicle time. The delivered telemetry rate is measured here; if PX4 delivers a rate more than 10 %
-   off the request, the controller is built for the delivered rate (and the log says so), after the
-   optional ``rate_check`` hook (``offboard fly`` re-runs the pre-arm design check there) accepts it.
+   vehicle time. The delivered rate of every requested stream is measured here and logged (summary:
+   ``stream_rates_hz``); if PX4 delivers an attitude rate more than 10 % off the request, the controller
+   is built for the delivered rate (and the log says so), after the optional ``rate_check`` hook
+   (``offboard fly`` re-runs the pre-arm design check there) accepts it. A position stream slower than
+   the attitude stream (PX4: EKF2's filter-update rate) is only noted: the loop runs at the attitude
+   rate and the link predicts the position between samples (``position_mode``).
 5. **offboard**: DO_SET_MODE (param1 = 1, param2 = 6); wait for a heartbeat showing OFFBOARD.
 6. **arming**: COMPONENT_ARM_DISARM, retried while TEMPORARILY_REJECTED (bounded by ``arm_timeout_s``).
 7. **takeoff**: the home position is the position at arming (LOCAL_POSITION_NED z is not 0 on the ground
@@ -28,7 +36,12 @@ with exactly one SET_ATTITUDE_TARGET, which also keeps a lockstep emulator's clo
 
 The loop is driven by the vehicle's telemetry: each attitude sample is one control step on the
 vehicle's clock (the reference is sampled at its timestamp; the sample for the next expected tick is
-computed after the setpoint is out, so that it is off the telemetry -> setpoint path).
+computed after the setpoint is out, so that it is off the telemetry -> setpoint path). Each flight.csv
+row says whether its position sample was ``new``, ``predicted`` or ``held`` (``pos_source``).
+
+Ground truth (``--truth``, PX4 SIH): truth.csv, and ``truth_rms_position_error_m`` /
+``truth_max_position_error_m`` over the window of ``rms_position_error_m`` (true position relative to the
+true position at arming, in the mission frame, against the reference interpolated at the truth times).
 
 Safety (the daemon never sends a setpoint computed from stale or non-finite data):
 
@@ -85,6 +98,8 @@ __all__ = [
     "Phase",
     "SessionConfig",
     "StatusInfo",
+    "euler_deg",
+    "truth_tracking_error",
 ]
 
 
@@ -117,6 +132,7 @@ class Phase(StrEnum):
 
 
 _PRE_ARM = (Phase.CONNECT, Phase.STREAMS, Phase.PREFLIGHT, Phase.PRESTREAM, Phase.OFFBOARD, Phase.ARMING)
+_WAIT = (Phase.CONNECT, Phase.STREAMS, Phase.PREFLIGHT)  # waiting for the vehicle: nothing but neutral setpoints
 _CLOSED_LOOP = (Phase.TAKEOFF, Phase.MISSION, Phase.LAND)
 _ARMED = (Phase.TAKEOFF, Phase.MISSION, Phase.LAND, Phase.TOUCHDOWN, Phase.DISARM)
 
@@ -127,6 +143,10 @@ class SessionConfig:
 
     rate_hz / controller: override the mission's. safe_action: "hold" or "land" (what the daemon asks
     PX4 for on a failsafe in the air). stale_limit_s: watchdog limit (None: max(0.1 s, 5 periods)).
+    wait_s: bound on the whole wait for the vehicle (heartbeat, then valid attitude and position
+    telemetry; wall clock from :meth:`FlightSession.run`); None waits as long as it takes.
+    wait_status_period_s: how often the wait says what it is waiting for.
+    telemetry_timeout_s: after the wait, before arming: no attitude sample for this long -> exit 3.
     prestream: False sends nothing before asking for OFFBOARD (for tests: PX4 must refuse).
     """
 
@@ -134,7 +154,8 @@ class SessionConfig:
     controller: str | None = None
     safe_action: str = "hold"
     stale_limit_s: float | None = None
-    heartbeat_timeout_s: float = 10.0
+    wait_s: float | None = None
+    wait_status_period_s: float = 5.0
     telemetry_timeout_s: float = 30.0
     preflight_good_s: float = 0.3
     offboard_confirm_timeout_s: float = 3.5
@@ -156,6 +177,10 @@ class SessionConfig:
     def __post_init__(self) -> None:
         if self.safe_action not in ("hold", "land"):
             raise ValueError(f"safe_action must be 'hold' or 'land', got {self.safe_action!r}")
+        if self.wait_s is not None and not (math.isfinite(self.wait_s) and self.wait_s >= 0.0):
+            raise ValueError(f"wait_s must be a number of seconds >= 0 (or None: no bound), got {self.wait_s!r}")
+        if not (math.isfinite(self.wait_status_period_s) and self.wait_status_period_s > 0.0):
+            raise ValueError(f"wait_status_period_s must be > 0, got {self.wait_status_period_s!r}")
 
 
 @dataclass
@@ -330,12 +355,32 @@ class FlightSession:
         self._old_handlers: dict[int, object] = {}
         self._t_now = math.nan
         self._why_not_ready = ""
+        self._last_why_not_ready = ""
         self._log_origin: np.ndarray | None = None
         self._retry_at: float | None = None
         self._takeoff_end = math.inf
         self._abort_code = ExitCode.FAILSAFE
         self._abort_reason = ""
         self._abort_mode = HOLD
+        # the wait for a (booting) vehicle
+        self._wait_t0 = time.perf_counter()
+        self._wait_deadline = math.inf
+        self._wait_next_status = math.inf
+        self._waited_s: float | None = None
+        # streams and position sources
+        self._stream_plan: dict[str, float] = {}
+        self._stream_results: dict[str, str] = {}
+        self.stream_rates: dict[str, float | None] | None = None
+        self._src_counts = {"new": 0, "predicted": 0, "held": 0}
+        # ground truth (HIL_STATE_QUATERNION)
+        self._truth_note_done = False
+        self._truth_last = None  # newest TruthSample
+        self._truth_home: np.ndarray | None = None  # true NED (link frame) at arming
+        self._truth_t: list[float] = []  # after arming: vehicle time and true mission-frame position
+        self._truth_p: list[tuple[float, float, float]] = []
+        self._truth_received = 0
+        self._ref_t: list[float] = []  # reference over the error window (t_mission >= 0.5 s)
+        self._ref_p: list[tuple[float, float, float]] = []
 
     # ---- public ------------------------------------------------------------------------------
 
@@ -353,6 +398,7 @@ class FlightSession:
             except LinkError as e:
                 return self._finish_now(ExitCode.NO_VEHICLE, str(e))
             self.link = link
+            link.predict_max_s = self.stale_limit
             try:
                 self._run(link)
             except Exception as e:  # outside the flight loop (connect, stream requests): nothing armed
@@ -474,12 +520,33 @@ class FlightSession:
             "origin_ned": self.origin.tolist() if self.origin is not None else None,
             "log_dir": str(self.log.directory) if self.log is not None else None,
         })
+        s["position_mode"] = self.link_config.position_mode
+        s["pos_source_counts"] = dict(self._src_counts)  # closed-loop steps (take-off, mission, landing)
+        s["wait_time_s"] = _r(self._waited_s) if self._waited_s is not None else None
+        rates = self.stream_rates
+        if rates is None and link is not None and self._stream_plan:
+            rates = {k: _r(link.delivered_rate_hz(k)) for k in self._stream_plan}
+        s["stream_rates_hz"] = rates
+        s["stream_requests"] = dict(self._stream_results)  # SET_MESSAGE_INTERVAL result per stream
+        s.update(self._truth_summary())
         if link is not None:
             s["link"] = asdict(link.stats)
             s["delivered_rates_hz"] = {k: _r(link.delivered_rate_hz(k)) for k in
-                                       ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "ODOMETRY", "HIGHRES_IMU")
+                                       ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "ODOMETRY", "HIGHRES_IMU",
+                                        "EXTENDED_SYS_STATE", "HIL_STATE_QUATERNION")
                                        if math.isfinite(link.delivered_rate_hz(k))}
         return s
+
+    def _truth_summary(self) -> dict:
+        """Tracking error against PX4 SIH's ground truth over the window of ``rms_position_error_m``."""
+        out: dict = {"truth_requested": bool(self.link_config.truth), "truth_samples_received": self._truth_received,
+                     "truth_rms_position_error_m": None, "truth_max_position_error_m": None,
+                     "truth_samples": None}
+        if not self._truth_received:
+            return out
+        rms, mx, n = truth_tracking_error(self._truth_t, self._truth_p, self._ref_t, self._ref_p)
+        out.update(truth_rms_position_error_m=_clean(rms), truth_max_position_error_m=_clean(mx), truth_samples=n)
+        return out
 
     # ---- main loop ---------------------------------------------------------------------------
 
@@ -487,15 +554,21 @@ class FlightSession:
         cfg = self.cfg
         self._event(f"connecting {self.link_config.url} (mission {self.mission.name}, vehicle "
                     f"{self.mission.vehicle.name}, controller {self.controller_name} at {self.rate_hz:g} Hz)")
-        deadline = time.perf_counter() + cfg.heartbeat_timeout_s
+        self._wait_t0 = time.perf_counter()
+        self._wait_deadline = self._wait_t0 + cfg.wait_s if cfg.wait_s is not None else math.inf
+        self._wait_next_status = self._wait_t0 + cfg.wait_status_period_s
+        bound = f"within {cfg.wait_s:g} s" if cfg.wait_s is not None else "(no bound: --wait-s S sets one)"
+        self._event(f"waiting for the vehicle {bound}: heartbeat, then valid attitude and position telemetry")
         while link.status.heartbeats == 0:  # link.wait_heartbeat, but a signal ends the wait
             if self._interrupts:
-                self._finish_now(ExitCode.INTERRUPTED, "interrupted while waiting for the vehicle; nothing sent")
+                self._finish_now(ExitCode.INTERRUPTED, "interrupted while waiting for the autopilot's heartbeat; "
+                                 "nothing flown")
                 return
-            if time.perf_counter() > deadline:
+            if time.perf_counter() > self._wait_deadline:
                 self._finish_now(ExitCode.NO_VEHICLE, f"no autopilot heartbeat on {self.link_config.url} within "
-                                 f"{cfg.heartbeat_timeout_s:g} s")
+                                 f"{cfg.wait_s:g} s (--wait-s)")
                 return
+            self._wait_status(f"the autopilot's heartbeat on {self.link_config.url}")
             link.poll(0.05)
         st = link.status
         sysid, compid = link.target
@@ -511,19 +584,34 @@ class FlightSession:
         self._set_phase(Phase.STREAMS)
         answer = None if not cfg.prestream else (lambda tick: self._send_neutral(tick))
         plan = link.stream_plan(self.rate_hz)
-        results = link.request_streams(self.rate_hz, plan, on_tick=answer)
-        for name, res in results.items():
-            self._event(f"SET_MESSAGE_INTERVAL {name} {plan[name]:g} Hz -> {res.name}")
+        self._stream_plan = dict(plan)
+        for name, hz in plan.items():  # one by one, so that a signal is not kept waiting for all the ACKs
+            if self._interrupts:
+                self._finish_now(ExitCode.INTERRUPTED, "interrupted while asking for the telemetry streams; "
+                                 "nothing flown")
+                return
+            res = link.request_streams(self.rate_hz, {name: hz}, on_tick=answer)[name]
+            self._stream_results[name] = res.name
+            self._event(f"SET_MESSAGE_INTERVAL {name} {hz:g} Hz (interval {1e6 / hz:.0f} us) -> {res.name}")
+            if name == link.TRUTH_MSG and not res.accepted:
+                self._truth_note(f"PX4 answered {res.name} to SET_MESSAGE_INTERVAL HIL_STATE_QUATERNION")
         self._set_phase(Phase.PREFLIGHT)
-        self._deadline = time.perf_counter() + cfg.telemetry_timeout_s
+        self._deadline = self._wait_deadline
 
         self._last_tick_rx = time.perf_counter()
+        truth = self.link_config.truth
         while not self._finished:
             tick = link.poll(self._poll_timeout())
             try:
                 if tick is not None:
                     self._t_now = tick.t
                     self._last_tick_rx = tick.rx
+                if truth:
+                    try:
+                        self._drain_truth()
+                    except Exception as e:  # the truth is a by-product: it must never end a flight
+                        truth = False
+                        self._event(f"truth: processing failed ({e!r}); ignoring HIL_STATE_QUATERNION from now on")
                 self._check_interrupts()
                 if not self._finished:
                     self._check_status()
@@ -534,6 +622,8 @@ class FlightSession:
                         self._on_tick(tick)
                 if not self._finished:
                     self._check_deadlines()
+                if not self._finished and self.phase == Phase.PREFLIGHT:
+                    self._wait_status(self._waiting_for())
                 self._maybe_status()
             except Exception as e:  # a bug must not leave the vehicle on its last setpoint
                 import traceback
@@ -566,7 +656,11 @@ class FlightSession:
             if self.phase == Phase.ARMING:  # an arm request may still be accepted: take it back
                 res = self.link.arm(False)
                 self._event(f"DISARM -> {res.name}")
-            self._finish_now(ExitCode.INTERRUPTED, "interrupted before take-off; nothing flown")
+            if self.phase in _WAIT:
+                self._finish_now(ExitCode.INTERRUPTED, f"interrupted while waiting for {self._waiting_for()} "
+                                 f"({time.perf_counter() - self._wait_t0:.0f} s); nothing flown")
+            else:
+                self._finish_now(ExitCode.INTERRUPTED, "interrupted before take-off; nothing flown")
             return
         if self.phase == Phase.ABORT:
             return
@@ -617,7 +711,8 @@ class FlightSession:
             if quiet > self.stale_limit:
                 self._abort(f"telemetry stale: no attitude sample for {quiet * 1e3:.0f} ms (limit "
                             f"{self.stale_limit * 1e3:.0f} ms)")
-        elif self.phase in _PRE_ARM and quiet > self.cfg.telemetry_timeout_s:
+        elif self.phase in _PRE_ARM and self.phase not in _WAIT and quiet > self.cfg.telemetry_timeout_s:
+            # (during the wait, only wait_s bounds it: an autopilot that boots sends nothing for a while)
             self._finish_now(ExitCode.NO_VEHICLE, f"no attitude telemetry for {quiet:.1f} s during "
                              f"{self.phase.value}")
 
@@ -626,8 +721,8 @@ class FlightSession:
         if time.perf_counter() <= self._deadline or self._stop_commanding:
             return
         if self.phase == Phase.PREFLIGHT:
-            self._finish_now(ExitCode.NO_VEHICLE, f"telemetry not valid within {self.cfg.telemetry_timeout_s:g} s: "
-                             f"{self._why_not_ready or 'no attitude/position samples'}")
+            self._finish_now(ExitCode.NO_VEHICLE, f"telemetry not valid within {self.cfg.wait_s:g} s (--wait-s): "
+                             f"still waiting for {self._waiting_for()}")
         elif self.phase == Phase.OFFBOARD:
             self._refused(f"OFFBOARD not confirmed by the heartbeat (mode {self._mode_name()})")
         elif self.phase == Phase.ARMING:
@@ -651,6 +746,8 @@ class FlightSession:
         elif tilt_deg(s) > 30.0:
             why = f"tilted {tilt_deg(s):.0f} deg on the ground"
         self._why_not_ready = why
+        if why:
+            self._last_why_not_ready = why
         return not why
 
     # ---- per tick ----------------------------------------------------------------------------
@@ -699,6 +796,9 @@ class FlightSession:
                     self._refused("vehicle reports IN_AIR: refusing to take off from the air")
                     return
                 if tick.t - self._good_since >= self.cfg.preflight_good_s:
+                    self._waited_s = time.perf_counter() - self._wait_t0
+                    self._event(f"vehicle ready after {self._waited_s:.1f} s of waiting: telemetry valid, at "
+                                "rest, disarmed")
                     self.link.reset_rate_counters()
                     self._prestream_t0 = tick.t
                     self._set_phase(Phase.PRESTREAM, f"{max(1.0, self.mission.flight.prestream_s):g} s of "
@@ -728,11 +828,27 @@ class FlightSession:
     # ---- pre-arm sequencing ------------------------------------------------------------------
 
     def _check_rate(self) -> bool:
-        delivered = self.link.delivered_rate_hz("ATTITUDE_QUATERNION")
-        pos_name = "ODOMETRY" if self.link_config.position_source == "odometry" else "LOCAL_POSITION_NED"
-        pos_rate = self.link.delivered_rate_hz(pos_name)
-        self._event(f"delivered rates: ATTITUDE_QUATERNION {delivered:.1f} Hz, {pos_name} {pos_rate:.1f} Hz "
-                    f"(asked {self.rate_requested:g} Hz)")
+        link = self.link
+        delivered = link.delivered_rate_hz("ATTITUDE_QUATERNION")
+        pos_name = link.position_msg
+        pos_rate = link.delivered_rate_hz(pos_name)
+        plan = self._stream_plan or link.stream_plan(self.rate_requested)
+        measured = {name: link.delivered_rate_hz(name) for name in plan}
+        self.stream_rates = {name: _r(hz) for name, hz in measured.items()}
+        parts = [f"{name} {hz:.1f} Hz" if math.isfinite(hz) else f"{name} none received" for name, hz in
+                 measured.items()]
+        asked = ", ".join(f"{hz:g}" for hz in plan.values())
+        self._event(f"delivered rates: {', '.join(parts)} (asked {asked} Hz)")
+        if math.isfinite(delivered) and math.isfinite(pos_rate) and pos_rate < (1.0 - self.cfg.rate_tolerance) * \
+                delivered:
+            how = ("predicts the position between samples from the IMU (p + v dt + a dt^2/2, vehicle clock)"
+                   if self.link_config.position_mode == "predict" else
+                   "holds the last position sample between samples (--position-mode hold)")
+            self._event(f"note: {pos_name} comes at {pos_rate:.0f} Hz, slower than ATTITUDE_QUATERNION "
+                        f"({delivered:.0f} Hz): the controller runs at the attitude rate and {how}")
+        if self.link_config.truth and not self._truth_received:
+            self._truth_note("no HIL_STATE_QUATERNION received during the pre-stream (PX4 SIH sends it, a real "
+                             "airframe does not)")
         rate = self.rate_requested
         if math.isfinite(delivered) and abs(delivered - rate) > self.cfg.rate_tolerance * rate:
             rate = float(round(delivered))
@@ -746,6 +862,7 @@ class FlightSession:
         self.period = 1.0 / rate
         if self.cfg.stale_limit_s is None:
             self.stale_limit = max(0.1, 5.0 / rate)
+        link.predict_max_s = self.stale_limit  # predict up to the watchdog limit, which then takes over
         self.controller = self.mission.build_controller(self.controller_name, rate)
         self.acc.adaptive = self.controller_name in ("l1", "l1-paper", "l1-onboard")
         return True
@@ -828,6 +945,13 @@ class FlightSession:
         self.home = np.array(s.position, dtype=float)
         self.origin = self.home + np.array([0.0, 0.0, -fp.takeoff_altitude_m])
         self._flight_t0 = tick.t
+        if self._truth_last is not None:  # the true position at arming: the truth's frame from now on
+            self._truth_home = np.array(self._truth_last.ned, dtype=float)
+            self._event(f"truth: arming point at {np.round(self._truth_home, 3).tolist()} m from the first truth "
+                        f"sample (lat {self._truth_last.lat_deg:.7f}, lon {self._truth_last.lon_deg:.7f}, alt "
+                        f"{self._truth_last.alt_m:.3f} m)")
+        elif self.link_config.truth:
+            self._truth_note("no HIL_STATE_QUATERNION before arming: no truth frame, truth errors not computed")
         home_mf = self.home - self.origin
         first = self.mission.trajectory.sample(0.0).position
         self._ref_traj = smooth_move(home_mf, first, max(0.5, fp.takeoff_duration_s))
@@ -939,8 +1063,16 @@ class FlightSession:
         self._last_err = err
         sigma = d.sigma_hat if d is not None and d.sigma_hat is not None else np.zeros(3)
         zt = float(np.max(np.abs(d.z_tilde))) if d is not None and d.z_tilde is not None and len(d.z_tilde) else 0.0
+        src = tick.position_source
+        if src in self._src_counts:
+            self._src_counts[src] += 1
         if in_mission and self.phase == Phase.MISSION:
-            self.acc.mission_step(t - self._mission_t0, err_vec, thrust_n, u, rates, sigma, zt)
+            qx, qy = float(s.attitude[1]), float(s.attitude[2])
+            tilt = math.degrees(math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (qx * qx + qy * qy)))))
+            if self.acc.mission_step(t - self._mission_t0, err_vec, thrust_n, u, rates, sigma, zt, tilt):
+                rp = ref.position
+                self._ref_t.append(t)
+                self._ref_p.append((float(rp[0]), float(rp[1]), float(rp[2])))
         if self.log is not None:
             self.log.row(self._row(tick, sm, ref, rates, thrust_n, u, latency, sigma, zt, err))
         if self.phase in _CLOSED_LOOP:
@@ -1108,9 +1240,99 @@ class FlightSession:
             row += [None] * 6
         row += [*(rates.tolist() if rates is not None else [0.0, 0.0, 0.0]), thrust_n, u]
         row += [*(sigma.tolist() if sigma is not None else [None] * 3), zt, err, latency * 1e3,
-                tick.position_age_s * 1e3 if math.isfinite(tick.position_age_s) else None]
+                tick.position_age_s * 1e3 if math.isfinite(tick.position_age_s) else None,
+                tick.position_source if tick.state is not None else None]
         return row
+
+    # ---- the wait for the vehicle ------------------------------------------------------------
+
+    def _waiting_for(self) -> str:
+        """What the wait is waiting for, in words."""
+        link = self.link
+        if link is None or link.status.heartbeats == 0:
+            return f"the autopilot's heartbeat on {self.link_config.url}"
+        if self.phase in (Phase.CONNECT, Phase.STREAMS):
+            return "the stream requests to be answered"
+        pos = link.position_msg
+        if link.last_attitude_t is None:
+            has_pos = link.last_position_t is not None
+            return f"attitude telemetry (ATTITUDE_QUATERNION; {pos} {'arriving' if has_pos else 'none yet'})"
+        quiet = time.perf_counter() - link.last_rx
+        if quiet > 1.0:
+            return f"attitude telemetry (no ATTITUDE_QUATERNION for {quiet:.0f} s)"
+        if self._why_not_ready:
+            return f"valid telemetry ({self._why_not_ready})"
+        last = f"; last problem: {self._last_why_not_ready}" if self._last_why_not_ready else ""
+        return f"telemetry to stay valid for {self.cfg.preflight_good_s:g} s{last}"
+
+    def _wait_status(self, what: str) -> None:
+        """Every ``wait_status_period_s`` of the wait: what it waits for and for how long so far."""
+        now = time.perf_counter()
+        if now < self._wait_next_status:
+            return
+        self._wait_next_status = now + self.cfg.wait_status_period_s
+        bound = f" of {self.cfg.wait_s:g} s (--wait-s)" if self.cfg.wait_s is not None else ""
+        self._event(f"waiting for {what}: {now - self._wait_t0:.1f} s so far{bound}")
+
+    # ---- ground truth ------------------------------------------------------------------------
+
+    def _truth_note(self, why: str) -> None:
+        if self._truth_note_done:
+            return
+        self._truth_note_done = True
+        self._event(f"truth: {why}; flying on without ground truth (truth_* summary keys null unless it "
+                    "arrives later)")
+
+    def _drain_truth(self) -> None:
+        for ts in self.link.pop_truth():
+            self._truth_received += 1
+            self._truth_last = ts
+            home = self._truth_home
+            rel = ts.ned - home if home is not None else ts.ned
+            if home is not None:
+                z_up = self.mission.flight.takeoff_altitude_m  # mission frame = arming point raised by this
+                self._truth_t.append(ts.t)
+                self._truth_p.append((float(rel[0]), float(rel[1]), float(rel[2]) + z_up))
+            if self.log is not None:
+                roll, pitch, yaw = euler_deg(ts.q)
+                self.log.truth_row([ts.t, self.phase.value, "arming" if home is not None else "first",
+                                    *rel.tolist(), *ts.velocity.tolist(), roll, pitch, yaw, *ts.rates.tolist()])
+
+
+def euler_deg(q) -> tuple[float, float, float]:
+    """Roll, pitch, yaw (ZYX Euler angles, deg) of a (w, x, y, z) body -> NED quaternion."""
+    w, x, y, z = (float(c) for c in q)
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return math.degrees(roll), math.degrees(pitch), math.degrees(yaw)
+
+
+def truth_tracking_error(truth_t, truth_p, ref_t, ref_p) -> tuple[float | None, float | None, int]:
+    """RMS and max of |truth - reference| over the truth samples inside the reference's time span, the
+    reference (at its own times, e.g. the control ticks) linearly interpolated at the truth times. Pure.
+    Returns (rms, max, samples used); (None, None, 0) when no truth sample falls in the span. Non-finite
+    samples are skipped."""
+    if len(ref_t) == 0 or len(truth_t) == 0:
+        return None, None, 0
+    rt = np.asarray(ref_t, dtype=float)
+    rp = np.asarray(ref_p, dtype=float).reshape(-1, 3)
+    tt = np.asarray(truth_t, dtype=float)
+    tp = np.asarray(truth_p, dtype=float).reshape(-1, 3)
+    order = np.argsort(rt, kind="stable")
+    rt, rp = rt[order], rp[order]
+    inside = (tt >= rt[0]) & (tt <= rt[-1]) & np.all(np.isfinite(tp), axis=1) & np.isfinite(tt)
+    if not np.any(inside):
+        return None, None, 0
+    tt, tp = tt[inside], tp[inside]
+    ref = np.column_stack([np.interp(tt, rt, rp[:, i]) for i in range(3)])
+    e = np.linalg.norm(tp - ref, axis=1)
+    return float(np.sqrt(np.mean(e * e))), float(np.max(e)), int(len(e))
 
 
 def _r(x: float) -> float | None:
     return round(float(x), 2) if math.isfinite(x) else None
+
+
+def _clean(x: float | None) -> float | None:
+    return float(x) if x is not None and math.isfinite(x) else None

@@ -8,6 +8,11 @@ Layout of one flight's directory (``<root>/<YYYYmmdd-HHMMSS>-<mission>[-N]/``):
     metres in the *mission frame*: the origin is the arming position raised by the take-off altitude,
     so the reference columns are the mission's own coordinates (``ref_*``), and ``err_m`` is
     ``|position - reference|``. Empty cells mean "not available" (e.g. no IMU sample, no setpoint sent).
+``truth.csv``
+    Only with ``offboard fly --truth`` and when PX4 sends HIL_STATE_QUATERNION (SIH's ground truth): one
+    row per truth sample (see :data:`TRUTH_COLUMNS`), flushed like ``flight.csv``. ``north/east/down`` are
+    metres relative to the true position at arming (``origin`` = ``arming``); rows written before arming
+    are relative to the first truth sample (``origin`` = ``first``), the vehicle standing still.
 ``events.log``
     One line per event (phase changes, commands and their results, PX4 status texts, failsafes):
     ``<wall ISO time> t=<vehicle s> <text>``, flushed on every line.
@@ -48,6 +53,17 @@ CSV_COLUMNS: tuple[str, ...] = (
     "err_m",  # |position - reference|
     "latency_ms",  # telemetry received -> setpoint sent, wall clock
     "pos_age_ms",  # age of the position sample at this step, vehicle clock
+    "pos_source",  # new (sample not used before) | predicted (last sample propagated with the IMU) | held
+)  # fmt: skip
+
+TRUTH_COLUMNS: tuple[str, ...] = (
+    "t",  # vehicle time the sample is stamped with, s (PX4 SIH sends time_usec = 0: the newest vehicle time)
+    "phase",
+    "origin",  # first: relative to the first truth sample (before arming) | arming: to the arming point
+    "north", "east", "down",  # m, true position (flat earth from lat/lon/alt) relative to the origin
+    "vn", "ve", "vd",  # m/s NED, true velocity
+    "roll_deg", "pitch_deg", "yaw_deg",  # true attitude (ZYX Euler angles of the quaternion)
+    "p", "q", "r",  # true body rates, rad/s FRD
 )  # fmt: skip
 
 
@@ -88,6 +104,7 @@ class FlightLog:
         self.directory = Path(directory) if directory is not None else unique_dir(Path(root), name)
         self.directory.mkdir(parents=True, exist_ok=True)
         self.csv_path = self.directory / "flight.csv"
+        self.truth_path = self.directory / "truth.csv"
         self.events_path = self.directory / "events.log"
         self.summary_path = self.directory / "summary.json"
         self.flush_interval_s = flush_interval_s
@@ -95,7 +112,11 @@ class FlightLog:
         self._csv.write(",".join(CSV_COLUMNS) + "\n")
         self._events = open(self.events_path, "w", buffering=1)
         self._last_flush = time.monotonic()
+        self._truth = None  # truth.csv, opened at the first truth row
+        self._truth_failed = False
+        self._truth_flush = time.monotonic()
         self.rows = 0
+        self.truth_rows = 0
         self.closed = False
 
     def row(self, values: Sequence) -> None:
@@ -107,12 +128,35 @@ class FlightLog:
         now = time.monotonic()
         if now - self._last_flush >= self.flush_interval_s:
             self._csv.flush()
+            if self._truth is not None:  # truth rows stop when the stream does: flush them with ours
+                self._truth.flush()
+                self._truth_flush = now
             self._last_flush = now
+
+    def truth_row(self, values: Sequence) -> None:
+        """One ground-truth sample; ``values`` in :data:`TRUTH_COLUMNS` order. Opens truth.csv at the first."""
+        if self.closed or self._truth_failed:
+            return
+        if self._truth is None:
+            try:
+                self._truth = open(self.truth_path, "w", buffering=1 << 14, newline="")
+            except OSError:
+                self._truth_failed = True  # the flight goes on without it
+                return
+            self._truth.write(",".join(TRUTH_COLUMNS) + "\n")
+        self._truth.write(",".join(map(_fmt, values)) + "\n")
+        self.truth_rows += 1
+        now = time.monotonic()
+        if now - self._truth_flush >= self.flush_interval_s:
+            self._truth.flush()
+            self._truth_flush = now
 
     def flush(self) -> None:
         if not self.closed:
             self._csv.flush()
             self._events.flush()
+            if self._truth is not None:
+                self._truth.flush()
             self._last_flush = time.monotonic()
 
     def event(self, text: str, t_vehicle: float | None = None) -> None:
@@ -132,7 +176,9 @@ class FlightLog:
         if self.closed:
             return
         self.closed = True
-        for f in (self._csv, self._events):
+        for f in (self._csv, self._events, self._truth):
+            if f is None:
+                continue
             try:
                 f.flush()
                 os.fsync(f.fileno())
@@ -214,6 +260,8 @@ class SummaryAccumulator:
     t_last: float | None = None
     steps: int = 0  # control steps with a setpoint sent (all phases)
     missed_periods: int = 0
+    max_tilt_deg: float = 0.0  # over the same mission window as the error figures
+    n_tilt: int = 0
 
     def step(self, t: float, latency_s: float | None) -> None:
         """Any control step that sent a setpoint (all phases): rate and latency figures."""
@@ -225,8 +273,11 @@ class SummaryAccumulator:
             self.latencies_s.append(latency_s)
 
     def mission_step(self, t_mission: float, error: Sequence[float], thrust_n: float, thrust_norm: float,
-                     body_rates: Sequence[float], sigma_hat: Sequence[float], z_tilde: float) -> None:
-        """A step of the mission phase: tracking and controller figures."""
+                     body_rates: Sequence[float], sigma_hat: Sequence[float], z_tilde: float,
+                     tilt_deg: float | None = None) -> bool:
+        """A step of the mission phase: tracking and controller figures. ``tilt_deg``: the daemon's own
+        attitude estimate's tilt. Returns whether the step is in the error window (``t_mission >= skip_s``).
+        """
         self.n_mission += 1
         self.max_thrust_n = max(self.max_thrust_n, float(thrust_n))
         self.max_body_rate = max(self.max_body_rate, max(abs(float(w)) for w in body_rates))
@@ -240,6 +291,11 @@ class SummaryAccumulator:
             self.n_err += 1
             self.sum_err2 += e * e
             self.max_err = max(self.max_err, e)
+            if tilt_deg is not None and math.isfinite(tilt_deg):
+                self.n_tilt += 1
+                self.max_tilt_deg = max(self.max_tilt_deg, float(tilt_deg))
+            return True
+        return False
 
     def result(self) -> dict:
         lat = sorted(self.latencies_s)
@@ -261,6 +317,7 @@ class SummaryAccumulator:
             "missed_period_share": (self.missed_periods / (self.steps + self.missed_periods))
             if (self.steps + self.missed_periods) else None,
             "mission_steps": self.n_mission,
+            "max_tilt_deg_after_takeoff": _clean(self.max_tilt_deg) if self.n_tilt else None,
         }
         if self.n_mission:
             mean_sz = self.sum_sigma_z / self.n_mission

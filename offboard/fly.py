@@ -2,12 +2,25 @@
 
     offboard fly MISSION [--connect URL] [--scenario NAME|FILE] [--vehicle NAME|FILE] [--rate HZ]
                  [--controller NAME] [--log DIR] [--summary FILE.json] [--seed N] [--realtime]
+                 [--wait-s S] [--position-mode predict|hold] [--truth]
 
 Without ``--connect`` the built-in emulator (``python -m plant_emulator``) is started as a subprocess on
 free loopback ports, in lockstep with the daemon (``--realtime``: on the wall clock), with the mission's
 scenario (or ``--scenario``); it is shut down at the end. With ``--connect URL`` (pymavlink syntax:
 ``udpin:0.0.0.0:14540`` for PX4 SITL's offboard link, ``udpout:HOST:PORT``, ``tcp:HOST:PORT``,
 ``/dev/ttyUSB0:921600``) it flies whatever autopilot answers there.
+
+A companion computer may start the daemon at boot with PX4, whose estimator publishes attitude only
+about 36 s after boot: by default the daemon waits for the heartbeat and then for valid attitude and
+position telemetry for as long as it takes, saying every 5 s what it waits for (stderr and events.log);
+``--wait-s S`` bounds the whole wait (exit 3). It never asks for OFFBOARD or arms before the wait ends;
+Ctrl-C during the wait exits 6.
+
+PX4 sends LOCAL_POSITION_NED at EKF2's filter rate (about 125 Hz against 236 Hz of attitude on SITL when
+250 Hz is asked): the loop runs on the attitude samples and, by default (``--position-mode predict``),
+propagates the last position sample to each attitude sample's time with the IMU acceleration; flight.csv
+says per row whether the position was new, predicted or held. ``--truth`` asks PX4 SIH for its ground
+truth (HIL_STATE_QUATERNION), logs it to truth.csv and scores the flight against it in the summary.
 
 A bad mission, vehicle or scenario file is reported with the field, the value and what was expected,
 exit code 2, before anything is sent. Exit codes: see :class:`offboard.flight.ExitCode`.
@@ -32,6 +45,7 @@ from .link import LinkConfig, SigningConfig
 from .mission import CONTROLLERS, Mission, MissionError, load
 
 DEFAULT_URL = "udpin:0.0.0.0:14540"
+EMULATOR_WAIT_S = 60.0  # the built-in emulator answers at once: a bound, so that a broken one is not waited for
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -62,8 +76,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--odometry", action="store_true",
                    help="take position/velocity from ODOMETRY instead of LOCAL_POSITION_NED")
     p.add_argument("--sysid", type=int, default=0, help="autopilot system id (default: first heard)")
-    p.add_argument("--wait", type=float, default=10.0, metavar="S",
-                   help="seconds to wait for the autopilot's heartbeat (default 10)")
+    p.add_argument("--wait-s", "--wait", dest="wait_s", type=float, default=None, metavar="S",
+                   help="bound the whole wait for the vehicle to S seconds: its heartbeat, then valid (finite, "
+                        "fresh, at rest) attitude and position telemetry; exit 3 when it runs out. Default: "
+                        "wait as long as it takes (PX4's EKF2 publishes attitude ~36 s after boot), with a status "
+                        f"line every 5 s; with the built-in emulator {EMULATOR_WAIT_S:g} s. Nothing but neutral "
+                        "setpoints is sent before the wait ends (no OFFBOARD, no arming); Ctrl-C ends it (exit 6)")
+    p.add_argument("--position-mode", choices=("predict", "hold"), default="predict",
+                   help="between position samples (PX4 sends LOCAL_POSITION_NED slower than attitude): predict "
+                        "(default) propagates the last sample to the attitude sample's time with the IMU "
+                        "acceleration (p + v dt + a dt^2/2, PX4's timestamps); hold uses it as it is. "
+                        "flight.csv's pos_source says which each row got")
+    p.add_argument("--truth", action="store_true",
+                   help="ask PX4 SIH for its ground truth (HIL_STATE_QUATERNION at 50 Hz): truth.csv in the log "
+                        "and truth_rms/max_position_error_m in the summary; a vehicle without it (a real "
+                        "airframe) is noted once and flown anyway")
     p.add_argument("--rt-priority", type=int, metavar="N",
                    help="run the control loop at SCHED_FIFO priority N (Linux; needs CAP_SYS_NICE or root)")
     p.add_argument("--override-design", action="store_true",
@@ -256,6 +283,12 @@ def _print_summary(console: Console, res, summary_path: Path | None) -> None:
         f"latency p50 {ms(s.get('loop_latency_p50_ms'))} p99 {ms(s.get('loop_latency_p99_ms'))}, "
         f"{s.get('setpoints_sent', 0)} setpoints"
     )
+    if s.get("truth_requested"):
+        if s.get("truth_samples_received"):
+            console.event(f"truth (HIL_STATE_QUATERNION): RMS {cm(s.get('truth_rms_position_error_m'))}, max "
+                          f"{cm(s.get('truth_max_position_error_m'))} over {s.get('truth_samples') or 0} samples")
+        else:
+            console.event("truth (HIL_STATE_QUATERNION): none received")
     if res.log_dir:
         console.event(f"log: {res.log_dir}")
     if summary_path is not None:
@@ -314,10 +347,13 @@ def fly_main(args: argparse.Namespace) -> int:
         why = design_check(mission, design_scenario, delivered_hz, controller, None)
         return "; ".join(why) if why else None
 
+    wait_s = args.wait_s
+    if wait_s is None and args.connect is None:
+        wait_s = EMULATOR_WAIT_S
     try:
         cfg = SessionConfig(rate_hz=args.rate, controller=args.controller, safe_action=args.safe_action,
                             stale_limit_s=args.stale_ms / 1e3 if args.stale_ms else None,
-                            heartbeat_timeout_s=args.wait, rate_check=rate_check, rt_priority=args.rt_priority)
+                            wait_s=wait_s, rate_check=rate_check, rt_priority=args.rt_priority)
     except ValueError as e:
         console.event(f"offboard fly: refused: {e}")
         return int(ExitCode.BAD_MISSION)
@@ -352,7 +388,8 @@ def fly_main(args: argparse.Namespace) -> int:
     else:
         url = args.connect
     link_cfg = LinkConfig(url=url, target_system=args.sysid, signing=signing,
-                          position_source="odometry" if args.odometry else "local_position_ned")
+                          position_source="odometry" if args.odometry else "local_position_ned",
+                          position_mode=args.position_mode, truth=args.truth)
     session = FlightSession(mission, link_cfg, cfg, log=log, on_event=console.event, on_status=console.status,
                             meta=meta)
     try:

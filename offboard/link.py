@@ -14,6 +14,19 @@ The control tick is the arrival of a new ATTITUDE_QUATERNION: :meth:`MavLink.pol
 :class:`Tick` for it, with the state assembled from the newest position/velocity and IMU samples and
 their ages in vehicle time, so that the caller can refuse stale data. Receiving never blocks without a
 timeout; a malformed frame or a sample with NaN/inf in a field that is used is dropped and counted.
+
+PX4 delivers LOCAL_POSITION_NED at EKF2's filter-update rate (about 125 Hz on SITL when 250 Hz is asked)
+while ATTITUDE_QUATERNION comes at the IMU rate, so about half the ticks have no new position sample.
+Each tick says which it was (:attr:`Tick.position_source`): ``new`` (a sample not used before),
+``predicted`` (the last sample propagated to the attitude sample's time with the IMU acceleration,
+:func:`predict_position`, on PX4's timestamps) or ``held`` (the last sample as it is: ``position_mode
+"hold"``, no fresh IMU sample, or older than the prediction horizon). A repeated sample is never reported
+as new, and :attr:`Tick.position_age_s` is always the age of the sample itself, so that the watchdog
+above still sees how old the measurement is.
+
+With ``LinkConfig(truth=True)`` the link also asks for HIL_STATE_QUATERNION (PX4 SIH's ground truth) and
+keeps its samples (:class:`TruthSample`, :meth:`MavLink.pop_truth`), stamped with the newest vehicle
+time received (PX4 sends ``time_usec`` = 0) and converted to NED metres by :func:`geodetic_to_ned`.
 """
 
 from __future__ import annotations
@@ -54,9 +67,13 @@ __all__ = [
     "PendingCommand",
     "SigningConfig",
     "Tick",
+    "TruthSample",
     "VehicleStatus",
+    "assemble_state",
     "decode_px4_custom_mode",
     "encode_px4_custom_mode",
+    "geodetic_to_ned",
+    "predict_position",
     "result_name",
     "state_from_samples",
 ]
@@ -211,6 +228,11 @@ class LinkConfig:
     rcvbuf_bytes: socket receive buffer asked for (the kernel may cap it).
     gravity: g used in acceleration = R f + g e_z.
     position_source: ``"local_position_ned"`` or ``"odometry"``.
+    position_mode: ``"predict"`` (default): between position samples, propagate the last one to the
+        attitude sample's time with the IMU acceleration; ``"hold"``: use the last sample as it is.
+    predict_max_s: prediction horizon (vehicle clock); an older sample is held, not predicted (the
+        flight session sets it to its watchdog limit, past which it stops commanding anyway).
+    truth: also ask for HIL_STATE_QUATERNION (PX4 SIH ground truth) at ``truth_rate_hz``.
     """
 
     url: str = "udpin:0.0.0.0:14540"
@@ -225,7 +247,10 @@ class LinkConfig:
     rcvbuf_bytes: int = 4 * 1024 * 1024
     gravity: float = GRAVITY
     position_source: str = "local_position_ned"
-    extrapolate_position_max_s: float = 0.05
+    position_mode: str = "predict"
+    predict_max_s: float = 0.1
+    truth: bool = False
+    truth_rate_hz: float = 50.0
     signing: SigningConfig | None = None
 
     def __post_init__(self) -> None:
@@ -233,6 +258,15 @@ class LinkConfig:
             raise ValueError(
                 f"position_source must be local_position_ned or odometry, got {self.position_source!r}"
             )
+        if self.position_mode not in POSITION_MODES:
+            raise ValueError(f"position_mode must be one of {POSITION_MODES}, got {self.position_mode!r}")
+        if not (math.isfinite(self.predict_max_s) and self.predict_max_s >= 0.0):
+            raise ValueError(f"predict_max_s must be a finite number >= 0, got {self.predict_max_s!r}")
+        if not (math.isfinite(self.truth_rate_hz) and self.truth_rate_hz > 0.0):
+            raise ValueError(f"truth_rate_hz must be a finite number > 0, got {self.truth_rate_hz!r}")
+
+
+POSITION_MODES = ("predict", "hold")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -264,36 +298,119 @@ class ImuSample:
     rx: float
 
 
-def state_from_samples(
+@dataclass
+class TruthSample:
+    """One HIL_STATE_QUATERNION (PX4 SIH's ground truth), in SI units.
+
+    t: vehicle time (s) it is stamped with: its own ``time_usec`` when that is on the attitude clock, else
+    (PX4 SIH sends 0) the newest vehicle time received. ned: m, flat-earth around the first truth sample
+    (:func:`geodetic_to_ned`). velocity: m/s NED. q: (w, x, y, z). rates: rad/s FRD. lat/lon deg, alt m AMSL.
+    """
+
+    t: float
+    ned: np.ndarray
+    velocity: np.ndarray
+    q: np.ndarray
+    rates: np.ndarray
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    rx: float
+
+
+EARTH_RADIUS_M = 6371000.0
+
+
+def geodetic_to_ned(lat_deg: float, lon_deg: float, alt_m: float, lat0_deg: float, lon0_deg: float,
+                    alt0_m: float, radius_m: float = EARTH_RADIUS_M) -> tuple[float, float, float]:
+    """Flat-earth NED metres of (lat, lon, alt) around (lat0, lon0, alt0): north = dlat R, east =
+    dlon R cos(lat0), down = -(alt - alt0); dlon is wrapped to [-180, 180) deg. Good for the metres a
+    flight covers (the error grows with the square of the distance)."""
+    dlat = math.radians(lat_deg - lat0_deg)
+    dlon = math.radians((lon_deg - lon0_deg + 180.0) % 360.0 - 180.0)
+    return dlat * radius_m, dlon * radius_m * math.cos(math.radians(lat0_deg)), -(alt_m - alt0_m)
+
+
+def predict_position(p0: np.ndarray, v0: np.ndarray, a: np.ndarray | None,
+                     dt: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """Constant-acceleration propagation of a position/velocity sample over ``dt`` seconds:
+    ``p = p0 + v0 dt + a dt^2 / 2``, ``v = v0 + a dt`` (NED, SI). Pure.
+
+    Returns ``None`` (do not predict) when ``a`` is missing, ``dt`` is negative, or any input is not
+    finite: a NaN never reaches the prediction's output.
+    """
+    if a is None or not (math.isfinite(dt) and dt >= 0.0):
+        return None
+    # plain floats: a few microseconds on the telemetry -> setpoint path (numpy on 3-vectors costs ~3x)
+    p = p0.tolist() if isinstance(p0, np.ndarray) else [float(c) for c in p0]
+    v = v0.tolist() if isinstance(v0, np.ndarray) else [float(c) for c in v0]
+    acc = a.tolist() if isinstance(a, np.ndarray) else [float(c) for c in a]
+    # one NaN/inf anywhere makes the sum non-finite (so do absurd magnitudes near 1e308)
+    if not math.isfinite(sum(p) + sum(v) + sum(acc)):
+        return None
+    h = 0.5 * dt * dt
+    return (np.array([p[0] + v[0] * dt + acc[0] * h, p[1] + v[1] * dt + acc[1] * h, p[2] + v[2] * dt + acc[2] * h]),
+            np.array([v[0] + acc[0] * dt, v[1] + acc[1] * dt, v[2] + acc[2] * dt]))
+
+
+def assemble_state(
     att: AttitudeSample,
     pos: PositionSample,
     imu: ImuSample | None,
     gravity: float = GRAVITY,
-    extrapolate_max_s: float = 0.05,
-) -> VehicleState:
-    """Assemble the controller's state at the attitude sample's time.
+    predict_max_s: float = 0.1,
+    mode: str = "predict",
+    pos_new: bool = True,
+    imu_age_s: float | None = None,
+) -> tuple[VehicleState, str]:
+    """The controller's state at the attitude sample's time, and where its position came from.
 
-    The position is carried forward with the velocity over its age (position samples come at a lower
-    rate than attitude on PX4), up to ``extrapolate_max_s``. The acceleration is the body specific
-    force rotated to NED plus gravity: ``a = R f + g e_z`` (``None`` without an IMU sample).
+    The acceleration is the body specific force rotated to NED plus gravity, ``a = R f + g e_z``
+    (``None`` without an IMU sample). ``mode "predict"``: a position sample not newer than the attitude
+    sample (and at most ``predict_max_s`` older, vehicle clock) is propagated to the attitude sample's time with
+    that acceleration (:func:`predict_position`), when the IMU sample is itself no older than
+    ``predict_max_s``. The source is ``"new"`` for a sample not used before (``pos_new``; propagated over
+    its own age too, typically 0-1 ms), ``"predicted"`` for a repeated one that was propagated, and
+    ``"held"`` for a repeated one used as it is (``mode "hold"``, no fresh IMU sample, too old, or newer
+    than the attitude sample: one read can deliver a late attitude sample after the next position sample).
     """
-    age = att.t - pos.t
-    position = pos.position
-    if 0.0 < age <= extrapolate_max_s:
-        position = position + pos.velocity * age
     acc = None
     if imu is not None:
         R = quat_to_rotmat(att.q)
         acc = R @ imu.specific_force
         acc[2] += gravity
-    return VehicleState(
+    position, velocity = pos.position, pos.velocity
+    predicted = False
+    age = att.t - pos.t
+    if mode == "predict" and 0.0 <= age <= predict_max_s and acc is not None:
+        ia = (att.t - imu.t) if imu_age_s is None else imu_age_s
+        if abs(ia) <= predict_max_s:
+            pv = predict_position(position, velocity, acc, age)
+            if pv is not None:
+                position, velocity = pv
+                predicted = True
+    source = "new" if pos_new else ("predicted" if predicted else "held")
+    state = VehicleState(
         t=att.t,
         position=position,
-        velocity=pos.velocity,
+        velocity=velocity,
         attitude=att.q,
         body_rates=att.rates,
         acceleration=acc,
     )
+    return state, source
+
+
+def state_from_samples(
+    att: AttitudeSample,
+    pos: PositionSample,
+    imu: ImuSample | None,
+    gravity: float = GRAVITY,
+    predict_max_s: float = 0.1,
+    mode: str = "predict",
+) -> VehicleState:
+    """:func:`assemble_state` without the source label."""
+    return assemble_state(att, pos, imu, gravity, predict_max_s, mode)[0]
 
 
 def _finite(*values: float) -> bool:
@@ -338,6 +455,8 @@ class Tick:
     position_age_s / imu_age_s: vehicle-time age of the samples used (inf when missing).
     gap_s: vehicle time since the previous tick (nan for the first).
     superseded: older attitude samples dropped in the same read (we were behind).
+    position_source: ``new`` (a position sample not used by an earlier tick), ``predicted`` (a repeated
+        sample propagated with the IMU), ``held`` (a repeated sample as it is) or ``none`` (no sample).
     """
 
     state: VehicleState | None
@@ -347,6 +466,7 @@ class Tick:
     imu_age_s: float
     gap_s: float
     superseded: int = 0
+    position_source: str = "none"
 
 
 @dataclass
@@ -404,6 +524,10 @@ class LinkStats:
     setpoints_sent: int = 0
     commands_sent: int = 0
     statustexts: int = 0
+    position_new: int = 0  # ticks by position source
+    position_predicted: int = 0
+    position_held: int = 0
+    truth_samples: int = 0
 
 
 # --------------------------------------------------------------------------------------------------
@@ -454,6 +578,11 @@ class MavLink:
         self._rx_counts: dict[str, int] = {}
         self._rx_first: dict[str, float] = {}  # vehicle time of first sample, for delivered-rate estimate
         self._rx_last: dict[str, float] = {}
+        self._pos_used_t: float | None = None  # vehicle time of the position sample the last tick used
+        #: prediction horizon (s, vehicle clock); the flight session sets it to its watchdog limit
+        self.predict_max_s = float(self.config.predict_max_s)
+        self._truth: deque[TruthSample] = deque(maxlen=100_000)
+        self._truth_origin: tuple[float, float, float] | None = None
         q = mavlink
         self._handlers = {
             q.MAVLINK_MSG_ID_HEARTBEAT: self._on_heartbeat,
@@ -464,6 +593,7 @@ class MavLink:
             q.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._on_ext_state,
             q.MAVLINK_MSG_ID_COMMAND_ACK: self._on_command_ack,
             q.MAVLINK_MSG_ID_STATUSTEXT: self._on_statustext,
+            q.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: self._on_hil_state,
         }
         self._new_tick: list[AttitudeSample] = []
         self._udp = False
@@ -663,6 +793,9 @@ class MavLink:
         except ValueError:
             self.status.landed_state = LandedState.UNDEFINED
         self.status.ext_state_rx = time.perf_counter()
+        tv = self.latest_vehicle_t
+        if tv is not None:  # no timestamp of its own: count it on the newest vehicle time
+            self._count_rx("EXTENDED_SYS_STATE", tv)
 
     def _on_attitude(self, msg) -> None:
         q = (msg.q1, msg.q2, msg.q3, msg.q4)
@@ -735,6 +868,47 @@ class MavLink:
             rx=time.perf_counter(),
         )
         self._count_rx("HIGHRES_IMU", t)
+
+    def _on_hil_state(self, msg) -> None:
+        """HIL_STATE_QUATERNION: PX4 SIH's ground truth (lat/lon 1e-7 deg, alt mm, velocity cm/s)."""
+        q = tuple(float(c) for c in msg.attitude_quaternion)
+        w = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
+        lat, lon, alt = msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3
+        vel = (msg.vx * 1e-2, msg.vy * 1e-2, msg.vz * 1e-2)
+        if not _finite(*q, *w, lat, lon, alt, *vel) or not (0.5 < math.sqrt(sum(c * c for c in q)) < 1.5) \
+                or abs(lat) > 90.0:
+            self.stats.dropped_nonfinite += 1
+            return
+        tv = self.latest_vehicle_t
+        t_own = msg.time_usec * 1e-6
+        if msg.time_usec > 0 and tv is not None and abs(t_own - tv) < 1.0:
+            t = t_own  # stamped on the vehicle's boot clock: use it
+        elif tv is not None:
+            t = tv  # PX4 SIH: time_usec = 0; the newest vehicle time received is within a period of it
+        else:
+            return  # no vehicle time yet: nothing to stamp it with
+        if self._truth_origin is None:
+            self._truth_origin = (lat, lon, alt)
+        ned = geodetic_to_ned(lat, lon, alt, *self._truth_origin)
+        qa = np.array(q, dtype=float)
+        self._truth.append(TruthSample(t=t, ned=np.array(ned), velocity=np.array(vel, dtype=float),
+                                       q=qa / np.linalg.norm(qa), rates=np.array(w, dtype=float),
+                                       lat_deg=lat, lon_deg=lon, alt_m=alt, rx=time.perf_counter()))
+        self.stats.truth_samples += 1
+        self._count_rx("HIL_STATE_QUATERNION", t)
+
+    def pop_truth(self) -> list[TruthSample]:
+        """The truth samples received since the last call (oldest first)."""
+        out = list(self._truth)
+        self._truth.clear()
+        return out
+
+    @property
+    def latest_vehicle_t(self) -> float | None:
+        """Newest vehicle time received (attitude samples, including ones not yet returned as a tick)."""
+        if self._new_tick:
+            return self._new_tick[-1].t
+        return self._att.t if self._att is not None else None
 
     def _on_statustext(self, msg) -> None:
         text = msg.text
@@ -832,14 +1006,27 @@ class MavLink:
             if abs(imu_age) > 3600.0:  # IMU stamped on another clock (UNIX time): fall back to wall age
                 imu_age = att.rx - imu.rx
         state = None
+        source = "none"
         if pos is not None:
-            state = state_from_samples(
+            pos_new = self._pos_used_t is None or pos.t > self._pos_used_t
+            self._pos_used_t = pos.t
+            state, source = assemble_state(
                 att,
                 pos,
                 imu if math.isfinite(imu_age) else None,
                 self.config.gravity,
-                self.config.extrapolate_position_max_s,
+                self.predict_max_s,
+                self.config.position_mode,
+                pos_new,
+                imu_age,
             )
+            st = self.stats
+            if source == "new":
+                st.position_new += 1
+            elif source == "predicted":
+                st.position_predicted += 1
+            else:
+                st.position_held += 1
         return Tick(
             state=state,
             t=att.t,
@@ -848,6 +1035,7 @@ class MavLink:
             imu_age_s=imu_age,
             gap_s=gap,
             superseded=superseded,
+            position_source=source,
         )
 
     def wait_heartbeat(self, timeout_s: float = 10.0) -> VehicleStatus:
@@ -876,6 +1064,11 @@ class MavLink:
     @property
     def last_attitude_t(self) -> float | None:
         return self._att.t if self._att is not None else None
+
+    @property
+    def last_position_t(self) -> float | None:
+        """Vehicle time of the newest position/velocity sample (None if none yet)."""
+        return self._pos.t if self._pos is not None else None
 
     @property
     def last_rx(self) -> float:
@@ -989,12 +1182,20 @@ class MavLink:
     #: EXTENDED_SYS_STATE carries only the landed state: the control rate would waste parsing time
     LANDED_STATE_MAX_HZ = 50.0
 
+    TRUTH_MSG = "HIL_STATE_QUATERNION"
+
+    @property
+    def position_msg(self) -> str:
+        return "ODOMETRY" if self.config.position_source == "odometry" else "LOCAL_POSITION_NED"
+
     def stream_plan(self, rate_hz: float) -> dict[str, float]:
         """What the daemon asks for: attitude, position/velocity and IMU at the control rate, landed state
-        at min(rate, 50 Hz)."""
-        pos = "ODOMETRY" if self.config.position_source == "odometry" else "LOCAL_POSITION_NED"
-        return {"ATTITUDE_QUATERNION": rate_hz, pos: rate_hz, "HIGHRES_IMU": rate_hz,
+        at min(rate, 50 Hz), and (``truth``) HIL_STATE_QUATERNION at ``truth_rate_hz``, last."""
+        plan = {"ATTITUDE_QUATERNION": rate_hz, self.position_msg: rate_hz, "HIGHRES_IMU": rate_hz,
                 "EXTENDED_SYS_STATE": min(rate_hz, self.LANDED_STATE_MAX_HZ)}
+        if self.config.truth:
+            plan[self.TRUTH_MSG] = self.config.truth_rate_hz
+        return plan
 
     def request_streams(
         self,

@@ -5,7 +5,11 @@ PX4's custom_mode layout, ATTITUDE_QUATERNION / LOCAL_POSITION_NED / HIGHRES_IMU
 the simulated clock of a :class:`plant_emulator.vehicle.Vehicle`, COMMAND_ACKs, and SET_ATTITUDE_TARGET
 applied in OFFBOARD. In lockstep it stops its clock after each attitude sample until a setpoint arrives
 (or one period of wall time passes). Knobs let a test drop ACKs, inject NaN samples, malformed frames,
-duplicates, or messages from other components.
+duplicates, or messages from other components; send LOCAL_POSITION_NED at a fraction of the attitude rate
+(``pos_every``, as PX4's EKF2 does); boot like PX4 (heartbeats at once, attitude after ``boot_att_s``,
+position after ``boot_pos_s`` of vehicle time); and answer HIL_STATE_QUATERNION requests like PX4 SIH
+(``truth="send"``: ACCEPTED, then the true state with time_usec = 0) or like a vehicle without it
+(``truth="unsupported"``).
 """
 
 from __future__ import annotations
@@ -27,8 +31,13 @@ mav = mavutil.mavlink
 
 
 class FakePX4:
+    LAT0, LON0, ALT0 = 47.397742, 8.545594, 488.0  # PX4 SITL's origin
+    R_EARTH = 6371000.0
+
     def __init__(self, port: int, scenario: str = "px4_sih_quadx", rate_hz: float = 250.0,
-                 lockstep: bool = True, seed: int = 0, signing_key: bytes | None = None) -> None:
+                 lockstep: bool = True, seed: int = 0, signing_key: bytes | None = None, pos_every: int = 1,
+                 boot_att_s: float = 0.0, boot_pos_s: float = 0.0, truth: str = "silent",
+                 answer_timeout_s: float | None = None) -> None:
         self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
         if signing_key is not None:  # sign everything, accept only signed messages
             self.conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=None, link_id=1)
@@ -52,6 +61,19 @@ class FakePX4:
         self.setpoint_magic: list[int] = []  # first byte of each SET_ATTITUDE_TARGET frame (0xFD: MAVLink 2)
         self.heartbeats_rx: list[tuple[int, int, int, int]] = []  # (type, autopilot, sysid, compid)
         self.bad_rx = 0
+        self.pos_every = max(1, int(pos_every))
+        self.boot_att_s = boot_att_s
+        self.boot_pos_s = boot_pos_s
+        self.truth = truth  # "silent" (accept, never send) | "send" (PX4 SIH) | "unsupported"
+        # lockstep: how long to wait for the setpoint of an attitude sample from a client that answered the
+        # previous one (None: one period; a flight test on a loaded machine wants more, like the emulator's
+        # 0.5 s, so that no sample is superseded); a client that does not answer lets the clock run
+        self.answer_timeout_s = answer_timeout_s
+        self._answering = False
+        self.command_t: list[float] = []  # vehicle time of each entry of commands
+        self.first_att_t: float | None = None
+        self._step = 0
+        self._next_truth = 0.0
 
     # ---- control
     def start(self) -> FakePX4:
@@ -60,7 +82,8 @@ class FakePX4:
 
     def stop(self) -> None:
         self._stop.set()
-        self._thread.join(timeout=2)
+        if self._thread.ident is not None:  # (a test may start it late, from a timer)
+            self._thread.join(timeout=2)
         self.conn.close()
 
     def __enter__(self) -> FakePX4:
@@ -99,7 +122,11 @@ class FakePX4:
         elif typ == "COMMAND_LONG":
             p = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
             self.commands.append((m.command, m.confirmation, p))
+            self.command_t.append(t)
             if m.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
+                if int(p[0]) == mav.MAVLINK_MSG_ID_HIL_STATE_QUATERNION and self.truth == "unsupported":
+                    self._ack(m.command, mav.MAV_RESULT_UNSUPPORTED)
+                    return
                 self.intervals[int(p[0])] = p[1]
                 self._ack(m.command, mav.MAV_RESULT_ACCEPTED)
             elif m.command == mav.MAV_CMD_DO_SET_MODE:
@@ -118,7 +145,25 @@ class FakePX4:
             else:
                 self._ack(m.command, mav.MAV_RESULT_UNSUPPORTED)
 
+    def _truth_send(self, t: float) -> None:
+        """HIL_STATE_QUATERNION as PX4 SIH sends it: true state, lat/lon 1e7 deg, alt mm, cm/s, time_usec 0."""
+        iv = self.intervals.get(mav.MAVLINK_MSG_ID_HIL_STATE_QUATERNION)
+        if self.truth != "send" or iv is None or iv <= 0 or t + 1e-9 < self._next_truth:
+            return
+        self._next_truth = t + iv * 1e-6
+        st = self.veh.state
+        n, e, d = st.position.tolist()
+        lat = self.LAT0 + math.degrees(n / self.R_EARTH)
+        lon = self.LON0 + math.degrees(e / (self.R_EARTH * math.cos(math.radians(self.LAT0))))
+        alt = self.ALT0 - d
+        v = [int(round(c * 100.0)) for c in st.velocity.tolist()]
+        self.conn.mav.hil_state_quaternion_send(0, st.quaternion.tolist(), *st.body_rates.tolist(),
+                                                int(round(lat * 1e7)), int(round(lon * 1e7)),
+                                                int(round(alt * 1000.0)), *v, 0, 0, 0, 0, 0)
+
     def _telemetry(self, t: float) -> None:
+        if t + 1e-9 < self.boot_att_s:  # booting: heartbeats only (PX4's EKF2 has published nothing yet)
+            return
         meas = self.veh.measure()
         ms = int(round(t * 1000))
         inj = self.inject
@@ -128,9 +173,13 @@ class FakePX4:
         if "nan_pos" in inj:
             inj.remove("nan_pos")
             pos[0] = math.nan
-        self.conn.mav.local_position_ned_send(ms, *pos, *vel)
+        self._step += 1
+        if t + 1e-9 >= self.boot_pos_s and self._step % self.pos_every == 0:
+            self.conn.mav.local_position_ned_send(ms, *pos, *vel)
         f = meas.specific_force_body.tolist()
         self.conn.mav.highres_imu_send(int(round(t * 1e6)), *f, *w, 0, 0, 0, 0, 0, 0, 0, 0xFFFF)
+        if self.first_att_t is None:
+            self.first_att_t = t
         if "foreign" in inj:  # a camera (compid 100) and a GCS (sysid 255) on the same link
             inj.remove("foreign")
             for sysid, compid, typ in ((1, 100, mav.MAV_TYPE_CAMERA), (255, 190, mav.MAV_TYPE_GCS)):
@@ -144,6 +193,7 @@ class FakePX4:
             inj.remove("nan_att")
             self.conn.mav.attitude_quaternion_send(ms, math.nan, 0, 0, 0, 0, 0, 0)
         self.conn.mav.attitude_quaternion_send(ms, *q, *w)
+        self._truth_send(t)  # after the attitude sample of its instant, which the link stamps it with
         if "dup" in inj:
             inj.remove("dup")
             self.conn.mav.attitude_quaternion_send(ms, *q, *w)
@@ -162,19 +212,24 @@ class FakePX4:
             self._send_as(2, 1, mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4)
             time.sleep(0.05)
         next_hb = 0.0
+        hb_wall = time.perf_counter()
         next_ess = 0.0
         while not self._stop.is_set():
             t = self.veh.t
-            if t >= next_hb:
-                self._heartbeat()
+            if t >= next_hb or time.perf_counter() - hb_wall >= 1.0:  # (1 Hz of wall time too, should a loaded
+                self._heartbeat()                                       # machine slow the simulated clock down)
                 next_hb = t + 1.0
+                hb_wall = time.perf_counter()
             if t >= next_ess:
                 landed = 1 if self.veh.landed else 2
                 self.conn.mav.extended_sys_state_send(0, landed)
                 next_ess = t + 0.2
             self.got_sp.clear()
             self._telemetry(t)
-            deadline = time.perf_counter() + dt
+            wait = dt
+            if self.answer_timeout_s is not None and self._answering and t + 1e-9 >= self.boot_att_s:
+                wait = self.answer_timeout_s
+            deadline = time.perf_counter() + wait
             answered = False
             while True:
                 while True:
@@ -191,6 +246,7 @@ class FakePX4:
                 if (self.lockstep and answered) or rem <= 0:
                     break
                 self.conn.select(min(rem, 0.002))
+            self._answering = answered
             if self.armed:
                 self.veh.command_normalized(self.rates_sp, self.thrust)
             else:

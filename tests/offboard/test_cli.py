@@ -45,3 +45,12 @@ def test_plot_command_draws_a_log(tmp_path):
     out = tmp_path / "p.png"
     assert cli.main(["plot", str(tmp_path), "--out", str(out)]) == 0
     assert out.stat().st_size > 10_000
+
+
+def test_fly_wait_position_mode_and_truth_flags():
+    ap = cli.build_parser()
+    a = ap.parse_args(["fly", "missions/hover.yaml"])
+    assert a.wait_s is None and a.position_mode == "predict" and a.truth is False  # wait as long as it takes
+    a = ap.parse_args(["fly", "missions/hover.yaml", "--wait-s", "90", "--position-mode", "hold", "--truth"])
+    assert a.wait_s == 90.0 and a.position_mode == "hold" and a.truth is True
+    assert ap.parse_args(["fly", "missions/hover.yaml", "--wait", "5"]).wait_s == 5.0  # the old spelling

@@ -2,6 +2,10 @@
 
 * every mission in missions/ flown by ``offboard fly`` with the built-in emulator (a subprocess), with
   its summary figures checked;
+* against the scripted PX4 stand-in (tests/offboard/fakepx4.py): an autopilot that boots (attitude, then
+  position, only after a while) with LOCAL_POSITION_NED at half the attitude rate and SIH ground truth:
+  the daemon waits, never asks for OFFBOARD before the telemetry is valid, predicts the position between
+  samples and scores the flight against the truth; the wait's bound (exit 3) and a signal (exit 6);
 * failures: telemetry loss (link cut) and position dropout -> the daemon's safe action (Hold); the daemon
   killed -> the emulator's offboard-loss failsafe (Hold); PX4 refusing to arm in OFFBOARD without a
   setpoint stream -> exit 4; PX4 leaving OFFBOARD by itself -> the daemon stops and never fights; a
@@ -18,6 +22,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import signal
 import socket
@@ -37,6 +42,8 @@ from offboard.link import LinkConfig
 from offboard.mission import load
 from plant_emulator.px4 import NavState
 from plant_emulator.server import EmulatorServer
+
+from .fakepx4 import FakePX4
 
 ROOT = Path(__file__).resolve().parents[2]
 MISSIONS = sorted((ROOT / "missions").glob("*.yaml"))
@@ -113,11 +120,44 @@ def emulator():
         s.stop()
 
 
-def session(mission_path: Path, port: int, tmp_path: Path, rec: Recorder, **cfg) -> FlightSession:
+def session(mission_path: Path, port: int, tmp_path: Path, rec: Recorder, link_kw: dict | None = None,
+            **cfg) -> FlightSession:
     m = load(mission_path)
     log = FlightLog(tmp_path / "logs", m.name)
-    return FlightSession(m, LinkConfig(url=f"udpin:127.0.0.1:{port}"),
+    cfg.setdefault("wait_s", 60.0)  # a broken test vehicle must not be waited for forever
+    return FlightSession(m, LinkConfig(url=f"udpin:127.0.0.1:{port}", **(link_kw or {})),
                          SessionConfig(install_signal_handlers=False, **cfg), log=log, on_event=rec)
+
+
+# ---- pure pieces -----------------------------------------------------------------------------------
+
+
+def test_truth_tracking_error_interpolates_the_reference_over_its_window():
+    from offboard.flight import truth_tracking_error
+
+    ref_t = [1.0 + 0.004 * k for k in range(501)]  # the control ticks of a 2 s window, reference x = t
+    ref_p = [(t, 0.0, -1.0) for t in ref_t]
+    truth_t = [0.9 + 0.02 * k for k in range(120)]  # 50 Hz, starting before and ending after the window
+    truth_p = [(t + 0.03, 0.04, -1.0) for t in truth_t]  # 3 cm ahead in x, 4 cm off in y: 5 cm everywhere
+    truth_p[60] = (float("nan"), 0.0, 0.0)  # a bad sample is skipped, not propagated
+    rms, mx, n = truth_tracking_error(truth_t, truth_p, ref_t, ref_p)
+    inside = [t for t in truth_t if 1.0 <= t <= 3.0]
+    assert n == len(inside) - 1  # the window's samples, less the NaN one
+    assert rms == pytest.approx(0.05, abs=1e-9) and mx == pytest.approx(0.05, abs=1e-9)
+    # between ticks the reference is interpolated (x = t exactly), not held
+    rms, _, n = truth_tracking_error([1.002], [(1.002, 0.0, -1.0)], ref_t, ref_p)
+    assert n == 1 and rms == pytest.approx(0.0, abs=1e-12)
+    assert truth_tracking_error([], [], ref_t, ref_p) == (None, None, 0)
+    assert truth_tracking_error([5.0], [(0.0, 0.0, 0.0)], ref_t, ref_p) == (None, None, 0)  # outside the window
+
+
+def test_euler_angles_of_the_truth_quaternion():
+    from offboard.flight import euler_deg
+
+    half = math.radians(30.0) / 2
+    assert euler_deg((math.cos(half), math.sin(half), 0.0, 0.0)) == pytest.approx((30.0, 0.0, 0.0))
+    assert euler_deg((math.cos(half), 0.0, math.sin(half), 0.0)) == pytest.approx((0.0, 30.0, 0.0))
+    assert euler_deg((math.cos(half), 0.0, 0.0, -math.sin(half))) == pytest.approx((0.0, 0.0, -30.0))
 
 
 # ---- every mission ---------------------------------------------------------------------------------
@@ -182,11 +222,28 @@ def test_sitl_like_ground_offset_and_lossy_link(tmp_path):
     assert s["missed_periods"] > 0 and s["rms_position_error_m"] < 0.05
 
 
-def test_odometry_as_position_source(tmp_path):
-    code, s = run_fly(tmp_path, str(short_mission(tmp_path)), "--stale-ms", "400", "--odometry")
+def test_odometry_as_position_source_and_truth_request(tmp_path):
+    """ODOMETRY instead of LOCAL_POSITION_NED; --truth against a vehicle that may not send
+    HIL_STATE_QUATERNION: noted once at most, never a reason not to fly."""
+    code, s = run_fly(tmp_path, str(short_mission(tmp_path)), "--stale-ms", "400", "--odometry", "--truth")
     assert code == 0, s["reason"]
     assert "ODOMETRY" in s["delivered_rates_hz"] and "LOCAL_POSITION_NED" not in s["delivered_rates_hz"]
     assert s["rms_position_error_m"] < 0.05
+    rates = s["stream_rates_hz"]  # every requested stream, measured during the pre-stream
+    assert set(rates) == {"ATTITUDE_QUATERNION", "ODOMETRY", "HIGHRES_IMU", "EXTENDED_SYS_STATE",
+                          "HIL_STATE_QUATERNION"}
+    for k in ("ATTITUDE_QUATERNION", "ODOMETRY", "HIGHRES_IMU"):
+        assert rates[k] == pytest.approx(250.0, rel=0.05), rates
+    assert rates["EXTENDED_SYS_STATE"] == pytest.approx(50.0, rel=0.1), rates
+    ev = (Path(s["log_dir"]) / "events.log").read_text()
+    assert "delivered rates: ATTITUDE_QUATERNION" in ev and "HIGHRES_IMU" in ev.split("delivered rates:")[1]
+    assert s["truth_requested"] is True
+    if not s["truth_samples_received"]:  # (the emulator may or may not emulate SIH's truth stream)
+        assert ev.count("truth: ") == 1
+        assert s["truth_rms_position_error_m"] is None and s["truth_samples"] is None
+        assert not (Path(s["log_dir"]) / "truth.csv").exists()
+    else:
+        assert s["truth_samples"] > 0 and s["truth_rms_position_error_m"] < 0.1
 
 
 # ---- refusals ---------------------------------------------------------------------------------------
@@ -235,10 +292,196 @@ def test_design_check_refuses_unstable_gains(tmp_path, capsys):
 def test_no_vehicle_exit_3(tmp_path):
     t0 = time.perf_counter()
     code, s = run_fly(tmp_path, str(short_mission(tmp_path)), "--connect", f"udpin:127.0.0.1:{free_udp_port()}",
-                      "--wait", "0.5")
+                      "--wait-s", "0.5")
     assert code == int(ExitCode.NO_VEHICLE) == 3
-    assert "no autopilot heartbeat" in s["reason"]
+    assert "no autopilot heartbeat" in s["reason"] and "within 0.5 s" in s["reason"]
     assert time.perf_counter() - t0 < 5.0
+
+
+# ---- a booting PX4, slow position stream, ground truth (scripted PX4 stand-in) ------------------------
+
+MODE_AND_ARM = (176, 400)  # MAV_CMD_DO_SET_MODE, MAV_CMD_COMPONENT_ARM_DISARM
+
+
+def exact_sih(tmp_path: Path) -> str:
+    """The SIH scenario with its sensor errors switched off: the estimate is the truth (to the MAVLink
+    integers' resolution), so that a test can compare the truth figures with the estimate's."""
+    import yaml
+
+    data = yaml.safe_load((ROOT / "plant_emulator" / "scenarios" / "px4_sih_quadx.yaml").read_text())
+    data["sensors"]["enabled"] = False
+    data["name"] = "px4_sih_quadx_exact"
+    path = tmp_path / "px4_sih_quadx_exact.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return str(path)
+
+
+@pytest.fixture
+def fake():
+    made = []
+
+    def make(**kw) -> tuple[FakePX4, int]:
+        port = free_udp_port()
+        px4 = FakePX4(port, **kw)
+        made.append(px4)
+        return px4, port
+
+    yield make
+    for px4 in made:
+        px4.stop()
+
+
+def test_booting_px4_with_slow_position_stream_and_sih_truth(tmp_path, fake):
+    """PX4 answers heartbeats at once but publishes attitude only after 1 s and position after 3 s (EKF2
+    booting), LOCAL_POSITION_NED at 125 Hz against 250 Hz of attitude, and SIH's HIL_STATE_QUATERNION.
+    The daemon waits (saying so), asks for OFFBOARD only once the telemetry is valid, flies on the
+    attitude samples with the position predicted in between, and scores the flight against the truth."""
+    px4, port = fake(pos_every=2, boot_att_s=1.0, boot_pos_s=3.0, truth="send", answer_timeout_s=0.5,
+                     scenario=exact_sih(tmp_path))
+    rec = Recorder()
+    sess = session(short_mission(tmp_path), port, tmp_path, rec, link_kw={"truth": True}, wait_status_period_s=0.1,
+                   stale_limit_s=0.4)
+    threading.Timer(0.2, px4.start).start()  # its first heartbeat once the link listens
+    res = sess.run()
+    s = res.summary
+    assert res.exit_code == ExitCode.OK, (res.reason, rec.events[-10:])
+    # the wait: said what it waited for, and nothing but setpoints went out before the position was valid
+    assert rec.has("waiting for attitude telemetry (ATTITUDE_QUATERNION")
+    assert rec.has("waiting for valid telemetry (no LOCAL_POSITION_NED")
+    assert px4.first_att_t == pytest.approx(1.0, abs=0.01)
+    mode_arm_t = [t for (cmd, _, _), t in zip(px4.commands, px4.command_t) if cmd in MODE_AND_ARM]
+    assert mode_arm_t and min(mode_arm_t) >= 3.0 + 0.3  # position valid (3 s) for the preflight's 0.3 s
+    assert s["wait_time_s"] > 0.5
+    # delivered rates of every requested stream; the slower position is a note, not a refusal
+    rates = s["stream_rates_hz"]
+    assert rates["ATTITUDE_QUATERNION"] == pytest.approx(250.0, rel=0.03)
+    assert rates["LOCAL_POSITION_NED"] == pytest.approx(125.0, rel=0.03)
+    assert rates["HIGHRES_IMU"] == pytest.approx(250.0, rel=0.03)
+    assert rates["HIL_STATE_QUATERNION"] == pytest.approx(50.0, rel=0.05)
+    assert rec.has("note: LOCAL_POSITION_NED comes at 125 Hz, slower than ATTITUDE_QUATERNION")
+    assert s["rate_hz"] == 250.0 and s["rms_position_error_m"] < 0.15  # (tracking quality: test_fly_every_mission)
+    # half the closed-loop steps had no new position sample: predicted, and logged as such
+    n = s["pos_source_counts"]
+    # (held: a late attitude sample read after the next position sample, when the machine is loaded)
+    assert n["held"] <= 0.01 * n["new"] and n["new"] > 500 and abs(n["new"] - n["predicted"]) <= 0.03 * n["new"]
+    logdir = Path(res.log_dir)
+    with (logdir / "flight.csv").open() as f:
+        all_rows = list(csv.DictReader(f))
+    # each position sample (its vehicle time: t - pos_age) is "new" once, and only at its first use
+    seen: set[int] = set()
+    for r in all_rows:
+        if not r["pos_source"]:
+            continue
+        sample_ms = round(float(r["t"]) * 1000.0 - float(r["pos_age_ms"]))
+        assert (r["pos_source"] == "new") == (sample_ms not in seen), r
+        seen.add(sample_ms)
+    rows = [r for r in all_rows if r["phase"] == "takeoff"]
+    checked = 0
+    for prev, cur in zip(rows, rows[1:]):
+        if prev["pos_source"] == "new" and float(prev["pos_age_ms"]) == 0.0 and cur["pos_source"] == "predicted":
+            assert float(cur["pos_age_ms"]) == pytest.approx(4.0)
+            dt = float(cur["t"]) - float(prev["t"])
+            for k in "xyz":  # p = p0 + v0 dt + a dt^2 / 2 (the climb moves it by up to ~3 mm per tick)
+                want = float(prev[k]) + float(prev["v" + k]) * dt + 0.5 * float(cur["a" + k]) * dt * dt
+                assert float(cur[k]) == pytest.approx(want, abs=2e-5)
+            checked += 1
+    assert checked > 100
+    # ground truth: truth.csv, and the error over the mission window (3.5 s at 50 Hz)
+    with (logdir / "truth.csv").open() as f:
+        truth = list(csv.DictReader(f))
+    assert {r["origin"] for r in truth} == {"first", "arming"}
+    assert all(float(r["down"]) == 0.0 for r in truth if r["origin"] == "first")  # standing still
+    hover = [float(r["down"]) for r in truth if r["phase"] == "mission"]
+    assert len(hover) > 150 and sum(hover) / len(hover) == pytest.approx(-1.0, abs=0.2)  # 1 m above arming
+    assert s["truth_samples"] == pytest.approx(175, abs=3)
+    # the same window and frame as the estimate's figures: with exact sensors they differ only by the truth's
+    # resolution (1e-7 deg = 1.1 cm north) and its 50 Hz sampling, not by a frame offset (1 m of take-off)
+    assert 0.0 < s["truth_rms_position_error_m"] < 0.15
+    assert s["truth_rms_position_error_m"] == pytest.approx(s["rms_position_error_m"], abs=0.01)
+    assert s["truth_max_position_error_m"] == pytest.approx(s["max_position_error_m"], abs=0.015)
+    # the tilt of the daemon's attitude estimate over the same window, as flight.csv has it
+    tilts = [math.degrees(math.acos(min(1.0, 1.0 - 2.0 * (float(r["qx"]) ** 2 + float(r["qy"]) ** 2))))
+             for r in all_rows if r["phase"] == "mission" and float(r["t_mission"]) >= 0.5]
+    assert len(tilts) > 800 and s["max_tilt_deg_after_takeoff"] == pytest.approx(max(tilts), abs=0.01)
+
+
+def test_slower_attitude_rebuilds_the_controller_hold_mode_and_no_truth(tmp_path, fake):
+    """PX4 delivers 200 Hz of attitude (asked 250) and 100 Hz of position; --position-mode hold; the
+    vehicle answers UNSUPPORTED to HIL_STATE_QUATERNION: rebuilt for 200 Hz (after the design re-check),
+    the repeated samples held, the missing truth noted once, and the flight flown."""
+    px4, port = fake(rate_hz=200.0, pos_every=2, truth="unsupported", answer_timeout_s=0.5)
+    rec = Recorder()
+    checked_rates = []
+    sess = session(short_mission(tmp_path), port, tmp_path, rec, link_kw={"truth": True, "position_mode": "hold"},
+                   stale_limit_s=0.4, rate_check=lambda hz: checked_rates.append(hz))
+    threading.Timer(0.2, px4.start).start()  # its first heartbeat once the link listens
+    res = sess.run()
+    s = res.summary
+    assert res.exit_code == ExitCode.OK, (res.reason, rec.events[-10:])
+    assert checked_rates == [200.0] and s["rate_hz"] == 200.0
+    assert s["stream_rates_hz"]["LOCAL_POSITION_NED"] == pytest.approx(100.0, rel=0.03)
+    assert s["stream_rates_hz"]["HIL_STATE_QUATERNION"] is None
+    assert s["stream_requests"]["HIL_STATE_QUATERNION"] == "UNSUPPORTED"
+    assert s["stream_requests"]["LOCAL_POSITION_NED"] == "ACCEPTED"
+    n = s["pos_source_counts"]
+    assert n["predicted"] == 0 and n["held"] > 300 and abs(n["new"] - n["held"]) <= 0.03 * n["new"]
+    assert rec.has("holds the last position sample between samples")
+    assert sum("truth: PX4 answered UNSUPPORTED" in e for e in rec.events) == 1
+    assert sum(e.startswith("truth: ") for e in rec.events) == 1
+    assert s["truth_rms_position_error_m"] is None and s["truth_samples"] is None
+    assert not (Path(res.log_dir) / "truth.csv").exists()
+
+
+@pytest.mark.parametrize("missing", ["attitude", "position"])
+def test_wait_bound_exit_3_and_nothing_requested(tmp_path, fake, missing):
+    boot = {"boot_att_s": 1e6} if missing == "attitude" else {"boot_pos_s": 1e6}
+    px4, port = fake(**boot)
+    rec = Recorder()
+    sess = session(short_mission(tmp_path), port, tmp_path, rec, wait_s=1.5, wait_status_period_s=0.4)
+    threading.Timer(0.2, px4.start).start()  # its first heartbeat once the link listens
+    t0 = time.perf_counter()
+    res = sess.run()
+    assert res.exit_code == ExitCode.NO_VEHICLE
+    assert 1.4 < time.perf_counter() - t0 < 4.0
+    assert "within 1.5 s (--wait-s)" in res.reason
+    assert ("attitude telemetry" if missing == "attitude" else "no LOCAL_POSITION_NED") in res.reason
+    assert rec.has("waiting for ") and rec.has("so far of 1.5 s (--wait-s)")
+    assert not [c for c, _, _ in px4.commands if c in MODE_AND_ARM]  # never asked for OFFBOARD, never armed
+    assert not px4.armed
+
+
+def test_signal_during_the_wait_exits_6(tmp_path, fake):
+    px4, port = fake(boot_att_s=1e6)
+    rec = Recorder()
+    sess = session(short_mission(tmp_path), port, tmp_path, rec, wait_s=None)  # no bound: waits for ever
+    threading.Timer(0.2, px4.start).start()
+    threading.Timer(1.0, sess.request_stop).start()
+    res = sess.run()
+    assert res.exit_code == ExitCode.INTERRUPTED
+    assert "interrupted while waiting for attitude telemetry" in res.reason
+    assert not [c for c, _, _ in px4.commands if c in MODE_AND_ARM]
+
+
+def test_daemon_waits_for_a_silent_autopilot_until_ctrl_c(tmp_path):
+    """--connect with nobody there: no bound by default (a companion started with PX4 at boot), and
+    Ctrl-C (SIGINT) ends the wait cleanly with exit 6."""
+    logs, summary = tmp_path / "logs", tmp_path / "s.json"
+    cmd = [sys.executable, "-m", "offboard.fly", str(short_mission(tmp_path)), "--connect",
+           f"udpin:127.0.0.1:{free_udp_port()}", "--log", str(logs), "--summary", str(summary), "--quiet",
+           "--override-design"]  # (the design check is not what this test is about)
+    proc = subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        _wait_event(logs, "waiting for the vehicle (no bound", proc, timeout_s=30.0)
+        time.sleep(0.5)
+        assert proc.poll() is None  # still waiting
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=10) == int(ExitCode.INTERRUPTED) == 6
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    s = json.loads(summary.read_text())
+    assert s["reason"].startswith("interrupted while waiting for the autopilot's heartbeat")
 
 
 def test_px4_refuses_without_setpoint_stream_exit_4(tmp_path, emulator):

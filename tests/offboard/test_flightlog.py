@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from offboard.flightlog import CSV_COLUMNS, FlightLog, SummaryAccumulator, percentile, unique_dir
+from offboard.flightlog import CSV_COLUMNS, TRUTH_COLUMNS, FlightLog, SummaryAccumulator, percentile, unique_dir
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -33,9 +33,32 @@ def test_stdlib_only():
 
 def test_columns_cover_the_issue():
     for c in ("t", "phase", "mode", "x", "y", "z", "vx", "qw", "ref_x", "sp_p", "thrust_n", "thrust_norm",
-              "sigma_x", "sigma_y", "sigma_z", "err_m", "latency_ms"):
+              "sigma_x", "sigma_y", "sigma_z", "err_m", "latency_ms", "pos_age_ms", "pos_source"):
         assert c in CSV_COLUMNS
     assert len(set(CSV_COLUMNS)) == len(CSV_COLUMNS)
+    for c in ("t", "north", "east", "down", "vn", "ve", "vd", "roll_deg", "pitch_deg", "yaw_deg"):
+        assert c in TRUTH_COLUMNS
+    assert len(set(TRUTH_COLUMNS)) == len(TRUTH_COLUMNS)
+
+
+def test_truth_csv_only_when_truth_arrives_and_flushed(tmp_path):
+    with FlightLog(tmp_path, "none") as log:
+        log.row(_row(0.0))
+    assert not log.truth_path.exists()  # no truth sample: no truth.csv
+    log = FlightLog(tmp_path, "truth", flush_interval_s=0.2)
+    try:
+        vals = {c: 0.5 for c in TRUTH_COLUMNS}
+        vals.update(t=1.25, phase="mission", origin="arming")
+        log.truth_row([vals[c] for c in TRUTH_COLUMNS])
+        time.sleep(0.25)
+        log.row(_row(1.3))  # the truth stream may stop: flight rows flush it too
+        rows = list(csv.DictReader(log.truth_path.open()))
+        assert len(rows) == 1 and list(rows[0]) == list(TRUTH_COLUMNS)
+        assert rows[0]["t"] == "1.25" and rows[0]["origin"] == "arming" and rows[0]["north"] == "0.5"
+    finally:
+        log.close()
+    log.truth_row([0.0] * len(TRUTH_COLUMNS))  # after close: ignored
+    assert log.truth_rows == 1
 
 
 def test_directory_csv_events_and_summary(tmp_path):
@@ -139,3 +162,15 @@ def test_adaptation_figures_only_for_adaptive_controllers():
         else:
             assert r["thrust_mismatch_absorbed_n"] is None and r["max_sigma_v"] is None
         assert r["thrust_mean_n"] == pytest.approx(7.0)
+
+
+def test_max_tilt_over_the_error_window_only():
+    acc = SummaryAccumulator()
+    assert acc.result()["max_tilt_deg_after_takeoff"] is None
+    for k in range(300):
+        t = k * 0.004
+        tilt = 25.0 if t < 0.5 else (7.5 if k == 200 else 3.0)  # the first half second does not count
+        in_window = acc.mission_step(t, (0.01, 0.0, 0.0), 7.0, 0.35, (0.0, 0.0, 0.0), (0.0, 0.0, 9.81), 0.0, tilt)
+        assert in_window == (t >= 0.5)
+    acc.mission_step(1.3, (0.0, 0.0, 0.0), 7.0, 0.35, (0.0, 0.0, 0.0), (0.0, 0.0, 9.81), 0.0, math.nan)
+    assert acc.result()["max_tilt_deg_after_takeoff"] == pytest.approx(7.5)

@@ -25,10 +25,13 @@ from offboard.link import (
     PositionSample,
     PX4Mode,
     SigningConfig,
+    assemble_state,
     decode_px4_custom_mode,
     encode_px4_custom_mode,
+    geodetic_to_ned,
     mavlink,
     parse_mode_name,
+    predict_position,
     result_name,
     state_from_samples,
 )
@@ -93,13 +96,149 @@ def test_at_rest_level_reads_zero_acceleration_and_position_is_extrapolated():
     np.testing.assert_allclose(s.position, [1.01, 2.0, -3.005])
     np.testing.assert_allclose(s.body_rates, [0.1, 0.2, 0.3])
     assert s.t == pytest.approx(2.010)
-    # too old to extrapolate: used as is (the flight's watchdog decides whether it is usable at all)
-    s2 = state_from_samples(att, pos, None, extrapolate_max_s=0.005)
+    # too old to predict: used as is (the flight's watchdog decides whether it is usable at all)
+    s2 = state_from_samples(att, pos, imu, predict_max_s=0.005)
     np.testing.assert_allclose(s2.position, [1.0, 2.0, -3.0])
-    assert s2.acceleration is None
+    # no IMU sample: no acceleration, and nothing to predict with
+    s3 = state_from_samples(att, pos, None)
+    np.testing.assert_allclose(s3.position, [1.0, 2.0, -3.0])
+    assert s3.acceleration is None
+
+
+# ---- prediction between position samples ----------------------------------------------------------
+
+
+def test_predict_position_is_exact_for_constant_acceleration():
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        p0, v0, a = rng.normal(size=3) * 5, rng.normal(size=3) * 2, rng.normal(size=3) * 3
+        dt = float(rng.uniform(0.0, 0.05))
+        p, v = predict_position(p0, v0, a, dt)
+        # the motion itself, x(t) = p0 + v0 t + a t^2 / 2, sampled at dt
+        np.testing.assert_allclose(p, [p0[i] + v0[i] * dt + a[i] * dt * dt / 2 for i in range(3)], atol=1e-12)
+        np.testing.assert_allclose(v, v0 + a * dt, atol=1e-12)
+    p, v = predict_position([1.0, 0, 0], [0, 0, 0], [0, 0, 2.0], 0.1)
+    np.testing.assert_allclose(p, [1.0, 0.0, 0.01])
+    np.testing.assert_allclose(v, [0.0, 0.0, 0.2])
+    assert predict_position([0, 0, 0], [1, 0, 0], [0, 0, 0], 0.0)[0].tolist() == [0.0, 0.0, 0.0]
+
+
+@pytest.mark.parametrize("bad", ["a_nan", "p_nan", "v_inf", "a_none", "dt_neg", "dt_nan"])
+def test_predict_position_refuses_non_finite_input(bad):
+    p0, v0, a, dt = np.zeros(3), np.ones(3), np.ones(3), 0.004
+    if bad == "a_nan":
+        a = np.array([0.0, math.nan, 0.0])
+    elif bad == "p_nan":
+        p0 = np.array([math.nan, 0.0, 0.0])
+    elif bad == "v_inf":
+        v0 = np.array([0.0, 0.0, math.inf])
+    elif bad == "a_none":
+        a = None
+    elif bad == "dt_neg":
+        dt = -0.001
+    else:
+        dt = math.nan
+    assert predict_position(p0, v0, a, dt) is None
+
+
+def _level_samples(t_att: float, t_pos: float, t_imu: float, acc_ned=(0.5, -1.0, 2.0)):
+    """Level attitude, a position sample moving at (1, 0, -0.5) m/s, an IMU reading acc_ned (NED)."""
+    att = AttitudeSample(t_att, np.array([1.0, 0, 0, 0]), np.zeros(3), 0.0)
+    pos = PositionSample(t_pos, np.array([1.0, 2.0, -3.0]), np.array([1.0, 0.0, -0.5]), 0.0)
+    f = np.array(acc_ned, dtype=float) - np.array([0.0, 0.0, GRAVITY])  # level: body = NED axes
+    return att, pos, ImuSample(t_imu, f, np.zeros(3), 0.0)
+
+
+def test_assemble_state_predicts_repeated_samples_and_labels_them():
+    att, pos, imu = _level_samples(2.008, 2.000, 2.008)
+    dt, a = 0.008, np.array([0.5, -1.0, 2.0])
+    s, src = assemble_state(att, pos, imu, pos_new=False)
+    assert src == "predicted"
+    np.testing.assert_allclose(s.position, pos.position + pos.velocity * dt + a * dt * dt / 2, atol=1e-12)
+    np.testing.assert_allclose(s.velocity, pos.velocity + a * dt, atol=1e-12)
+    np.testing.assert_allclose(s.acceleration, a, atol=1e-12)
+    assert s.t == pytest.approx(2.008)
+    # the sample was never used: it is new, even though it is propagated over its own age
+    s, src = assemble_state(att, pos, imu, pos_new=True)
+    assert src == "new"
+    np.testing.assert_allclose(s.velocity, pos.velocity + a * dt, atol=1e-12)
+    # hold mode: the repeated sample as it is, and never called new
+    s, src = assemble_state(att, pos, imu, mode="hold", pos_new=False)
+    assert src == "held"
+    np.testing.assert_array_equal(s.position, pos.position)
+    np.testing.assert_array_equal(s.velocity, pos.velocity)
+    assert assemble_state(att, pos, imu, mode="hold", pos_new=True)[1] == "new"
+    # beyond the horizon: held (the watchdog above sees the age and acts)
+    s, src = assemble_state(att, pos, imu, predict_max_s=0.005, pos_new=False)
+    assert src == "held" and s.position.tolist() == pos.position.tolist()
+    # no IMU sample, or a stale one: nothing to predict with
+    assert assemble_state(att, pos, None, pos_new=False)[1] == "held"
+    att2, pos2, imu2 = _level_samples(2.108, 2.100, 1.900)
+    s, src = assemble_state(att2, pos2, imu2, pos_new=False)
+    assert src == "held" and s.position.tolist() == pos2.position.tolist()
+    # repeated at zero age (a late attitude sample of the position's instant): exact, nothing to propagate
+    att4, pos4, imu4 = _level_samples(2.000, 2.000, 2.000)
+    s, src = assemble_state(att4, pos4, imu4, pos_new=False)
+    assert src == "predicted" and s.position.tolist() == pos4.position.tolist()
+    # a position sample newer than the attitude sample (same instant, other rounding): used as it is
+    att3, pos3, imu3 = _level_samples(2.000, 2.001, 2.000)
+    s, src = assemble_state(att3, pos3, imu3, pos_new=True)
+    assert src == "new" and s.position.tolist() == pos3.position.tolist()
+
+
+def test_nan_acceleration_never_reaches_the_predicted_state():
+    att, pos, imu = _level_samples(2.004, 2.000, 2.004)
+    imu.specific_force[1] = math.nan  # (the link drops such samples on receipt; the assembly must not rely on it)
+    s, src = assemble_state(att, pos, imu, pos_new=False)
+    assert src == "held"
+    assert np.all(np.isfinite(s.position)) and np.all(np.isfinite(s.velocity))
+
+
+def test_geodetic_to_ned_flat_earth():
+    lat0, lon0, alt0 = 47.397742, 8.545594, 488.0
+    R = 6371000.0
+    n, e, d = geodetic_to_ned(lat0 + math.degrees(3.0 / R), lon0 + math.degrees(4.0 / (R * math.cos(math.radians(
+        lat0)))), alt0 + 2.5, lat0, lon0, alt0)
+    assert (n, e, d) == (pytest.approx(3.0, abs=1e-9), pytest.approx(4.0, abs=1e-6), pytest.approx(-2.5))
+    # integer MAVLink units: 1e-7 deg is 1.1 cm north
+    n, e, d = geodetic_to_ned(47.3977421, lon0, alt0, lat0, lon0, alt0)
+    assert n == pytest.approx(0.01112, abs=1e-4) and e == 0.0 and d == 0.0
+    # across the antimeridian: a short step east, not 40000 km west
+    _, e, _ = geodetic_to_ned(0.0, -179.99999, 0.0, 0.0, 179.99999, 0.0)
+    assert e == pytest.approx(math.radians(2e-5) * R, rel=1e-6)
+
+
+def test_truth_samples_are_stamped_with_vehicle_time_and_nan_dropped():
+    from types import SimpleNamespace
+
+    link = MavLink(LinkConfig(truth=True))  # not opened: the handler alone
+
+    def msg(time_usec=0, q=(1.0, 0.0, 0.0, 0.0), lat=473977420, lon=85455940, alt=488000, v=(100, -50, 20)):
+        return SimpleNamespace(time_usec=time_usec, attitude_quaternion=q, rollspeed=0.1, pitchspeed=0.0,
+                               yawspeed=-0.1, lat=lat, lon=lon, alt=alt, vx=v[0], vy=v[1], vz=v[2])
+
+    link._on_hil_state(msg())
+    assert link.pop_truth() == []  # no vehicle time yet: nothing to stamp it with
+    link._att = AttitudeSample(12.345, np.array([1.0, 0, 0, 0]), np.zeros(3), 0.0)
+    link._on_hil_state(msg())  # PX4 SIH: time_usec = 0 -> the newest attitude time
+    link._on_hil_state(msg(time_usec=12_340_000, alt=489000))  # on the boot clock -> its own time
+    link._on_hil_state(msg(time_usec=1_700_000_000_000_000))  # UNIX time: not ours -> the attitude time
+    link._on_hil_state(msg(q=(math.nan, 0.0, 0.0, 0.0)))
+    link._on_hil_state(msg(q=(0.0, 0.0, 0.0, 0.0)))
+    out = link.pop_truth()
+    assert [ts.t for ts in out] == [pytest.approx(12.345), pytest.approx(12.34), pytest.approx(12.345)]
+    np.testing.assert_allclose(out[0].ned, 0.0, atol=1e-12)  # the first sample is the flat-earth origin
+    np.testing.assert_allclose(out[1].ned, [0.0, 0.0, -1.0], atol=1e-9)  # 1 m higher
+    np.testing.assert_allclose(out[0].velocity, [1.0, -0.5, 0.2])
+    assert link.stats.dropped_nonfinite == 2 and link.stats.truth_samples == 3
+    assert link.pop_truth() == []
 
 
 def test_link_config_validation():
+    with pytest.raises(ValueError):
+        LinkConfig(position_mode="extrapolate")
+    with pytest.raises(ValueError):
+        LinkConfig(predict_max_s=math.nan)
     with pytest.raises(ValueError):
         LinkConfig(position_source="gps")
     with pytest.raises(ValueError):
@@ -296,3 +435,85 @@ def test_signing(pair, same_key):
         assert px4.heartbeats_rx  # the fake only accepts signed frames
     else:
         assert ticks == 0 and link.stats.bad_frames > 0
+
+
+def _ticks(link: MavLink, n: int, timeout_s: float = 3.0) -> list:
+    ticks = []
+    t_end = time.perf_counter() + timeout_s
+    while time.perf_counter() < t_end and len(ticks) < n:
+        tick = link.poll(0.1)
+        if tick is not None:
+            ticks.append(tick)
+            link.send_rates_thrust((0.0, 0.0, 0.0), 0.0)  # lockstep: answer each sample
+    return ticks
+
+
+def test_slow_position_stream_repeated_samples_are_never_new(pair):
+    """PX4 sends LOCAL_POSITION_NED at half the attitude rate (EKF2's filter rate): every other tick has no
+    new sample; it is predicted with the IMU from the last one, labelled so, and keeps the sample's age."""
+    link, px4 = pair(pos_every=2, answer_timeout_s=0.5)  # (patient lockstep: no sample superseded under load)
+    px4.start()
+    link.wait_heartbeat(3.0)
+    link.request_streams(250.0)
+    link.reset_rate_counters()
+    ticks = [t for t in _ticks(link, 300) if t.state is not None]
+    assert len(ticks) >= 200
+    sources = [t.position_source for t in ticks]
+    assert set(sources) == {"new", "predicted"}
+    assert abs(sources.count("new") - sources.count("predicted")) <= 0.05 * len(sources)
+    for prev, cur in zip(ticks, ticks[1:]):
+        if cur.t - prev.t < 0.006:  # consecutive vehicle instants (none superseded): a new sample every other
+            assert {prev.position_source, cur.position_source} == {"new", "predicted"}, (prev, cur)
+        if cur.position_source == "predicted":
+            # the sample's own age, vehicle clock (0 when a late attitude sample came after it in one read)
+            assert cur.position_age_s in (pytest.approx(0.004, abs=1e-6), pytest.approx(0.0, abs=1e-6))
+            if prev.position_source == "new" and prev.position_age_s == 0.0:
+                # propagated from the sample the previous tick used as it was: p0 + v0 dt + a dt^2/2
+                dt = cur.t - prev.t
+                a = cur.state.acceleration
+                np.testing.assert_allclose(cur.state.position, prev.state.position + prev.state.velocity * dt +
+                                           0.5 * a * dt * dt, atol=1e-9)
+                np.testing.assert_allclose(cur.state.velocity, prev.state.velocity + a * dt, atol=1e-9)
+        else:
+            assert cur.position_age_s == pytest.approx(0.0, abs=1e-6)
+    assert link.delivered_rate_hz("LOCAL_POSITION_NED") == pytest.approx(125.0, rel=0.03)
+    assert link.delivered_rate_hz("ATTITUDE_QUATERNION") == pytest.approx(250.0, rel=0.03)
+    assert link.stats.position_predicted > 90 and link.stats.position_held == 0
+
+
+def test_hold_mode_holds_repeated_samples(pair):
+    link, px4 = pair(link_kw={"position_mode": "hold"}, pos_every=2, answer_timeout_s=0.5)
+    px4.start()
+    link.wait_heartbeat(3.0)
+    link.request_streams(250.0)
+    ticks = [t for t in _ticks(link, 120) if t.state is not None]
+    assert len(ticks) >= 60
+    for prev, cur in zip(ticks, ticks[1:]):
+        assert cur.position_source in ("new", "held")
+        if cur.position_source == "held":
+            assert prev.position_source == "new"
+            np.testing.assert_array_equal(cur.state.position, prev.state.position)
+
+
+@pytest.mark.parametrize("truth", ["send", "unsupported"])
+def test_truth_stream_request_and_samples(pair, truth):
+    link, px4 = pair(link_kw={"truth": True}, truth=truth)
+    px4.start()
+    link.wait_heartbeat(3.0)
+    res = link.request_streams(250.0)
+    assert "HIL_STATE_QUATERNION" in res
+    _ticks(link, 150)
+    samples = link.pop_truth()
+    if truth == "unsupported":
+        assert res["HIL_STATE_QUATERNION"].name == "UNSUPPORTED"
+        assert samples == [] and all(r.accepted for k, r in res.items() if k != "HIL_STATE_QUATERNION")
+        return
+    assert res["HIL_STATE_QUATERNION"].accepted
+    assert px4.intervals[mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION] == pytest.approx(20000.0)  # 50 Hz, in us
+    assert len(samples) >= 20
+    for ts in samples:
+        assert ts.t * 1000.0 == pytest.approx(round(ts.t * 1000.0), abs=1e-6)  # on the attitude clock (ms)
+        np.testing.assert_allclose(ts.ned, 0.0, atol=0.02)  # standing still at the origin
+        assert ts.lat_deg == pytest.approx(FakePX4.LAT0, abs=1e-6) and ts.q[0] == pytest.approx(1.0, abs=1e-3)
+    gaps = np.diff([ts.t for ts in samples])
+    assert np.median(gaps) == pytest.approx(0.020, abs=0.001)
