@@ -33,6 +33,7 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 
 from offboard import fly
 from offboard.flight import ExitCode, FlightSession, SessionConfig
@@ -49,14 +50,22 @@ ROOT = Path(__file__).resolve().parents[2]
 MISSIONS = sorted((ROOT / "missions").glob("*.yaml"))
 
 # (rms, max) bounds in metres over the mission (t >= 0.5 s), lockstep, emulator sensor noise on
+# RMS / max position error against the estimate. paper_fig3 (Table I's plant): the paper's figure. The SIH
+# missions fly PX4's twin, whose estimate carries EKF2-sized errors (5-8 cm, measured on PX4 SITL): these
+# bounds are regression pins, ~30 % above the seed-0 figures of this revision (hover 10.8 / 22.6 cm, square
+# 8.3 / 20.5, figure8 8.8 / 19.9, paper_fig3_sih 7.8 / 20.5), the issue's allowance between the twin and PX4.
 BOUNDS = {
     "paper_fig3": (0.030, 0.070),  # the issue: <= 3 cm RMS, <= 7 cm max (seed 0: 2.7 / 6.1 cm)
-    "hover": (0.035, 0.090),
-    "square": (0.040, 0.100),
-    "figure8": (0.060, 0.130),
-    "gust_payload": (0.070, 0.160),
+    "hover": (0.140, 0.300),
+    "square": (0.110, 0.270),
+    "figure8": (0.115, 0.260),
+    "paper_fig3_sih": (0.100, 0.270),
+    "gust_payload": (0.140, 0.300),
 }
 DEFAULT_BOUNDS = (0.080, 0.200)
+# the failure tests' short hover: what it checks is behaviour; the twin's estimate errors set its accuracy
+SHORT_RMS_MAX = 0.15
+HOVER_GAINS = yaml.safe_load((ROOT / "missions" / "hover.yaml").read_text())["gains"]
 
 
 
@@ -74,6 +83,7 @@ name: {name}
 vehicle: px4_sih_quadx
 scenario: px4_sih_quadx
 rate_hz: 250
+gains: {json.dumps(HOVER_GAINS)}
 trajectory: {{type: hover, position: [0.0, 0.0, 0.0], duration_s: {duration}}}
 {extra}
 flight: {{takeoff_altitude_m: 1.0, takeoff_duration_s: 2.0, settle_s: 0.5, land_speed_m_s: 0.8, prestream_s: 1.0}}
@@ -219,7 +229,7 @@ def test_sitl_like_ground_offset_and_lossy_link(tmp_path):
     assert s["home_ned"][2] == pytest.approx(1.2, abs=0.1)
     assert s["origin_ned"][2] == pytest.approx(0.2, abs=0.1)
     assert s["link"]["dropped_duplicate"] > 0
-    assert s["missed_periods"] > 0 and s["rms_position_error_m"] < 0.05
+    assert s["missed_periods"] > 0 and s["rms_position_error_m"] < SHORT_RMS_MAX
 
 
 def test_odometry_as_position_source_and_truth_request(tmp_path):
@@ -228,12 +238,13 @@ def test_odometry_as_position_source_and_truth_request(tmp_path):
     code, s = run_fly(tmp_path, str(short_mission(tmp_path)), "--stale-ms", "400", "--odometry", "--truth")
     assert code == 0, s["reason"]
     assert "ODOMETRY" in s["delivered_rates_hz"] and "LOCAL_POSITION_NED" not in s["delivered_rates_hz"]
-    assert s["rms_position_error_m"] < 0.05
+    assert s["rms_position_error_m"] < SHORT_RMS_MAX
     rates = s["stream_rates_hz"]  # every requested stream, measured during the pre-stream
     assert set(rates) == {"ATTITUDE_QUATERNION", "ODOMETRY", "HIGHRES_IMU", "EXTENDED_SYS_STATE",
                           "HIL_STATE_QUATERNION"}
-    for k in ("ATTITUDE_QUATERNION", "ODOMETRY", "HIGHRES_IMU"):
+    for k in ("ATTITUDE_QUATERNION", "HIGHRES_IMU"):
         assert rates[k] == pytest.approx(250.0, rel=0.05), rates
+    assert rates["ODOMETRY"] == pytest.approx(125.0, rel=0.05), rates  # EKF2's filter-update rate, as on PX4
     assert rates["EXTENDED_SYS_STATE"] == pytest.approx(50.0, rel=0.1), rates
     ev = (Path(s["log_dir"]) / "events.log").read_text()
     assert "delivered rates: ATTITUDE_QUATERNION" in ev and "HIGHRES_IMU" in ev.split("delivered rates:")[1]
