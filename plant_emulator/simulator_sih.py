@@ -61,6 +61,27 @@ _W_MAX = 6.0 * math.pi
 _F32_EPS = float(np.finfo(np.float32).eps)
 
 
+
+def _rotate_by_rotvec(q, a0: float, a1: float, a2: float) -> list[float]:
+    """q (x) quat_from_rotvec((a0, a1, a2)), normalized with w >= 0, on floats (the SIH tick's hot path)."""
+    qw, qx, qy, qz = q
+    ang = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    if ang < 1e-12:
+        c = math.sqrt(1.0 + 0.25 * ang * ang)
+        bw, bx, by, bz = 1.0 / c, 0.5 * a0 / c, 0.5 * a1 / c, 0.5 * a2 / c
+    else:
+        sn = math.sin(0.5 * ang) / ang
+        bw, bx, by, bz = math.cos(0.5 * ang), sn * a0, sn * a1, sn * a2
+    nw = qw * bw - qx * bx - qy * by - qz * bz
+    nx = qw * bx + qx * bw + qy * bz - qz * by
+    ny = qw * by - qx * bz + qy * bw + qz * bx
+    nz = qw * bz + qx * by - qy * bx + qz * bw
+    nq = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    if nw / nq < 0:
+        nq = -nq
+    return [nw / nq, nx / nq, ny / nq, nz / nq]
+
+
 class SihVehicle:
     """PX4 SITL SIH quadrotor X with PX4's rate controller and allocation (see the module docstring).
 
@@ -325,24 +346,7 @@ class SihVehicle:
         else:
             self._p = [p[0] + vx * dt, p[1] + vy * dt, p[2] + vz * dt]
             self._v = [vx + vd0 * dt, vy + vd1 * dt, vz + vd2 * dt]
-            # q (x) quat_from_rotvec(w dt), normalized, w >= 0
-            a0, a1, a2 = w0 * dt, w1 * dt, w2 * dt
-            qw, qx, qy, qz = self._q
-            ang = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-            if ang < 1e-12:
-                c = math.sqrt(1.0 + 0.25 * ang * ang)
-                bw, bx, by, bz = 1.0 / c, 0.5 * a0 / c, 0.5 * a1 / c, 0.5 * a2 / c
-            else:
-                sn = math.sin(0.5 * ang) / ang
-                bw, bx, by, bz = math.cos(0.5 * ang), sn * a0, sn * a1, sn * a2
-            nw = qw * bw - qx * bx - qy * by - qz * bz
-            nx = qw * bx + qx * bw + qy * bz - qz * by
-            ny = qw * by - qx * bz + qy * bw + qz * bx
-            nz = qw * bz + qx * by - qy * bx + qz * bw
-            nq = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-            if nw / nq < 0:
-                nq = -nq
-            self._q = [nw / nq, nx / nq, ny / nq, nz / nq]
+            self._q = _rotate_by_rotvec(self._q, w0 * dt, w1 * dt, w2 * dt)
             lo, hi = -_W_MAX, _W_MAX
             self._w = [min(max(w0 + wd0 * dt, lo), hi), min(max(w1 + wd1 * dt, lo), hi),
                        min(max(w2 + wd2 * dt, lo), hi)]
@@ -485,24 +489,7 @@ class SihVehicle:
             gp, gv = self._gm_pos, self._gm_vel
             pos = np.array([p[0] + gp[0], p[1] + gp[1], p[2] + gp[2]])
             vel = np.array([v[0] + gv[0], v[1] + gv[1], v[2] + gv[2]])
-            # q (x) quat_from_rotvec(attitude_std n), normalized, w >= 0
-            a0, a1, a2 = att_std[0] * n[i + 6], att_std[1] * n[i + 7], att_std[2] * n[i + 8]
-            qw, qx, qy, qz = q
-            ang = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-            if ang < 1e-12:
-                c = math.sqrt(1.0 + 0.25 * ang * ang)
-                bw, bx, by, bz = 1.0 / c, 0.5 * a0 / c, 0.5 * a1 / c, 0.5 * a2 / c
-            else:
-                sn = math.sin(0.5 * ang) / ang
-                bw, bx, by, bz = math.cos(0.5 * ang), sn * a0, sn * a1, sn * a2
-            nw = qw * bw - qx * bx - qy * by - qz * bz
-            nx = qw * bx + qx * bw + qy * bz - qz * by
-            ny = qw * by - qx * bz + qy * bw + qz * bx
-            nz = qw * bz + qx * by - qy * bx + qz * bw
-            nq = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-            if nw / nq < 0:
-                nq = -nq
-            qm = np.array([nw / nq, nx / nq, ny / nq, nz / nq])
+            qm = np.array(_rotate_by_rotvec(q, att_std[0] * n[i + 6], att_std[1] * n[i + 7], att_std[2] * n[i + 8]))
         else:
             pos, vel, qm = np.array(p), np.array(v), np.array(q)
         return Measurement(t=self.t, position=pos, velocity=vel, quaternion=qm, body_rates=np.array(self._filt.rates),
