@@ -202,6 +202,8 @@ def test_link_cut_triggers_offboard_loss_and_hold(emulator) -> None:
 
 def test_malformed_input_does_not_break_the_server(emulator) -> None:
     srv, cli = emulator()
+    assert cli.pump_until(lambda c: c.sim_t > 1.05)  # the estimator is up: telemetry carries the sim time
+    rx0 = srv.stats().rx_datagrams
     rng = __import__("random").Random(1)
     for n in (0, 1, 2, 7, 30, 280, 1500, 65000):
         cli.send_raw(bytes(rng.getrandbits(8) for _ in range(n)))
@@ -218,6 +220,9 @@ def test_malformed_input_does_not_break_the_server(emulator) -> None:
     nan = float("nan")
     cli.send(cli.tx.set_attitude_target_encode(0, 1, 1, 0, [nan] * 4, nan, nan, nan, nan))
     cli.send(cli.tx.command_long_encode(1, 1, SET_MODE, 0, nan, nan, nan, nan, nan, nan, nan))
+    # the server reads its socket on its own thread: wait until it has taken every datagram sent
+    # (the empty one may or may not count), not for a sim-time interval that can pass before that
+    assert cli.pump_until(lambda c: srv.stats().rx_datagrams >= rx0 + 14, 10.0), srv.stats()
     cli.pump_for_sim(0.5)
     assert srv.running and srv.error is None
     assert srv.stats().rx_bad > 0
