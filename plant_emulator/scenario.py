@@ -192,6 +192,13 @@ class SensorParams:
     with the given std, as the output of an estimator such as PX4's EKF2, whose errors drift slowly rather
     than jump from sample to sample.
     The rate loop sees the same gyro noise and bias.
+    tilt_error_std_rad (3,), tilt_error_tau_s, velocity_error_tau_s, position_error_tau_s: the SIH twin's
+    model of EKF2's attitude error and what it does (``model: px4_sih`` only; std 0 = off). The reported
+    attitude is off by a Gauss-Markov rotation (body frame, roll/pitch/yaw std and correlation time); the
+    estimator integrates the accelerometer with that attitude, so its velocity takes the error
+    ``dv' = R (dtheta x f) - dv / velocity_error_tau_s`` (GPS pulls it back) and its position
+    ``dp' = dv - dp / position_error_tau_s``. Meanwhile the vehicle, flown on the wrong attitude, really
+    drifts. These errors come on top of the position/velocity Gauss-Markov errors above.
     """
 
     enabled: bool
@@ -204,6 +211,10 @@ class SensorParams:
     accel_bias_mps2: np.ndarray
     position_tau_s: float = 0.0
     velocity_tau_s: float = 0.0
+    tilt_error_std_rad: np.ndarray = field(default_factory=lambda: _ro(np.zeros(3)))
+    tilt_error_tau_s: float = 1.0
+    velocity_error_tau_s: float = 1.0
+    position_error_tau_s: float = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -571,6 +582,10 @@ def _parse_sensors(f: _Fields) -> SensorParams:
         accel_bias_mps2=_ro(s.vec("accel_bias_mps2", 0.0)),
         position_tau_s=s.num("position_tau_s", 0.0, lo=0.0),
         velocity_tau_s=s.num("velocity_tau_s", 0.0, lo=0.0),
+        tilt_error_std_rad=_ro(s.vec("tilt_error_std_rad", 0.0, lo=0.0)),
+        tilt_error_tau_s=s.num("tilt_error_tau_s", 1.0, lo=0.0, lo_open=True),
+        velocity_error_tau_s=s.num("velocity_error_tau_s", 1.0, lo=0.0, lo_open=True),
+        position_error_tau_s=s.num("position_error_tau_s", 1.0, lo=0.0, lo_open=True),
     )
     s.finish()
     return res

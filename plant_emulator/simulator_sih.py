@@ -179,7 +179,8 @@ class SihVehicle:
         sc = self.scenario
         ini = sc.initial
         ss = np.random.SeedSequence(self.seed)
-        g_rng, m_rng, n_rng = (np.random.Generator(np.random.PCG64(s)) for s in ss.spawn(3))
+        g_rng, m_rng, n_rng, e_rng = (np.random.Generator(np.random.PCG64(s)) for s in ss.spawn(4))
+        self._ekf_rng = e_rng  # the tilt-error model's own stream: the other draws stay as they were
         self._gust = GustProcess(sc.wind, self._dt, g_rng)
         self._meas_rng = m_rng
         self._noise_rng = n_rng
@@ -193,6 +194,9 @@ class SihVehicle:
         self._sens_f = (tuple(float(x) for x in sens.position_std_m), tuple(float(x) for x in sens.velocity_std_mps),
                         tuple(float(x) for x in sens.attitude_std_rad), float(sens.position_tau_s),
                         float(sens.velocity_tau_s))
+        tstd = tuple(float(x) for x in sens.tilt_error_std_rad)
+        self._tilt_f = (tstd, float(sens.tilt_error_tau_s), float(sens.velocity_error_tau_s),
+                        float(sens.position_error_tau_s)) if any(x > 0.0 for x in tstd) else None
         self._g = float(sc.gravity)
         self._mean_wind = tuple(float(x) for x in sc.wind.mean_mps)
         self._zv = SineSum(sc.zeta_v)
@@ -223,6 +227,9 @@ class SihVehicle:
         self._gm_t: float | None = None
         self._gm_pos = [0.0, 0.0, 0.0]
         self._gm_vel = [0.0, 0.0, 0.0]
+        self._ekf_th = [0.0, 0.0, 0.0]  # tilt-error model: attitude error (body rotation vector), rad
+        self._ekf_dv = [0.0, 0.0, 0.0]  # ... the velocity error it integrates into, m/s
+        self._ekf_dp = [0.0, 0.0, 0.0]  # ... and the position error, m
         self._torque = (0.0, 0.0, 0.0)
         self._update_imu()
 
@@ -466,6 +473,26 @@ class SihVehicle:
         self._meas_i = i + 9
         return self._meas_buf, i
 
+    def _ekf_errors(self, dt: float | None, q: tuple[float, float, float, float]
+                    ) -> tuple[list[float], list[float], list[float]]:
+        """Advance the tilt-error model (scenario sensors.tilt_error_*) over dt: EKF2's attitude error, the
+        velocity error it integrates into, and the position error that follows (see SensorParams)."""
+        std, tau, tau_v, tau_p = self._tilt_f
+        th, dv, dp = self._ekf_th, self._ekf_dv, self._ekf_dp
+        nz = self._ekf_rng.standard_normal(3)
+        if dt is None:
+            th = [std[0] * nz[0], std[1] * nz[1], std[2] * nz[2]]  # the stationary distribution
+        elif dt > 0.0:
+            a = math.exp(-dt / tau)
+            c = math.sqrt(1.0 - a * a)
+            th = [a * th[0] + c * std[0] * nz[0], a * th[1] + c * std[1] * nz[1], a * th[2] + c * std[2] * nz[2]]
+            e = _cross_rotated(q, th, self._accel)
+            av, ap = math.exp(-dt / tau_v), math.exp(-dt / tau_p)
+            dv = [av * dv[k] + tau_v * (1.0 - av) * e[k] for k in range(3)]
+            dp = [ap * dp[k] + tau_p * (1.0 - ap) * dv[k] for k in range(3)]
+        self._ekf_th, self._ekf_dv, self._ekf_dp = th, dv, dp
+        return th, dv, dp
+
     def measure(self) -> Measurement:
         """What PX4 publishes at the last tick: estimator position/velocity/attitude (with the scenario's
         errors), the filtered body rates, the accelerometer and the kinematic acceleration."""
@@ -487,13 +514,29 @@ class SihVehicle:
             self._gm_vel = _gauss_markov(self._gm_vel, vel_std, vel_tau, n, i + 3, dt)
             self._gm_t = self.t
             gp, gv = self._gm_pos, self._gm_vel
+            a0, a1, a2 = att_std[0] * n[i + 6], att_std[1] * n[i + 7], att_std[2] * n[i + 8]
+            if self._tilt_f is not None:
+                th, dv, dp = self._ekf_errors(dt, (qw, qx, qy, qz))
+                a0, a1, a2 = a0 + th[0], a1 + th[1], a2 + th[2]
+                gp = [gp[0] + dp[0], gp[1] + dp[1], gp[2] + dp[2]]
+                gv = [gv[0] + dv[0], gv[1] + dv[1], gv[2] + dv[2]]
             pos = np.array([p[0] + gp[0], p[1] + gp[1], p[2] + gp[2]])
             vel = np.array([v[0] + gv[0], v[1] + gv[1], v[2] + gv[2]])
-            qm = np.array(_rotate_by_rotvec(q, att_std[0] * n[i + 6], att_std[1] * n[i + 7], att_std[2] * n[i + 8]))
+            qm = np.array(_rotate_by_rotvec(q, a0, a1, a2))
         else:
             pos, vel, qm = np.array(p), np.array(v), np.array(q)
         return Measurement(t=self.t, position=pos, velocity=vel, quaternion=qm, body_rates=np.array(self._filt.rates),
                            specific_force_body=np.array(self._accel), acceleration_ned=acc, landed=self._grounded)
+
+
+def _cross_rotated(q: tuple[float, float, float, float], th: list[float], f: list[float]) -> list[float]:
+    """R(q) (th x f): the NED acceleration error of integrating the body specific force f with an attitude
+    that is off by the small body rotation th."""
+    c0, c1, c2 = th[1] * f[2] - th[2] * f[1], th[2] * f[0] - th[0] * f[2], th[0] * f[1] - th[1] * f[0]
+    qw, qx, qy, qz = q
+    return [(1 - 2 * (qy * qy + qz * qz)) * c0 + 2 * (qx * qy - qw * qz) * c1 + 2 * (qx * qz + qw * qy) * c2,
+            2 * (qx * qy + qw * qz) * c0 + (1 - 2 * (qx * qx + qz * qz)) * c1 + 2 * (qy * qz - qw * qx) * c2,
+            2 * (qx * qz - qw * qy) * c0 + 2 * (qy * qz + qw * qx) * c1 + (1 - 2 * (qx * qx + qy * qy)) * c2]
 
 
 def _floats(v) -> list[float]:

@@ -51,10 +51,19 @@ rate_controller:
 
 sensors:                      # EKF2's errors against SIH's truth, measured on PX4 v1.15.2 SITL SIH hovers
   enabled: true               # (LOCAL_POSITION_NED minus HIL_STATE_QUATERNION, four 10 s hovers): std 2-7 cm
-  position_std_m: [0.05, 0.05, 0.08]   # north/east, 6-13 cm down, drifting with a correlation time of 0.7-2.4 s;
+  position_std_m: [0.03, 0.03, 0.08]   # north/east, 6-13 cm down, drifting with a correlation time of 0.7-2.4 s;
   position_tau_s: 1.3         # offsets of up to 20 cm (mostly down) over a flight are not modelled
   velocity_std_mps: 0.04
   velocity_tau_s: 0.5
+  # EKF2's attitude error and what it does (the SIH twin's tilt-error model, SensorParams). On PX4 SITL SIH
+  # the estimated roll is off by 0.45-0.86 deg (std, ~1.3 s), pitch by 0.12-0.48 deg, over 13 flights; the
+  # velocity, integrated with that attitude, runs 0.11-0.18 m/s off in y (roll) and 0.03-0.11 in x for
+  # 1-2.5 s, and no longer integrates to the reported position (0.3-3 m apart after 10-25 s). The vehicle,
+  # flown on that attitude, really drifts.
+  tilt_error_std_rad: [0.014, 0.005, 0.0]
+  tilt_error_tau_s: 3.0
+  velocity_error_tau_s: 1.5   # GPS velocity fusion pulling the integrated error back
+  position_error_tau_s: 0.7   # GPS position fusion pulling the position back
   attitude_std_rad: 0.002
   gyro_std_radps: 0.0         # not used by the SIH twin: it has SIH's own gyro and accelerometer noise
   accel_std_mps2: 0.0

@@ -160,7 +160,7 @@ def _twin_available() -> bool:
 # 2 cm/s over 0.2 s, attitude 2 mrad); None keeps the scenario's own (px4_sih_quadx today: position
 # 5/5/8 cm over 1.3 s and velocity 4 cm/s over 0.5 s, fitted to PX4 SITL's EKF2 against SIH's truth).
 LOW = {"enabled": True, "position_std_m": 0.01, "position_tau_s": 1.0, "velocity_std_mps": 0.02,
-       "velocity_tau_s": 0.2, "attitude_std_rad": 0.002}
+       "velocity_tau_s": 0.2, "attitude_std_rad": 0.002, "tilt_error_std_rad": 0.0}
 
 
 def _sih_scenario(case: str, sensors: dict | None = LOW):
@@ -224,15 +224,17 @@ def test_sih_missions_meet_the_px4_targets(name, rate, every, inner, case):
 @pytest.mark.skipif(not _twin_available(), reason="plant_emulator has no SIH twin")
 @pytest.mark.parametrize("name,rate,every", [("hover", 250.0, 2), ("hover", 50.0, 1), ("figure8", 250.0, 2)])
 def test_sih_missions_on_the_twins_own_estimator_errors(name, rate, every):
-    """With px4_sih_quadx's own (larger) estimator errors: the error against the estimate is then set by
-    the EKF's 5-8 cm drift the vehicle has to chase (about 8-10 cm RMS in hover for any gains that keep
-    the tilt near 3 deg), so the PX4 targets are not asserted; what is: no limit cycle, bounded tilt, and
-    the figures stay near today's (regression pins, 25 % above the values simulated with seed 0)."""
+    """With px4_sih_quadx's own (larger) estimator errors, EKF2's as measured on PX4 SITL (its attitude
+    error, the velocity error that integrates from it, the position drift): the error against the estimate
+    is then set by what the vehicle has to chase (10-13 cm RMS in hover on the twin, as on PX4 SITL, for
+    gains that keep the tilt near 3-5 deg), so the PX4 targets are not asserted; what is: no limit cycle,
+    bounded tilt, and the figures stay near today's (regression pins, 25 % above the values simulated with
+    seed 0: hover 9.8 cm / 3.4 deg at 250 Hz, 13.5 cm / 5.2 deg at 50 Hz; figure8 10.2 cm)."""
     m = mission.load(f"missions/{name}.yaml")
     r = simulate.run(m, scenario=_sih_scenario("nominal", sensors=None), rate_hz=rate, position_every=every,
                      warmup_s=5.0)
     s = r.summary
-    pins = {("hover", 250.0): (0.092, 3.7), ("hover", 50.0): (0.110, 3.9), ("figure8", 250.0): (0.097, None)}
+    pins = {("hover", 250.0): (0.098, 3.4), ("hover", 50.0): (0.135, 5.2), ("figure8", 250.0): (0.102, None)}
     rms, tilt = pins[(name, rate)]
     assert not s["diverged"] and s["max_body_rate_rad_s"] < 2.0
     assert s["rms_position_error_m"] <= 1.25 * rms
