@@ -29,8 +29,10 @@ with exactly one SET_ATTITUDE_TARGET, which also keeps a lockstep emulator's clo
 9. **land**: a vertical descent at ``flight.land_speed_m_s`` (C^4 speed ramp) that continues 1 m below
    the ground; touchdown is a fresh EXTENDED_SYS_STATE ON_GROUND within 0.5 m of home height, or the
    vehicle stopped (|v_z| < 0.2 m/s) within 0.5 m of home height while the reference is 0.25 m below it,
-   for 0.3 s. In the last ``land_level_agl_m`` (10 cm) above home the body-rate commands are zero: the
-   thrust is at its minimum there, where the law's 1/T rate gain would turn noise into large rates.
+   for 0.3 s, or stopped so while a fresh ON_GROUND says it is down whatever its estimated height (EKF2's
+   height drifts). While landing the geofence has no floor (its z max is not enforced). In the last
+   ``land_level_agl_m`` (10 cm) above home the body-rate commands are zero: the thrust is at its minimum
+   there, where the law's 1/T rate gain would turn noise into large rates.
 10. **touchdown**: thrust ramped to zero over 0.5 s (zero rates), then **disarm** (retried while PX4
     says "not landed"), done when the ACK or the heartbeat says disarmed.
 
@@ -74,6 +76,7 @@ import numpy as np
 
 from .control.trajectory import smooth_move
 from .control.types import RateThrustSetpoint, Reference, VehicleState
+from .control.velocity_observer import VelocityBiasObserver
 from .flightlog import FlightLog, SummaryAccumulator
 from .link import (
     HOLD,
@@ -372,6 +375,9 @@ class FlightSession:
         self._stream_results: dict[str, str] = {}
         self.stream_rates: dict[str, float | None] | None = None
         self._src_counts = {"new": 0, "predicted": 0, "held": 0}
+        # the velocity made consistent with the position (vehicle file's estimator block; off: unchanged)
+        self._vobs = VelocityBiasObserver(self.mission.vehicle.velocity_observer)
+        self._vbias_max = 0.0
         # ground truth (HIL_STATE_QUATERNION)
         self._truth_note_done = False
         self._truth_last = None  # newest TruthSample
@@ -523,6 +529,10 @@ class FlightSession:
         s["position_mode"] = self.link_config.position_mode
         s["pos_source_counts"] = dict(self._src_counts)  # closed-loop steps (take-off, mission, landing)
         s["wait_time_s"] = _r(self._waited_s) if self._waited_s is not None else None
+        vc = self._vobs.config
+        s["velocity_observer_rad_s"] = vc.bandwidth_rad_s if vc.enabled else None
+        s["velocity_bias_final_mps"] = self._vobs.bias.round(4).tolist() if vc.enabled else None
+        s["velocity_bias_max_mps"] = _r(self._vbias_max) if vc.enabled else None
         rates = self.stream_rates
         if rates is None and link is not None and self._stream_plan:
             rates = {k: _r(link.delivered_rate_hz(k)) for k in self._stream_plan}
@@ -778,12 +788,15 @@ class FlightSession:
             if not tick.state.is_finite():
                 self._abort("non-finite state (NaN/inf in telemetry)")
                 return
+            self._observe_velocity(tick)
             if phase in _CLOSED_LOOP:
                 self._closed_loop(tick)
             else:
                 self._touchdown_tick(tick)
             return
         # pre-arm phases: neutral setpoints, sequencing
+        if tick.state is not None and tick.state.is_finite():
+            self._observe_velocity(tick)
         if phase == Phase.PREFLIGHT:
             if self._preflight_ok(tick):
                 if self._good_since is None:
@@ -975,9 +988,18 @@ class FlightSession:
         self._land_deadline = self._t_now + self._ref_traj.duration + 15.0
         self._set_phase(Phase.LAND, f"descending at {fp.land_speed_m_s:g} m/s")
 
+    def _observe_velocity(self, tick: Tick) -> None:
+        """Feed the velocity observer with each position sample not used before (every tick before arming
+        too, so that the bias is known at take-off)."""
+        s = tick.state
+        if s is not None and tick.position_source == "new" and s.is_finite():
+            self._vobs.update(tick.t, s.position, s.velocity)
+            self._vbias_max = max(self._vbias_max, float(np.max(np.abs(self._vobs.bias))))
+
     def _mission_frame(self, s: VehicleState) -> VehicleState:
-        return VehicleState(t=s.t, position=s.position - self.origin, velocity=s.velocity, attitude=s.attitude,
-                            body_rates=s.body_rates, acceleration=s.acceleration)
+        """The state the law sees: mission-frame position, and the velocity less the observer's bias."""
+        return VehicleState(t=s.t, position=s.position - self.origin, velocity=self._vobs.correct(s.velocity),
+                            attitude=s.attitude, body_rates=s.body_rates, acceleration=s.acceleration)
 
     def _reference(self, t: float) -> Reference:
         """The reference at vehicle time t; moves take-off -> mission -> land when a leg ends."""
@@ -1016,9 +1038,12 @@ class FlightSession:
         if w > self.max_rate:
             return f"body rate {w:.2f} rad/s > limits.max_body_rate_rad_s {self.max_rate:g}"
         p, h, lo, hi = s.position, self.home, self.geo_min, self.geo_max
+        # while landing the fence has no floor: the descent goes on below the arming height by design (until
+        # touchdown or the landing deadline), and the estimated height may have drifted below it
+        floor = math.inf if self.phase == Phase.LAND else float(hi[2])
         for i in range(3):
             rel = float(p[i]) - float(h[i])
-            if rel < lo[i] or rel > hi[i]:
+            if rel < lo[i] or rel > (hi[i] if i < 2 else floor):
                 relv = np.round(s.position - self.home, 2).tolist()
                 return f"position {relv} m (from home) outside the geofence {lo.tolist()}..{hi.tolist()}"
         return ""
@@ -1090,12 +1115,19 @@ class FlightSession:
         # PX4's landed state counts only when it is fresh and the state agrees (near home height): a stale
         # or wrong ON_GROUND must never cut the thrust in the air
         ess_fresh = time.perf_counter() - st.ext_state_rx < 0.5
-        on_ground = st.landed_state == LandedState.ON_GROUND and ess_fresh and agl < 0.5 and t - self.phase_t0 > 0.5
-        if on_ground or (blocked and agl < 0.5):
+        px4_landed = st.landed_state == LandedState.ON_GROUND and ess_fresh and t - self.phase_t0 > 0.5
+        on_ground = px4_landed and agl < 0.5
+        # PX4's land detector and a descent that cannot go on agree, whatever the estimated height says:
+        # EKF2's height can drift by a metre over a flight (PX4 SITL SIH), so that the ground is not where
+        # the arming height was
+        drifted = blocked and px4_landed and agl >= 0.5
+        if on_ground or (blocked and agl < 0.5) or drifted:
             if self._touch_since is None:
                 self._touch_since = t
             if on_ground or t - self._touch_since >= 0.3:
-                how = "EXTENDED_SYS_STATE ON_GROUND" if on_ground else "stopped on the ground"
+                how = ("EXTENDED_SYS_STATE ON_GROUND" if on_ground else
+                       "EXTENDED_SYS_STATE ON_GROUND and stopped, away from the arming height (estimate drift)"
+                       if drifted else "stopped on the ground")
                 self._ramp_from = self._last_sp.thrust_n
                 self._set_phase(Phase.TOUCHDOWN, f"{how} ({agl:+.2f} m from home height); cutting thrust")
                 return
@@ -1230,7 +1262,8 @@ class FlightSession:
                 if self._log_origin is None:
                     self._log_origin = pos + np.array([0.0, 0.0, -self.mission.flight.takeoff_altitude_m])
                 pos = pos - self._log_origin
-            row += [*pos.tolist(), *s.velocity.tolist(), *s.attitude.tolist(), *s.body_rates.tolist()]
+            vel = tick.state.velocity if tick.state is not None else s.velocity  # the autopilot's, uncorrected
+            row += [*pos.tolist(), *vel.tolist(), *s.attitude.tolist(), *s.body_rates.tolist()]
             row += s.acceleration.tolist() if s.acceleration is not None else [None] * 3
         else:
             row += [None] * 16
@@ -1242,6 +1275,7 @@ class FlightSession:
         row += [*(sigma.tolist() if sigma is not None else [None] * 3), zt, err, latency * 1e3,
                 tick.position_age_s * 1e3 if math.isfinite(tick.position_age_s) else None,
                 tick.position_source if tick.state is not None else None]
+        row += self._vobs.bias.tolist() if self._vobs.config.enabled else [None] * 3
         return row
 
     # ---- the wait for the vehicle ------------------------------------------------------------

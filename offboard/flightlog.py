@@ -54,6 +54,7 @@ CSV_COLUMNS: tuple[str, ...] = (
     "latency_ms",  # telemetry received -> setpoint sent, wall clock
     "pos_age_ms",  # age of the position sample at this step, vehicle clock
     "pos_source",  # new (sample not used before) | predicted (last sample propagated with the IMU) | held
+    "vbias_x", "vbias_y", "vbias_z",  # the velocity observer's bias b^, m/s (vx - vbias is what the law used)
 )  # fmt: skip
 
 TRUTH_COLUMNS: tuple[str, ...] = (

@@ -21,6 +21,7 @@ from .control.baselines import PX4CascadedController
 from .control.design import DesignInputs, RateLoopModel
 from .control.params import ControllerConfig, L1Gains, NominalModel
 from .control.trajectory import CircleTrajectory, FigureEightTrajectory, SetpointTrajectory, Trajectory
+from .control.velocity_observer import VelocityObserverConfig
 
 VEHICLE_DIR = Path(__file__).resolve().parent / "vehicles"
 MISSION_DIR = Path(__file__).resolve().parents[1] / "missions"
@@ -187,6 +188,9 @@ class VehicleModel:
 
     rate_loop: the autopilot's body-rate loop as seen from the companion (the design check's and the
     simulation's "fopdt" inner loop), or None when the vehicle file has no ``rate_loop`` block.
+    velocity_observer: how the autopilot's velocity estimate is made consistent with its position before
+    the law uses it (:mod:`offboard.control.velocity_observer`; the vehicle file's ``estimator`` block).
+    Off by default.
     """
 
     name: str
@@ -194,6 +198,7 @@ class VehicleModel:
     thrust_model: ThrustModel
     description: str = ""
     rate_loop: RateLoopModel | None = None
+    velocity_observer: VelocityObserverConfig = field(default_factory=VelocityObserverConfig)
 
 
 def load_vehicle(name_or_path: str | Path) -> VehicleModel:
@@ -234,6 +239,7 @@ def parse_vehicle(data: Any, source: str | None = None) -> VehicleModel:
     )
     tm.done()
     rate_loop = _parse_rate_loop(n.node("rate_loop")) if n.has("rate_loop") else None
+    vobs = _parse_estimator(n.node("estimator")) if n.has("estimator") else VelocityObserverConfig()
     n.done()
     nominal = NominalModel(
         mass_kg=mass,
@@ -245,7 +251,24 @@ def parse_vehicle(data: Any, source: str | None = None) -> VehicleModel:
     )
     if nominal.hover_thrust_n >= t_max:
         raise MissionError("thrust_max_n", f"{t_max} N cannot hover the nominal {mass} kg", source)
-    return VehicleModel(name=name, nominal=nominal, thrust_model=model, description=desc, rate_loop=rate_loop)
+    return VehicleModel(name=name, nominal=nominal, thrust_model=model, description=desc, rate_loop=rate_loop,
+                        velocity_observer=vobs)
+
+
+def _parse_estimator(n: _Node) -> VelocityObserverConfig:
+    """The vehicle file's ``estimator`` block: what the companion does with the autopilot's estimate.
+
+    velocity_bias_bandwidth_rad_s (rad/s, >= 0; 0 = off): the velocity observer's bandwidth;
+    velocity_bias_damping (default 0.7); velocity_bias_max_mps (default 0.5 m/s); source (text).
+    """
+    cfg = VelocityObserverConfig(
+        bandwidth_rad_s=n.number("velocity_bias_bandwidth_rad_s", 0.0, min=0.0, max=10.0),
+        damping=n.number("velocity_bias_damping", 0.7, min=0.0, strict_min=True, max=5.0),
+        max_bias_mps=n.number("velocity_bias_max_mps", 0.5, min=0.0, max=5.0),
+    )
+    n.string("source", "")
+    n.done()
+    return cfg
 
 
 RATE_LOOP_TYPES = ("fopdt", "first_order")

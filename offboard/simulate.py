@@ -34,6 +34,7 @@ from plant_emulator.vehicle import Vehicle
 
 from .control.design import RateLoopModel
 from .control.types import RateThrustSetpoint, VehicleState
+from .control.velocity_observer import VelocityBiasObserver
 from .mission import Mission
 
 try:  # the factory that picks PX4 SITL's SIH twin for scenarios with model: px4_sih
@@ -247,15 +248,20 @@ def run(
         rng = np.random.default_rng(np.random.SeedSequence([0 if seed is None else int(seed), 0x5EED]))
         loop = FopdtRateLoop(model, h, hover, noise_std=rate_noise_std, noise_tau_s=rate_noise_tau_s, rng=rng)
     held = None
+    vobs = VelocityBiasObserver(mission.vehicle.velocity_observer)  # as the daemon: the vehicle file's
     for k in range(-n_warm, n):
         t = k * Ts
         meas = veh.measure()
+        fresh = True
         if position_every > 1:
-            if held is None or (k + n_warm) % position_every == 0:
+            fresh = held is None or (k + n_warm) % position_every == 0
+            if fresh:
                 held = (np.array(meas.position), np.array(meas.velocity))
             meas = replace(meas, position=held[0], velocity=held[1])
         state = _state_of(meas, offset, use_acceleration)
         state.t = t
+        if vobs.config.enabled:
+            state.velocity = vobs.update(t, state.position, state.velocity) if fresh else vobs.correct(state.velocity)
         r = mission.trajectory.sample(t) if k >= 0 else r0
         if k == -n_warm:
             ctrl.reset(state, r)

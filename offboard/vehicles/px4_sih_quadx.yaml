@@ -23,3 +23,11 @@ rate_loop:                               # PX4's body-rate loop as the companion
                                          # minus PX4's loop structure simulated without transport, 90 ms)
                                          # less the 40 Hz gyro filter's ~4 ms, rounded
   source: PX4 v1.15.2 SITL SIH rate steps, tests/data/rate_steps_px4_sih.csv.gz
+estimator:                               # what the companion does with PX4's estimate (offboard.control.velocity_observer)
+  # EKF2's velocity on PX4 v1.15.2 SITL SIH drifts 0.1-0.15 m/s (std) off SIH's truth with a correlation time
+  # of 1.5-2.5 s, and its logged velocity integrates to a path 0.5-3 m away from its own logged position
+  # over a 10-25 s flight. With A_x -1 that bias alone holds the vehicle ~10 cm from the reference (the
+  # estimate-relative hover error followed it with a correlation of 0.8-0.9). The observer replaces the
+  # velocity below this bandwidth by the derivative of the position; it is transparent when they agree.
+  velocity_bias_bandwidth_rad_s: 1.0
+  source: PX4 v1.15.2 SITL SIH hovers and figure-8s, LOCAL_POSITION_NED against HIL_STATE_QUATERNION

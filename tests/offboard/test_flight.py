@@ -549,6 +549,29 @@ def test_geofence_breach_triggers_hold(tmp_path, emulator):
     assert srv.wait_for(lambda s: s.mode == "HOLD", timeout_s=5.0).armed
 
 
+@pytest.mark.parametrize("drift_m", [0.8, -0.8])
+def test_estimated_height_drift_does_not_stop_the_landing(tmp_path, emulator, drift_m):
+    """EKF2's height drifts by up to a metre over a PX4 SITL flight. Here the reported z jumps by drift_m
+    during the mission (the vehicle moves to hold the estimate), so that on the ground the estimate is 0.8 m
+    below the arming height (beyond the fence's 0.5 m floor) or 0.8 m above it. The landing ends on PX4's
+    land detector (and, above, the stopped descent), not on a geofence failsafe or the landing deadline."""
+    srv, port = emulator()
+    rec = Recorder()
+
+    def drift() -> None:
+        srv.call(lambda px4: setattr(px4.streams, "local_z_offset_m", drift_m))
+
+    _mission_then(rec, 0.5, drift)
+    extra = "limits: {geofence: {min: [-3.0, -3.0, -3.0], max: [3.0, 3.0, 0.5]}}"
+    res = session(short_mission(tmp_path, "drift", extra, duration=5.0), port, tmp_path, rec).run()
+    assert res.exit_code == ExitCode.OK, res.reason
+    touchdown = next(e for e in rec.events if "phase touchdown" in e)
+    assert "ON_GROUND" in touchdown
+    assert ("away from the arming height" in touchdown) == (drift_m < 0), touchdown
+    assert res.summary["failsafe"] is None
+    assert not srv.status().armed
+
+
 def test_px4_leaving_offboard_stops_commanding_and_never_fights(tmp_path, emulator):
     srv, port = emulator()
     rec = Recorder()

@@ -142,6 +142,16 @@ def test_parametric_trajectories_parse():
     assert e.value.field == "trajectory.radius_m"  # a circle's field on a figure eight: unknown
 
 
+def _refused_vehicle_fields(base: dict, block: str, cases: list[tuple[str, object, str]]) -> None:
+    """Each (key, bad value, words of the error) in the vehicle file's block is refused, naming the field."""
+    for key, value, words in cases:
+        bad = copy.deepcopy(base)
+        bad[block][key] = value
+        with pytest.raises(MissionError) as e:
+            mission.parse_vehicle(bad)
+        assert e.value.field == f"{block}.{key}" and words in str(e.value), (key, str(e.value))
+
+
 def test_vehicle_rate_loop_block():
     sih = mission.load_vehicle("px4_sih_quadx")
     rl = sih.rate_loop
@@ -150,20 +160,31 @@ def test_vehicle_rate_loop_block():
     assert rl.thrust_tau_s == 0.05 and "rate steps" in rl.source
     assert mission.load_vehicle("paper").rate_loop is None  # no block: the scenario's loop is used
     base = yaml.safe_load(Path("offboard/vehicles/px4_sih_quadx.yaml").read_text())
-    for key, value, words in [
+    _refused_vehicle_fields(base, "rate_loop", [
         ("tau_s", [0.05, 0.0, 0.3], "time constants"),
         ("delay_s", [0.05, 0.05], "list of 3"),
         ("type", "pid", "expected one of"),
         ("bogus", 1, "unknown field"),
-    ]:
-        bad = copy.deepcopy(base)
-        bad["rate_loop"][key] = value
-        with pytest.raises(MissionError) as e:
-            mission.parse_vehicle(bad)
-        assert e.value.field == f"rate_loop.{key}" and words in str(e.value), key
+    ])
     fo = copy.deepcopy(base)
     fo["rate_loop"] = {"type": "first_order", "tau_s": 0.03}
     assert mission.parse_vehicle(fo).rate_loop.tau_s == 0.03
+
+
+def test_vehicle_estimator_block():
+    sih = mission.load_vehicle("px4_sih_quadx")
+    assert sih.velocity_observer.enabled and sih.velocity_observer.bandwidth_rad_s == 1.0
+    assert not mission.load_vehicle("paper").velocity_observer.enabled  # no block: off
+    base = yaml.safe_load(Path("offboard/vehicles/px4_sih_quadx.yaml").read_text())
+    _refused_vehicle_fields(base, "estimator", [
+        ("velocity_bias_bandwidth_rad_s", -1.0, ">="),
+        ("velocity_bias_damping", 0.0, ">"),
+        ("velocity_bias_bandwidth_rad_s", "fast", "number"),
+        ("bogus", 1, "unknown field"),
+    ])
+    off = copy.deepcopy(base)
+    off["estimator"] = {"velocity_bias_bandwidth_rad_s": 0}
+    assert not mission.parse_vehicle(off).velocity_observer.enabled
 
 
 SIH_MISSIONS = ("hover", "square", "figure8", "gust_payload", "paper_fig3_sih")

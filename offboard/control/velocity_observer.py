@@ -1,0 +1,111 @@
+"""A velocity made consistent with the position: removes the estimator's slow velocity bias.
+
+Why: PX4's EKF2 fuses GPS into its position, but its velocity can run 0.1-0.3 m/s off for seconds
+(on PX4 v1.15.2 SITL SIH, the logged velocity integrates to a path 0.5-3 m away from the logged position
+over a 10-25 s flight, while SIH's true velocity integrates to its true position within 5 cm).
+The position law (8) feeds the velocity error back with A_v and the position error with A_x, so a velocity
+bias ``b`` holds the position ``b / |A_x|`` away from the reference: 10 cm at A_x = -1 for b = 0.1 m/s.
+The L1 adaptation cannot remove it: a velocity offset is not a force, and it does not show in the
+predictor's error (the predictor follows the measured velocity).
+
+What: a second-order observer of the bias ``b`` (per axis) from the position and velocity samples::
+
+    x^' = (v - b^) + l1 (p - x^)          l1 = 2 zeta w
+    b^' =          - l2 (p - x^)          l2 = w^2
+
+The law is given ``v - b^``. Above the bandwidth ``w`` that is the estimator's velocity; below it, the
+derivative of the estimator's position. If the position and velocity are consistent (p' = v, as on a
+vehicle without this estimator error), ``b^`` stays 0 and the law sees the velocity unchanged: the
+observer is transparent to the design check's loop. Pure math: the caller passes the sample times.
+
+Units: m, m/s, s, rad/s; arrays of shape (3,) in any frame (a bias does not depend on the origin).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["VelocityBiasObserver", "VelocityObserverConfig"]
+
+
+@dataclass(frozen=True)
+class VelocityObserverConfig:
+    """bandwidth_rad_s: w above (0: off, the velocity passes unchanged). damping: zeta.
+    max_bias_mps: |b^| per axis is clamped to this (a larger disagreement is not a bias to trust).
+    max_gap_s: a position sample further apart than this from the previous one restarts the observer
+    from that sample with its bias kept (a gap is not information about the bias)."""
+
+    bandwidth_rad_s: float = 0.0
+    damping: float = 0.7
+    max_bias_mps: float = 0.5
+    max_gap_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("bandwidth_rad_s", "damping", "max_bias_mps", "max_gap_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"velocity observer: {name} must be a finite number >= 0, got {v!r}")
+        if self.bandwidth_rad_s > 0.0 and self.damping <= 0.0:
+            raise ValueError("velocity observer: damping must be > 0 when bandwidth_rad_s > 0")
+
+    @property
+    def enabled(self) -> bool:
+        return self.bandwidth_rad_s > 0.0
+
+
+@dataclass
+class VelocityBiasObserver:
+    """Feed each new position sample with :meth:`update`; correct any velocity with :meth:`correct`.
+
+    >>> obs = VelocityBiasObserver(VelocityObserverConfig(bandwidth_rad_s=1.0))
+    >>> for k in range(2000):  # a vehicle at rest whose estimator reports 0.1 m/s east
+    ...     _ = obs.update(k * 0.01, np.zeros(3), np.array([0.0, 0.1, 0.0]))
+    >>> np.round(obs.bias, 3).tolist()
+    [0.0, 0.1, 0.0]
+    """
+
+    config: VelocityObserverConfig
+    x_hat: np.ndarray | None = None
+    bias: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    t: float | None = None
+    v_last: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self.x_hat, self.t, self.v_last = None, None, None
+        self.bias = np.zeros(3)
+
+    def update(self, t: float, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+        """Take a position sample and the velocity sample of the same instant (s, m, m/s); returns the
+        corrected velocity ``velocity - bias``. A sample that is not finite, or not newer than the last
+        one, changes nothing."""
+        p = np.asarray(position, dtype=float)
+        v = np.asarray(velocity, dtype=float)
+        cfg = self.config
+        if not cfg.enabled:
+            return v
+        if not (math.isfinite(t) and np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
+            return v - self.bias
+        if self.x_hat is None or self.t is None or self.v_last is None or t - self.t > cfg.max_gap_s:
+            self.x_hat, self.t, self.v_last = p.copy(), t, v.copy()
+            return v - self.bias
+        dt = t - self.t
+        if dt <= 0.0:
+            return v - self.bias
+        w, z = cfg.bandwidth_rad_s, cfg.damping
+        l1, l2 = 2.0 * z * w, w * w
+        # the prediction integrates the velocity with the trapezoid rule (a curved path at 125 Hz would
+        # otherwise look like a bias of a few mm/s), then the correction over the interval (dt << 1/w)
+        x_pred = self.x_hat + (0.5 * (v + self.v_last) - self.bias) * dt
+        r = p - x_pred
+        self.x_hat = x_pred + l1 * dt * r
+        self.bias = np.clip(self.bias - l2 * dt * r, -cfg.max_bias_mps, cfg.max_bias_mps)
+        self.t, self.v_last = t, v.copy()
+        return v - self.bias
+
+    def correct(self, velocity: np.ndarray) -> np.ndarray:
+        """``velocity - bias`` (unchanged when the observer is off)."""
+        v = np.asarray(velocity, dtype=float)
+        return v - self.bias if self.config.enabled else v
