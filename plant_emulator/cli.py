@@ -2,10 +2,12 @@
 
     plant-emulator [--scenario NAME|FILE] [--lockstep | --speed X] [--bind HOST:PORT] [--peer HOST:PORT]
                    [--seed N] [--physics-hz N] [--param NAME=VALUE ...] [--duration S]
-                   [--impairment FILE.yaml] [--estimator-startup-s S] [--local-z-offset M] [--quiet]
+                   [--impairment FILE.yaml] [--estimator-startup-s S] [--local-z-offset M]
+                   [--signing-key HEX|PASSPHRASE | --signing-key-file FILE] [--quiet]
 
-Defaults mimic PX4 SITL's onboard link: bound on 127.0.0.1:14580, sending to 127.0.0.1:14540 (and to
-whoever last sent to us). Prints a one-line live status (mode, armed, landed state, altitude, simulated
+Defaults mimic PX4 SITL's onboard link: bound on 127.0.0.1:14580, sending to 127.0.0.1:14540 until a
+client is heard, then to the first client for good (PX4's latch: at once for a localhost partner, after
+3 s otherwise). Prints a one-line live status (mode, armed, landed state, altitude, simulated
 time, real-time factor): rewritten in place on a terminal, one plain line per second otherwise.
 Ctrl-C or SIGTERM stops it cleanly (exit code 0).
 
@@ -89,6 +91,14 @@ def build_parser() -> argparse.ArgumentParser:
                          "(default: the scenario's estimator.startup_s, 36 for px4_sih_quadx)")
     ap.add_argument("--local-z-offset", type=float, default=0.0, metavar="M",
                     help="offset added to reported local z (PX4 SITL shows about +1 m; default 0)")
+    sk = ap.add_mutually_exclusive_group()
+    sk.add_argument("--signing-key", metavar="HEX|PASSPHRASE",
+                    help="MAVLink 2 signing: act only on correctly signed frames (replays refused by their "
+                         "timestamp; unsigned RADIO_STATUS excepted) and sign every frame sent. 64 hex digits, "
+                         "or a passphrase (its SHA-256)")
+    sk.add_argument("--signing-key-file", type=Path, metavar="FILE",
+                    help="the same key from a file: 32 raw bytes, 64 hex digits or a passphrase "
+                         "('-': read it from stdin)")
     ap.add_argument("--status-hz", type=float, default=4.0, help="status line refresh rate on a terminal")
     ap.add_argument("--quiet", action="store_true", help="no status output")
     return ap
@@ -117,13 +127,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError) as exc:
             print(f"plant-emulator: bad impairment file {a.impairment}: {exc}", file=sys.stderr)
             return 2
+    from .mavlink_signing import SigningKey
     from .server import EmulatorServer
 
+    signing = None
+    try:
+        if a.signing_key:
+            signing = SigningKey.from_text(a.signing_key)
+        elif a.signing_key_file is not None and str(a.signing_key_file) == "-":  # from stdin (offboard fly)
+            signing = SigningKey.from_text(sys.stdin.read(4096))
+        elif a.signing_key_file is not None:
+            signing = SigningKey.from_file(a.signing_key_file)
+    except (OSError, ValueError) as exc:
+        print(f"plant-emulator: bad signing key: {exc}", file=sys.stderr)
+        return 2
     try:
         srv = EmulatorServer(scenario=a.scenario, bind=a.bind, peer=peer, lockstep=a.lockstep, speed=a.speed,
                              seed=a.seed, physics_hz=a.physics_hz, impairment=impairment, params=dict(a.param),
                              estimator_startup_s=a.estimator_startup_s, local_z_offset_m=a.local_z_offset,
-                             lockstep_engaged_timeout_s=a.lockstep_timeout)
+                             lockstep_engaged_timeout_s=a.lockstep_timeout, signing=signing)
         srv.open()
     except ScenarioError as exc:
         print(f"plant-emulator: {exc}", file=sys.stderr)

@@ -9,6 +9,7 @@ No sockets and no clocks here (see :mod:`plant_emulator.wire` and :mod:`plant_em
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import struct
@@ -110,6 +111,13 @@ except ImportError:  # pragma: no cover
         return _REV8[c & 0xFF] << 8 | _REV8[c >> 8]
 
 
+_F32_MAX = 3.4028234663852886e38
+
+
+def _f32(v: float) -> float:
+    return v if abs(v) <= _F32_MAX or not math.isfinite(v) else math.copysign(math.inf, v)
+
+
 class FrameEncoder:
     """MAVLink 2 framing for one system/component with one sequence counter.
 
@@ -135,15 +143,27 @@ class FrameEncoder:
             meta = (cls.unpacker, bytes((cls.crc_extra,)), cls.id)  # type: ignore[attr-defined]
             self._meta[cls] = meta
         st, extra, mid = meta
-        payload = st.pack(*values).rstrip(b"\x00") or b"\x00"
+        try:
+            packed = st.pack(*values)
+        except OverflowError:  # a double beyond float32's range: +-inf, as PX4's float fields would hold
+            packed = st.pack(*(_f32(v) if isinstance(v, float) else v for v in values))
+        payload = packed.rstrip(b"\x00") or b"\x00"
         mav = self.mav
         seq = mav.seq
         mav.seq = (seq + 1) & 0xFF
         mav.total_packets_sent += 1
-        hdr = bytes((0xFD, len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent, mid & 0xFF, (mid >> 8) & 0xFF,
-                     mid >> 16))
+        sg = mav.signing
+        signed = sg.sign_outgoing and sg.secret_key is not None
+        hdr = bytes((0xFD, len(payload), 1 if signed else 0, 0, seq, mav.srcSystem, mav.srcComponent, mid & 0xFF,
+                     (mid >> 8) & 0xFF, mid >> 16))
         crc = crc_x25(hdr[1:] + payload + extra)
-        return hdr + payload + bytes((crc & 0xFF, crc >> 8))
+        frame = hdr + payload + bytes((crc & 0xFF, crc >> 8))
+        if not signed:
+            return frame
+        # MAVLink 2 signature block, as pymavlink's packing (plant_emulator.mavlink_signing)
+        block = struct.pack("<BQ", sg.link_id, sg.timestamp)[:7]
+        sg.timestamp += 1
+        return frame + block + hashlib.sha256(sg.secret_key + frame + block).digest()[:6]
 
 
 class MavlinkOutput:

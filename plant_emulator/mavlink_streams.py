@@ -305,15 +305,15 @@ class MavlinkStreams:
         lat0 = self.origin_lat_deg
         lat = lat0 + math.degrees(x / 6371000.0)
         lon = self.origin_lon_deg + math.degrees(y / (6371000.0 * math.cos(math.radians(lat0))))
-        return int(round(lat * 1e7)), int(round(lon * 1e7))
+        return _i32(lat * 1e7), _i32(lon * 1e7)
 
     def _b_global_position_int(self, t: float, m: Sample) -> bytes:
         x, y, z = m.pos
         lat, lon = self._latlon(x, y)
-        alt_mm = int(round((self.origin_alt_m - z) * 1000))
+        alt_mm = _i32((self.origin_alt_m - z) * 1000)
         home = self.commander.home
         home_z = home[2] if home is not None else self.ground_z
-        rel_mm = int(round((home_z - z) * 1000))
+        rel_mm = _i32((home_z - z) * 1000)
         yaw = euler(m.q)[2]
         hdg = int(round(math.degrees(yaw) % 360.0 * 100)) % 36000
         vx, vy, vz = (max(-32768, min(32767, int(round(c * 100)))) for c in m.vel)
@@ -352,7 +352,7 @@ class MavlinkStreams:
         w = m.rates
         mag = qrot_inv(m.q, self._MAG_NED)
         alt = self.origin_alt_m - m.pos[2]
-        press = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
+        press = 1013.25 * max(0.0, 1.0 - 2.25577e-5 * alt) ** 5.25588  # real even 44 km up or beyond
         return self.enc.fast(mavlink.MAVLink_highres_imu_message, int(m.t * 1e6), f[0], f[1], f[2], w[0], w[1], w[2],
                              mag[0], mag[1], mag[2], press, 0.0, alt, 25.0, self._IMU_FIELDS, 0)
 
@@ -362,7 +362,7 @@ class MavlinkStreams:
             return None
         x, y, z = home
         lat, lon = self._latlon(x, y)
-        alt_mm = int(round((self.origin_alt_m - z) * 1000))
+        alt_mm = _i32((self.origin_alt_m - z) * 1000)
         hy = self.commander.home_yaw
         q = [math.cos(hy / 2), 0.0, 0.0, math.sin(hy / 2)]
         return self._pack(self.mav.home_position_encode(lat, lon, alt_mm, x, y, self._local_z(z), q, 0.0, 0.0, 0.0,
@@ -392,3 +392,11 @@ class MavlinkStreams:
         uid = 0x4E4D455F58345850  # "PX4_EMN"
         return self.mav.autopilot_version_encode(caps, sw, 0, 0, 0, bytes(8), bytes(8), bytes(8), 0x26AC, 0x11, uid,
                                                  bytes(18))
+
+
+def _i32(v: float) -> int:
+    """A scaled value as an int32 field: rounded, clamped to the field's range (a vehicle flown off the map
+    by absurd setpoints must not break the stream), 0 when not finite."""
+    if not math.isfinite(v):
+        return 0
+    return max(-2147483648, min(2147483647, int(round(v))))

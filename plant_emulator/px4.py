@@ -1,7 +1,7 @@
 """PX4's behaviour as a companion computer sees it over MAVLink, on top of a simulated vehicle: the
 composition of the emulated PX4 modules, laid out as PX4 is.
 
-Written from PX4's source (v1.14/v1.15) and docs/NOTES-px4.md. No sockets and no clocks here: the
+Written from PX4's source (v1.14/v1.15) and docs/px4-facts.md. No sockets and no clocks here: the
 server feeds decoded messages and the simulated time in, and sends out the encoded bytes produced.
 
 Module map (each module's docstring names the PX4 source and the parameters it imitates):

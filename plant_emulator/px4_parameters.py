@@ -4,7 +4,7 @@ module that declares them. The order is the parameter index of the param protoco
 
 Defaults are PX4 v1.15's with two exceptions: MPC_THR_HOVER and THR_MDL_FAC are overwritten from the
 scenario by :class:`plant_emulator.px4.Px4`, and COM_OBL_RC_ACT defaults to 5 (Hold) here - PX4's
-default is 0 (Position, which without RC descends); a companion-only setup sets 5 (see NOTES-px4.md).
+default is 0 (Position, which without RC descends); a companion-only setup sets 5 (see docs/px4-facts.md).
 The simulated vehicle may add its own (the SIH twin's SIH_*, MC_*RATE_*, IMU_*, CA_*), registered at
 start-up by :class:`plant_emulator.px4.Px4`.
 """

@@ -6,7 +6,7 @@ Every field is checked on load; a bad or unknown key raises :class:`ScenarioErro
 path (``actuator.thrust_max_n``), the value found and what was expected.
 
 Conventions: NED world, FRD body, SI units, quaternions (w, x, y, z) rotating body vectors into NED.
-The model is the paper's (1)-(5) with thrust vector ``-T R e_z`` (see docs/NOTES-paper.md):
+The model is the paper's (1)-(5) with thrust vector ``-T R e_z`` (see docs/paper-readings.md):
 
     v_dot = -diag(drag)(v - w)/m + g e_z + (eta/m)(-T R e_z) + zeta_v(t)     (2)
     w_dot = J^-1 (J w x w) + J^-1 E tau + zeta_omega(t)                      (5)

@@ -54,6 +54,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
+from .mavlink_signing import SigningKey, enable_signing, signing_counts
 from .px4 import MSG_ATTITUDE_QUATERNION, MSG_SET_ATTITUDE_TARGET, Px4, Px4Config, Px4Status, crc_x25, mavlink
 from .scenario import Scenario, load_scenario
 from .vehicle import make_vehicle
@@ -128,6 +129,10 @@ class ServerStats:
     overruns: int
     uplink: dict[str, int]
     downlink: dict[str, int]
+    client: tuple[str, int] | None = None  # the latched client address (PX4's partner), None before
+    signing: dict[str, int] | None = None  # with a signing key: mavlink_signing.signing_counts of the uplink
+    rx_unlatched: int = 0  # datagrams dropped before the latch
+    rx_foreign: int = 0  # datagrams from other addresses after it (parsed, never answered)
 
 
 class EmulatorServer:
@@ -166,7 +171,8 @@ class EmulatorServer:
                  estimator_startup_s: float | None = None, local_z_offset_m: float = 0.0,
                  lockstep_timeout_s: float | None = None, control_hz: float = 250.0,
                  lockstep_engaged_timeout_s: float = 0.5,
-                 pack_datagrams: bool = True, max_datagram_bytes: int = 1200) -> None:
+                 pack_datagrams: bool = True, max_datagram_bytes: int = 1200,
+                 signing: SigningKey | None = None) -> None:
         self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         physics_hz = float(physics_hz)
         if not (math.isfinite(physics_hz) and physics_hz > 0):
@@ -200,6 +206,10 @@ class EmulatorServer:
         self._stop = threading.Event()
         self._parser = mavlink.MAVLink(None)
         self._parser.robust_parsing = True
+        self.signing = signing
+        if signing is not None:  # act only on signed frames; sign every frame sent (mavlink_signing)
+            enable_signing(self._parser, signing, sign_outgoing=False)
+            enable_signing(self.px4.mavlink_out.mav, signing, sign_outgoing=True)
         self._rx_messages = 0
         self._rx_bad = 0
         self._steps = 0
@@ -351,7 +361,10 @@ class EmulatorServer:
                 rx_datagrams=ep.rx_datagrams if ep else 0, tx_datagrams=ep.tx_datagrams if ep else 0,
                 rx_messages=self._rx_messages, rx_bad=self._rx_bad, lockstep_waits=self.gate.waits,
                 lockstep_answered=self.gate.answered, lockstep_timeouts=self.gate.timeouts,
-                overruns=self.clock.overruns, uplink=dict(vars(self._up.stats)), downlink=dict(vars(self._down.stats)))
+                overruns=self.clock.overruns, uplink=dict(vars(self._up.stats)), downlink=dict(vars(self._down.stats)),
+                client=ep.client if ep else None, rx_unlatched=ep.rx_unlatched if ep else 0,
+                rx_foreign=ep.rx_foreign if ep else 0,
+                signing=signing_counts(self._parser) if self.signing is not None else None)
 
     # ---------------------------------------------------------------------------------------------
     # The loop
@@ -376,7 +389,7 @@ class EmulatorServer:
         p.have_prefix_error = False
 
     def _decode(self, datagram: bytes) -> list[Any]:
-        fast = fast_decode_set_attitude_target(datagram)
+        fast = fast_decode_set_attitude_target(datagram) if self.signing is None else None
         if fast is not None:
             return [fast]
         try:
@@ -445,7 +458,7 @@ class EmulatorServer:
     def _receive(self) -> None:
         ep = self.endpoint
         assert ep is not None
-        datagrams = ep.recv_all()
+        datagrams = ep.recv_all(now_s=self.vehicle.t - self._sim_start)
         if not datagrams:
             return
         with self.lock:

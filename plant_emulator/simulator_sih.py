@@ -132,13 +132,32 @@ class SihVehicle:
         v = float(value)
         if not math.isfinite(v):
             raise ValueError(f"{name} must be finite, got {value!r}")
+        if name in _POSITIVE_PARAMS and v <= 0.0:
+            # PX4 would take it and SIH would divide by it (NaN state); the twin refuses it, and the
+            # parameter protocol echoes the old value
+            raise ValueError(f"{name} must be > 0, got {v:g}")
+        if name in _NONNEG_PARAMS and v < 0.0:
+            raise ValueError(f"{name} must be >= 0, got {v:g}")
+        old = self._params[name]
         self._params[name] = v
+        if name.startswith("SIH_I"):
+            try:
+                np.linalg.cholesky(self._inertia_of(self._params))
+            except np.linalg.LinAlgError:
+                self._params[name] = old
+                raise ValueError(f"{name} = {v:g} makes the inertia matrix not positive definite") from None
         if name in MC_RATE_PARAMS:
             self._rc.set_params({name: v})
         elif name in CA_PARAMS:
             self._ca.set_params({name: v})
         else:
             self._apply_params()
+
+    @staticmethod
+    def _inertia_of(p: dict[str, float]) -> np.ndarray:
+        return np.array([[p["SIH_IXX"], p["SIH_IXY"], p["SIH_IXZ"]],
+                         [p["SIH_IXY"], p["SIH_IYY"], p["SIH_IYZ"]],
+                         [p["SIH_IXZ"], p["SIH_IYZ"], p["SIH_IZZ"]]])
 
     def _apply_params(self) -> None:
         p = self._params
@@ -151,9 +170,7 @@ class SihVehicle:
         self._dt = new_dt
         self._hz = 1.0 / self._dt
         self._mass = p["SIH_MASS"]
-        self._J = np.array([[p["SIH_IXX"], p["SIH_IXY"], p["SIH_IXZ"]],
-                            [p["SIH_IXY"], p["SIH_IYY"], p["SIH_IYZ"]],
-                            [p["SIH_IXZ"], p["SIH_IYZ"], p["SIH_IZZ"]]])
+        self._J = self._inertia_of(p)
         self._Jinv = 100.0 * np.linalg.inv(100.0 * self._J)  # sih.cpp guards the inverse the same way
         self._tmax = p["SIH_T_MAX"]
         self._filt_cfg = (p["IMU_GYRO_CUTOFF"], p["IMU_DGYRO_CUTOFF"])
@@ -537,6 +554,11 @@ def _cross_rotated(q: tuple[float, float, float, float], th: list[float], f: lis
     return [(1 - 2 * (qy * qy + qz * qz)) * c0 + 2 * (qx * qy - qw * qz) * c1 + 2 * (qx * qz + qw * qy) * c2,
             2 * (qx * qy + qw * qz) * c0 + (1 - 2 * (qx * qx + qz * qz)) * c1 + 2 * (qy * qz - qw * qx) * c2,
             2 * (qx * qz - qw * qy) * c0 + 2 * (qy * qz + qw * qx) * c1 + (1 - 2 * (qx * qx + qy * qy)) * c2]
+
+
+_POSITIVE_PARAMS = frozenset({"SIH_MASS", "SIH_IXX", "SIH_IYY", "SIH_IZZ", "IMU_INTEG_RATE"})
+_NONNEG_PARAMS = frozenset({"SIH_T_MAX", "SIH_Q_MAX", "SIH_L_ROLL", "SIH_L_PITCH", "SIH_KDV", "SIH_KDW", "SIH_T_TAU",
+                            "IMU_GYRO_CUTOFF", "IMU_DGYRO_CUTOFF"})
 
 
 def _floats(v) -> list[float]:

@@ -419,12 +419,22 @@ class LockstepGate:
 # --------------------------------------------------------------------------------------------------
 
 
+LATCH_AFTER_S = 3.0  # PX4 mavlink_receiver: a non-localhost partner is latched only after 3 s
+
+
 class UdpEndpoint:
-    """A non-blocking UDP socket with big buffers.
+    """A non-blocking UDP socket with big buffers, with PX4's client latch.
+
+    PX4's ``mavlink_receiver.cpp`` (UDP) sends to its configured partner until it hears a client, then
+    latches the source address of the first datagram it receives, once and for good: at once when the
+    configured partner is localhost (127.0.0.1, SITL's default), otherwise only after the link has run
+    3 s; datagrams that arrive before the latch are dropped unparsed. After the latch PX4 still parses
+    datagrams from any address (only MAVLink signing keeps strangers out) but never sends to them.
 
     Args:
         bind: local (host, port); port 0 picks a free port (see :attr:`bound_port`).
-        peer: where to send until a datagram arrives; ``None`` sends nothing until then.
+        peer: the configured partner: where to send until the latch; ``None`` sends nothing until then
+            (and latches like a localhost partner).
     """
 
     def __init__(self, bind: tuple[str, int] = ("127.0.0.1", 14580),
@@ -439,6 +449,9 @@ class UdpEndpoint:
         self.sock.bind((bind[0], int(bind[1])))
         self.peer = (peer[0], int(peer[1])) if peer is not None else None
         self.last_sender: tuple[str, int] | None = None
+        self.client: tuple[str, int] | None = None  # the latched client (PX4's client source address)
+        self.rx_unlatched = 0  # datagrams dropped before the latch
+        self.rx_foreign = 0  # datagrams from an address other than the latched client (still parsed)
         self.rx_datagrams = 0
         self.tx_datagrams = 0
         self.tx_errors = 0
@@ -454,16 +467,24 @@ class UdpEndpoint:
 
     @property
     def destination(self) -> tuple[str, int] | None:
-        """Where datagrams go now: the last sender, else the configured peer."""
-        return self.last_sender if self.last_sender is not None else self.peer
+        """Where datagrams go now: the latched client, else the configured peer."""
+        return self.client if self.client is not None else self.peer
+
+    def _may_latch(self, now_s: float | None) -> bool:
+        if self.peer is None or self.peer[0] in ("127.0.0.1", "localhost"):
+            return True
+        return now_s is None or now_s > LATCH_AFTER_S
 
     def fileno(self) -> int:
         return self.sock.fileno()
 
-    def recv_all(self, limit: int = 4096) -> list[bytes]:
-        """Read every datagram waiting (at most ``limit``), remembering the last sender."""
+    def recv_all(self, limit: int = 4096, now_s: float | None = None) -> list[bytes]:
+        """Read every datagram waiting (at most ``limit``) and latch the client (class docstring);
+        ``now_s``: time since the link started (the vehicle's clock; None: past the 3 s). Returns the
+        datagrams to parse: none from before the latch."""
         out: list[bytes] = []
         recv = self.sock.recvfrom
+        n = 0
         for _ in range(limit):
             try:
                 data, addr = recv(MAX_DATAGRAM)
@@ -473,15 +494,24 @@ class UdpEndpoint:
                 if exc.errno in (errno.ECONNREFUSED, errno.ECONNRESET, errno.EHOSTUNREACH, errno.ENETUNREACH):
                     continue
                 break
-            self.last_sender = (addr[0], addr[1])
+            n += 1
+            sender = (addr[0], addr[1])
+            self.last_sender = sender
+            if self.client is None:
+                if not self._may_latch(now_s):
+                    self.rx_unlatched += 1
+                    continue
+                self.client = sender
+            elif sender != self.client:
+                self.rx_foreign += 1
             out.append(data)
-        self.rx_datagrams += len(out)
+        self.rx_datagrams += n
         return out
 
     def send(self, data: bytes) -> None:
         """Send one datagram to :attr:`destination` (silently dropped if there is none or the kernel
         refuses it: UDP gives no guarantee anyway)."""
-        dest = self.last_sender if self.last_sender is not None else self.peer
+        dest = self.client if self.client is not None else self.peer
         if dest is None:
             return
         try:

@@ -229,6 +229,37 @@ def test_malformed_input_does_not_break_the_server(emulator) -> None:
     assert cli.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == ACC
 
 
+def test_a_stray_sender_cannot_take_the_link(emulator) -> None:
+    """PX4's client latch: 3000 fuzzed datagrams (and valid heartbeats) from another port after the client
+    was latched do not redirect a single datagram; the client keeps its telemetry."""
+    srv, cli = emulator()
+    assert cli.pump_until(lambda c: c.sim_t > 1.05)
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stranger.bind(("127.0.0.1", 0))
+    stranger.setblocking(False)
+    try:
+        rng = __import__("random").Random(7)
+        tx = M.MAVLink(None, srcSystem=42, srcComponent=190)
+        hb0 = cli.counts.get("HEARTBEAT", 0)
+        for k in range(3000):
+            if k % 100 == 0:
+                data = tx.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(tx)
+            else:
+                data = bytes(rng.getrandbits(8) for _ in range(rng.randrange(1, 300)))
+            stranger.sendto(data, cli.dest)
+            if k % 300 == 0:
+                cli.pump(0.0)
+        assert cli.pump_until(lambda c: srv.stats().rx_foreign >= 3000, 20.0), srv.stats()
+        cli.pump_for_sim(2.5)
+        st = srv.stats()
+        assert st.client == ("127.0.0.1", cli.port) and st.rx_foreign >= 3000
+        assert cli.counts.get("HEARTBEAT", 0) >= hb0 + 2  # still ours
+        with pytest.raises(BlockingIOError):
+            stranger.recvfrom(65535)  # not one datagram went to the stranger
+    finally:
+        stranger.close()
+
+
 def test_timesync_and_params_over_the_wire(emulator) -> None:
     srv, cli = emulator()
     assert cli.pump_until(lambda c: c.sim_t > 1.05)  # the estimator is up: telemetry carries the sim time

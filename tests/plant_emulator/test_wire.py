@@ -121,23 +121,55 @@ def test_cut_window_drops_both_new_and_queued_packets() -> None:
     assert up.submit(1.2, b"x") == []  # uplink cut too
 
 
-def test_udp_endpoint_replies_to_the_last_sender() -> None:
+def test_udp_endpoint_latches_its_first_client_like_px4() -> None:
+    """PX4 mavlink_receiver.cpp: with a localhost partner the first sender is latched at once, for good;
+    later senders are still read (parsed) but never answered."""
     ep = UdpEndpoint(("127.0.0.1", 0), None)
+    a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         assert ep.bound_port > 0 and ep.destination is None
         ep.send(b"nobody")  # no destination yet: silently nothing
-        a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        a.bind(("127.0.0.1", 0))
-        a.settimeout(2.0)
+        for s_ in (a, b):
+            s_.bind(("127.0.0.1", 0))
+            s_.settimeout(2.0)
         a.sendto(b"hello", ("127.0.0.1", ep.bound_port))
         assert ep.wait_readable(1.0)
-        assert ep.recv_all() == [b"hello"]
-        assert ep.destination == a.getsockname()
+        assert ep.recv_all(now_s=0.0) == [b"hello"]
+        assert ep.client == a.getsockname() and ep.destination == a.getsockname()
         ep.send(b"back")
         assert a.recvfrom(100)[0] == b"back"
         assert ep.recv_all() == []
-        a.close()
+        b.sendto(b"stranger", ("127.0.0.1", ep.bound_port))  # a second sender does not take the link
+        assert ep.wait_readable(1.0)
+        assert ep.recv_all(now_s=10.0) == [b"stranger"]
+        assert ep.client == a.getsockname() and ep.rx_foreign == 1
+        ep.send(b"still yours")
+        assert a.recvfrom(100)[0] == b"still yours"
+        b.settimeout(0.2)
+        with pytest.raises(TimeoutError):
+            b.recvfrom(100)
     finally:
+        a.close()
+        b.close()
+        ep.close()
+
+
+def test_udp_endpoint_waits_3_s_before_latching_a_remote_partner() -> None:
+    """A non-localhost partner: PX4 drops what arrives in the link's first 3 s, then latches."""
+    ep = UdpEndpoint(("127.0.0.1", 0), ("192.0.2.1", 14540))  # TEST-NET-1: sends go nowhere
+    a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        a.bind(("127.0.0.1", 0))
+        a.sendto(b"early", ("127.0.0.1", ep.bound_port))
+        assert ep.wait_readable(1.0)
+        assert ep.recv_all(now_s=2.9) == [] and ep.rx_unlatched == 1 and ep.client is None
+        assert ep.destination == ("192.0.2.1", 14540)
+        a.sendto(b"late", ("127.0.0.1", ep.bound_port))
+        assert ep.wait_readable(1.0)
+        assert ep.recv_all(now_s=3.1) == [b"late"] and ep.client == a.getsockname()
+    finally:
+        a.close()
         ep.close()
 
 
