@@ -31,7 +31,7 @@ gains:                      # tuned for PX4's rate loop, not Table I's (see offb
                             # keeps the resulting tilt near 3 deg in hover (simulated on the SIH twin with its
                             # EKF-like errors: 0.35x with A_x -1.3, A_v -2: 4.8 deg; 0.5x: 9 deg)
   d_omega: 56.0
-  bias_compensation: true   # feed e^{-A_v Ts} sigma^ to the filter: no sampling sag (NOTES-paper.md)
+  bias_compensation: true   # feed e^{-A_v Ts} sigma^ to the filter: no sampling sag (docs/paper-readings.md)
 trajectory:
   type: hover               # hold `position` for `duration_s`
   position: [0.0, 0.0, 0.0] # m, mission frame
@@ -42,6 +42,9 @@ limits:                     # the daemon's failsafe envelope (exceeding it -> st
   max_tilt_deg: 35.0        # measured tilt
   max_body_rate_rad_s: 4.0  # measured |rate| per axis; commanded rates are clamped to it
   geofence: {min: [-3.0, -3.0, -3.0], max: [3.0, 3.0, 1.0]}   # m NED box around the arming position
+                            # (no floor while landing: EKF2's height drifts; touchdown ends the descent)
+  max_position_error_m: 1.5 # |x - x_ref| during the mission (vs the estimate): past it, stop (safe action)
+  warn_position_error_m: 0.5  # past it, a WARNING in the events (once per excursion)
 flight:                     # the legs `offboard fly` adds around the trajectory
   takeoff_altitude_m: 1.0   # climb above the arming position: the mission origin
   takeoff_duration_s: 4.0   # s of C^4 climb

@@ -168,6 +168,7 @@ class SessionConfig:
     heartbeat_lost_s: float = 3.5
     touchdown_ramp_s: float = 0.5
     land_level_agl_m: float = 0.10  # landing: below this height above home, command level (zero) body rates
+    takeoff_min_fraction: float = 0.3  # the climb must reach this share of the take-off altitude, else disarm
     disarm_timeout_s: float = 15.0
     abort_linger_s: float = 3.0
     rate_tolerance: float = 0.10
@@ -362,6 +363,10 @@ class FlightSession:
         self._log_origin: np.ndarray | None = None
         self._retry_at: float | None = None
         self._takeoff_end = math.inf
+        self._climb_end = math.inf  # vehicle time the climb leg ends (the take-off check)
+        self._err_warned = False  # tracking error above limits.warn_position_error_m, said once per excursion
+        self._max_err_limit = float(mission.limits.max_position_error_m)
+        self._warn_err = float(mission.limits.warn_position_error_m)
         self._abort_code = ExitCode.FAILSAFE
         self._abort_reason = ""
         self._abort_mode = HOLD
@@ -970,6 +975,7 @@ class FlightSession:
         self._ref_traj = smooth_move(home_mf, first, max(0.5, fp.takeoff_duration_s))
         self._ref_t0 = tick.t
         self._takeoff_end = tick.t + max(0.5, fp.takeoff_duration_s) + fp.settle_s
+        self._climb_end = tick.t + max(0.5, fp.takeoff_duration_s)
         self._armed_seen = False
         self._hb_seq_mark = self.link.status.heartbeat_seq
         sm = self._mission_frame(s)
@@ -1086,6 +1092,8 @@ class FlightSession:
         err_vec = sm.position - ref.position
         err = float(np.linalg.norm(err_vec))
         self._last_err = err
+        if self._check_tracking(t, err, sm):
+            return
         sigma = d.sigma_hat if d is not None and d.sigma_hat is not None else np.zeros(3)
         zt = float(np.max(np.abs(d.z_tilde))) if d is not None and d.z_tilde is not None and len(d.z_tilde) else 0.0
         src = tick.position_source
@@ -1106,6 +1114,39 @@ class FlightSession:
             self._armed_seen = True
         if self.phase == Phase.LAND:
             self._detect_touchdown(sm, ref, t)
+
+    def _check_tracking(self, t: float, err: float, sm: VehicleState) -> bool:
+        """The take-off check at the end of the climb, and the tracking-error limit and warning during the
+        mission. True when the flight was stopped (the setpoint already sent stands; nothing more)."""
+        if self.phase == Phase.TAKEOFF and t >= self._climb_end:
+            self._climb_end = math.inf  # once
+            home_z = float((self.home - self.origin)[2])
+            climbed = home_z - float(sm.position[2])
+            want = self.mission.flight.takeoff_altitude_m
+            st = self.link.status
+            ess_fresh = time.perf_counter() - st.ext_state_rx < 0.5
+            on_ground = st.landed_state == LandedState.ON_GROUND and ess_fresh
+            if climbed < self.cfg.takeoff_min_fraction * want or (on_ground and climbed < 0.5 * want):
+                why = (f"take-off did not happen: {climbed:.2f} m above the arming point after the "
+                       f"{self.mission.flight.takeoff_duration_s:g} s climb to {want:g} m"
+                       + (" (PX4: ON_GROUND)" if on_ground else ""))
+                self._exit_on_done, self._reason_on_done = ExitCode.FAILSAFE, why
+                self._failsafe = why
+                self._event(f"FAILSAFE: {why}; cutting thrust and disarming on the ground")
+                self._ramp_from = self._last_sp.thrust_n if self._last_sp is not None else 0.0
+                self._set_phase(Phase.TOUCHDOWN, "take-off failed: thrust to zero, then disarm")
+                return True
+        if self.phase != Phase.MISSION:
+            return False
+        if err > self._max_err_limit:
+            self._abort(f"limit: tracking error {err:.2f} m > limits.max_position_error_m {self._max_err_limit:g}")
+            return True
+        if err > self._warn_err and not self._err_warned:
+            self._err_warned = True
+            self._event(f"WARNING: tracking error {err:.2f} m > limits.warn_position_error_m {self._warn_err:g}")
+        elif err < 0.8 * self._warn_err:
+            self._err_warned = False
+        return False
 
     def _detect_touchdown(self, sm: VehicleState, ref: Reference, t: float) -> None:
         st = self.link.status

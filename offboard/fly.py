@@ -3,6 +3,7 @@
     offboard fly MISSION [--connect URL] [--scenario NAME|FILE] [--vehicle NAME|FILE] [--rate HZ]
                  [--controller NAME] [--log DIR] [--summary FILE.json] [--seed N] [--realtime]
                  [--wait-s S] [--position-mode predict|hold] [--truth]
+                 [--signing-key HEX|PASSPHRASE | --signing-key-file FILE] [--require-signed]
 
 Without ``--connect`` the built-in emulator (``python -m plant_emulator``) is started as a subprocess on
 free loopback ports, in lockstep with the daemon (``--realtime``: on the wall clock), with the mission's
@@ -71,8 +72,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="what to ask PX4 for on a failsafe in the air (default: hold)")
     p.add_argument("--stale-ms", type=float, metavar="MS",
                    help="telemetry watchdog limit (default: max(100 ms, 5 control periods))")
-    p.add_argument("--signing-key", metavar="HEX|PASSPHRASE",
-                   help="MAVLink 2 signing: 64 hex digits, or a passphrase hashed with SHA-256")
+    sk = p.add_mutually_exclusive_group()
+    sk.add_argument("--signing-key", metavar="HEX|PASSPHRASE",
+                    help="MAVLink 2 signing: sign every frame sent; 64 hex digits, or a passphrase hashed with "
+                         "SHA-256. The built-in emulator gets the same key (it then acts on signed frames only)")
+    sk.add_argument("--signing-key-file", metavar="FILE",
+                    help="the same key from a file: 32 raw bytes, 64 hex digits or a passphrase")
+    p.add_argument("--require-signed", action="store_true",
+                   help="with a key: ignore telemetry that is not correctly signed (unsigned RADIO_STATUS "
+                        "excepted). PX4 v1.15 signs nothing: use it with a signing vehicle or router")
     p.add_argument("--odometry", action="store_true",
                    help="take position/velocity from ODOMETRY instead of LOCAL_POSITION_NED")
     p.add_argument("--sysid", type=int, default=0, help="autopilot system id (default: first heard)")
@@ -135,7 +143,8 @@ class Emulator:
     """The built-in emulator as a subprocess: ``python -m plant_emulator`` on loopback."""
 
     def __init__(self, scenario: str, peer_port: int, seed: int = 0, lockstep: bool = True,
-                 log_path: Path | None = None, extra: list[str] | None = None) -> None:
+                 log_path: Path | None = None, extra: list[str] | None = None,
+                 signing_key: bytes | None = None) -> None:
         self.port = free_udp_port()
         while self.port == peer_port:
             self.port = free_udp_port()
@@ -143,6 +152,9 @@ class Emulator:
                     "--bind", f"127.0.0.1:{self.port}", "--peer", f"127.0.0.1:{peer_port}", "--seed", str(seed)]
         if lockstep:
             self.cmd.append("--lockstep")
+        self._key = signing_key
+        if signing_key is not None:  # the key goes through stdin: never on a command line or in a log
+            self.cmd += ["--signing-key-file", "-"]
         self.cmd += ["--quiet", *(extra or [])]
         self.log_path = log_path
         self.proc: subprocess.Popen | None = None
@@ -156,8 +168,12 @@ class Emulator:
         if self.log_path is not None:
             self._log_file = open(self.log_path, "w")
             out = self._log_file
-        self.proc = subprocess.Popen(self.cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
-                                     env=env, start_new_session=True)
+        self.proc = subprocess.Popen(self.cmd, stdin=subprocess.PIPE if self._key is not None else subprocess.DEVNULL,
+                                     stdout=out, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        if self._key is not None:
+            assert self.proc.stdin is not None
+            self.proc.stdin.write(self._key.hex().encode())
+            self.proc.stdin.close()
         return self
 
     def stop(self) -> int | None:
@@ -185,11 +201,14 @@ class Emulator:
 class ThreadEmulator:
     """The built-in emulator in a thread of this process (``--emulator thread``)."""
 
-    def __init__(self, scenario: str, peer_port: int, seed: int = 0, lockstep: bool = True) -> None:
+    def __init__(self, scenario: str, peer_port: int, seed: int = 0, lockstep: bool = True,
+                 signing_key: bytes | None = None) -> None:
+        from plant_emulator.mavlink_signing import SigningKey
         from plant_emulator.server import EmulatorServer
 
         self.server = EmulatorServer(scenario=scenario, bind=("127.0.0.1", 0), peer=("127.0.0.1", peer_port),
-                                     lockstep=lockstep, seed=seed)
+                                     lockstep=lockstep, seed=seed,
+                                     signing=SigningKey(signing_key) if signing_key is not None else None)
         self.port = self.server.bound_port
         self.cmd = ["EmulatorServer", f"scenario={scenario}", f"port={self.port}", f"lockstep={lockstep}",
                     f"seed={seed}"]
@@ -321,11 +340,17 @@ def fly_main(args: argparse.Namespace) -> int:
     elif args.scenario:
         console.event("--scenario is ignored with --connect (the real vehicle is the plant)")
     signing = None
-    if args.signing_key:
+    if args.require_signed and not (args.signing_key or args.signing_key_file):
+        console.event("offboard fly: refused: --require-signed needs --signing-key or --signing-key-file")
+        return int(ExitCode.BAD_MISSION)
+    if args.signing_key or args.signing_key_file:
         try:
-            signing = SigningConfig.from_text(args.signing_key)
-        except ValueError as e:
-            console.event(f"offboard fly: refused: --signing-key: {e}")
+            if args.signing_key:
+                signing = SigningConfig.from_text(args.signing_key, require_signed=args.require_signed)
+            else:
+                signing = SigningConfig.from_file(args.signing_key_file, require_signed=args.require_signed)
+        except (OSError, ValueError) as e:
+            console.event(f"offboard fly: refused: signing key: {e}")
             return int(ExitCode.BAD_MISSION)
     # the pre-arm design check (issue 5): the gains must give a stable sampled-data loop at the rate
     design_scenario = scenario_arg if args.connect is None else "none"  # a real vehicle: nominal model
@@ -381,10 +406,12 @@ def fly_main(args: argparse.Namespace) -> int:
             console.event("python -m plant_emulator is not available: running the emulator in a thread")
             args.emulator = "thread"
         if args.emulator == "thread":
-            emulator = ThreadEmulator(scenario_arg, port, seed=args.seed, lockstep=not args.realtime)
+            emulator = ThreadEmulator(scenario_arg, port, seed=args.seed, lockstep=not args.realtime,
+                                      signing_key=signing.key if signing is not None else None)
         else:
             emulator = Emulator(scenario_arg, port, seed=args.seed, lockstep=not args.realtime,
-                                log_path=log.directory / "emulator.log", extra=args.emulator_arg)
+                                log_path=log.directory / "emulator.log", extra=args.emulator_arg,
+                                signing_key=signing.key if signing is not None else None)
     else:
         url = args.connect
     link_cfg = LinkConfig(url=url, target_system=args.sysid, signing=signing,

@@ -187,23 +187,49 @@ class SigningConfig:
     """MAVLink 2 message signing.
 
     key: the 32-byte secret. link_id: our link id (0..255). sign_outgoing: sign what we send.
-    accept_unsigned: message names accepted unsigned (PX4 keeps heartbeats and a few others unsigned);
-    ``None`` accepts every unsigned message (signing outgoing only).
+    require_signed: act only on frames whose signature is right and whose timestamp is newer than its
+    stream's last one (replays refused); unsigned RADIO_STATUS (which radios inject) excepted. Without it,
+    incoming frames are not checked: PX4 v1.15 signs nothing (it has no MAVLink signing), so a signing
+    daemon must still hear its unsigned telemetry.
     """
 
     key: bytes
     link_id: int = 0
     sign_outgoing: bool = True
-    accept_unsigned: frozenset[str] | None = frozenset({"HEARTBEAT", "RADIO_STATUS"})
+    require_signed: bool = False
 
     def __post_init__(self) -> None:
         if len(self.key) != 32:
             raise ValueError(f"signing key must be 32 bytes, got {len(self.key)}")
+        if not 0 <= int(self.link_id) <= 255:
+            raise ValueError(f"signing link_id must be 0..255, got {self.link_id}")
+
+    @property
+    def accept_unsigned(self) -> frozenset[str] | None:
+        """Message names accepted unsigned; None: everything (incoming not checked)."""
+        return frozenset({"RADIO_STATUS"}) if self.require_signed else None
+
+    @staticmethod
+    def from_file(path: str, **kw) -> SigningConfig:
+        """A key file: exactly 32 raw bytes, or text (64 hex digits or a passphrase)."""
+        with open(path, "rb") as f:
+            data = f.read(4097)
+        if len(data) == 32:
+            return SigningConfig(key=data, **kw)
+        if len(data) > 4096:
+            raise ValueError(f"{path}: too large for a key file")
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError as e:
+            raise ValueError(f"{path}: neither 32 raw bytes nor text ({len(data)} bytes)") from e
+        return SigningConfig.from_text(text, **kw)
 
     @staticmethod
     def from_text(text: str, **kw) -> SigningConfig:
         """A key from 64 hex digits, or else the SHA-256 of a passphrase (MAVProxy's convention)."""
         text = text.strip()
+        if not text:
+            raise ValueError("empty signing key")
         try:
             key = bytes.fromhex(text)
             if len(key) == 32:
@@ -519,6 +545,7 @@ class LinkStats:
     dropped_nonfinite: int = 0
     dropped_duplicate: int = 0
     foreign: int = 0  # messages from other systems/components
+    foreign_datagrams: int = 0  # UDP datagrams from another address than the autopilot's, dropped unread
     ticks: int = 0
     superseded: int = 0
     setpoints_sent: int = 0
@@ -597,6 +624,8 @@ class MavLink:
         }
         self._new_tick: list[AttitudeSample] = []
         self._udp = False
+        # UDP: the autopilot's (host, port), pinned at its first valid heartbeat (see _read_udp)
+        self.autopilot_address: tuple[str, int] | None = None
 
     # ---- lifecycle ---------------------------------------------------------------------------
 
@@ -708,30 +737,66 @@ class MavLink:
         return n
 
     def _read_udp(self, conn) -> int:
-        mav = conn.mav
+        """Read the waiting datagrams ourselves (pymavlink's recv() would make every sender a client of a
+        ``udpin`` link, to which our setpoints then also go). Until the autopilot is heard, every datagram
+        is parsed; its first valid heartbeat from the configured system and component pins its address
+        (:attr:`autopilot_address`), and from then on datagrams from any other address are dropped unread
+        (``stats.foreign_datagrams``) and we send to the autopilot's address only."""
+        sock = conn.port
         n = 0
         while True:
             try:
-                data = conn.recv()  # one datagram or "" (non-blocking); registers the sender for udpin
-            except OSError:
+                data, addr = sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
                 break
+            except OSError:  # e.g. ECONNREFUSED after an ICMP port-unreachable (udpout, nobody there yet)
+                break
+            sender = (addr[0], int(addr[1]))
+            pinned = self.autopilot_address
+            if pinned is not None and sender != pinned:
+                self.stats.foreign_datagrams += 1
+                continue
             if not data:
-                break
-            try:
-                msgs = mav.parse_buffer(data) or ()
-            except (mavlink.MAVError, struct.error, ValueError, IndexError, TypeError):
-                msgs = ()
-                self.stats.bad_frames += 1
-            if mav.buf_len() > 0:  # a truncated frame: do not let it eat the next datagram
-                mav.buf = bytearray()
-                mav.buf_index = 0
-                mav.expected_length = mavlink.HEADER_LEN_V1 + 2
-                mav.have_prefix_error = False
-                self.stats.bad_frames += 1
-            for msg in msgs:
-                n += 1
-                self._dispatch(msg)
+                continue
+            n += self.handle_datagram(data, sender)
         return n
+
+    def handle_datagram(self, data: bytes, sender: tuple[str, int] | None = None) -> int:
+        """Parse one UDP datagram as a unit and act on what it holds (the receive path after the socket;
+        fuzzed directly by tests/reliability). Returns the messages dispatched. Never raises on bad
+        bytes: they are counted in ``stats.bad_frames``."""
+        conn = self._conn
+        mav = conn.mav
+        try:
+            msgs = mav.parse_buffer(data) or ()
+        except (mavlink.MAVError, struct.error, ValueError, IndexError, TypeError):
+            msgs = ()
+            self.stats.bad_frames += 1
+        if mav.buf_len() > 0:  # a truncated frame: do not let it eat the next datagram
+            mav.buf = bytearray()
+            mav.buf_index = 0
+            mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+            mav.have_prefix_error = False
+            self.stats.bad_frames += 1
+        n = 0
+        for msg in msgs:
+            n += 1
+            self._dispatch(msg)
+            if sender is not None and self.autopilot_address is None and self._is_our_autopilot_heartbeat(msg):
+                self._pin_autopilot(conn, sender)
+        return n
+
+    def _is_our_autopilot_heartbeat(self, msg) -> bool:
+        return (msg.get_msgId() == mavlink.MAVLINK_MSG_ID_HEARTBEAT and self._sysid != 0
+                and (msg.get_srcSystem(), msg.get_srcComponent()) == (self._sysid, self._compid)
+                and self._is_autopilot_heartbeat(msg))
+
+    def _pin_autopilot(self, conn, address: tuple[str, int]) -> None:
+        self.autopilot_address = address
+        if getattr(conn, "udp_server", False):  # udpin: send to the autopilot only
+            conn.clients = {address}
+            conn.clients_last_alive = {address: time.time()}
+            conn.last_address = address
 
     def _dispatch(self, msg) -> None:
         msg_id = msg.get_msgId()

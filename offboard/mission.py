@@ -314,6 +314,10 @@ class Limits:
     max_body_rate_rad_s: float = 6.0
     geofence_min: np.ndarray = field(default_factory=lambda: np.array([-50.0, -50.0, -30.0]))
     geofence_max: np.ndarray = field(default_factory=lambda: np.array([50.0, 50.0, 1.0]))
+    # |position - reference| during the mission (against the estimate): past the limit the daemon stops
+    # commanding (safe action, exit 5); past the warning it says so once per excursion
+    max_position_error_m: float = 1.5
+    warn_position_error_m: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -443,8 +447,12 @@ def _parse_limits(n: _Node) -> Limits:
     if np.any(gmax <= gmin):
         raise geo.err("max", f"expected every entry larger than geofence.min {gmin.tolist()}, got {gmax.tolist()}")
     geo.done()
+    err = n.number("max_position_error_m", d.max_position_error_m, min=0.0, strict_min=True)
+    warn = n.number("warn_position_error_m", min(d.warn_position_error_m, err), min=0.0, strict_min=True)
+    if warn > err:
+        raise n.err("warn_position_error_m", f"expected at most max_position_error_m = {err:g}, got {warn:g}")
     n.done()
-    return Limits(tilt, rate, gmin, gmax)
+    return Limits(tilt, rate, gmin, gmax, err, warn)
 
 
 def _parse_trajectory(n: _Node) -> Trajectory:

@@ -1,6 +1,6 @@
 """The L1 adaptive backstepping position laws of the paper.
 
-Sign convention (NOTES-paper.md): thrust vector T_vec = -T R e_z with the magnitude T > 0, so that (2)
+Sign convention (docs/paper-readings.md): thrust vector T_vec = -T R e_z with the magnitude T > 0, so that (2)
 reads v' = f(v) + g e_z + kappa_v T_vec + zeta_v and (13)-(43) hold as printed, with
 T_vec' = M(R, T) [w_x, w_y, T']',  M = R N(T),  N = [[0, -T, 0], [T, 0, 0], [0, 0, -1]],  M^-1 = N^-1 R'.
 

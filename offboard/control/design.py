@@ -18,7 +18,7 @@ Contents:
   delay and a model of PX4's rate loop), and the range of stable A_t.
 
 State order of z: [z_x(3), z_v(3), z_t(3), z_r(3), z_wz(1)]; sigma = [sigma_v(3), sigma_w(3)].
-Sign convention (NOTES-paper.md): T_vec = -T R e_z, M(R, T) = R N(T), N = [[0, -T, 0], [T, 0, 0], [0, 0, -1]].
+Sign convention (docs/paper-readings.md): T_vec = -T R e_z, M(R, T) = R N(T), N = [[0, -T, 0], [T, 0, 0], [0, 0, -1]].
 """
 
 from __future__ import annotations
@@ -129,7 +129,7 @@ class ErrorSystem:
 
 
 def error_system(gains: L1Gains, kappa_v_hat: float, hover_thrust_n: float) -> ErrorSystem:
-    """(43) with M_H = M(I, T_hover) = N(T_hover), B with the z_r row [0, B_r] (NOTES-paper.md)."""
+    """(43) with M_H = M(I, T_hover) = N(T_hover), B with the z_r row [0, B_r] (docs/paper-readings.md)."""
     I3, kv = np.eye(3), float(kappa_v_hat)
     M_H = n_matrix(float(hover_thrust_n))
     A = np.zeros((13, 13))
@@ -448,7 +448,7 @@ class HoverSag:
         z_x = (1 - E) sigma_vz / (E (1 + A_x A_v) + kappa^_v^2 A_x / A_t)            (exact, linear)
             ~ (-A_v Ts) sigma_vz / (1 + A_x A_v + kappa^_v^2 A_x / A_t)             (first order in Ts)
 
-    coefficient_m_per_s: the first-order figure divided by Ts (NOTES-paper.md quote "9.7 Ts" metres).
+    coefficient_m_per_s: the first-order figure divided by Ts (docs/paper-readings.md quote "9.7 Ts" metres).
     residual_mps2: (1 - E) sigma_vz, the under-compensated part (m/s^2).
     compensated: the controller feeds e^{-A_v Ts} sigma^ to the filter (gains.bias_compensation), which
     removes the sag: expected_m is then 0, otherwise static_error_m.

@@ -85,7 +85,7 @@ class PiecewiseConstantAdaptation:
         self.expA = np.exp(a * Ts)  # e^{A_e Ts}
         self.phi = (self.expA - 1.0) / a  # Phi(Ts) (63)
         self.gain = -self.expA / self.phi  # -Phi^-1 e^{A_e Ts} (62), (64)
-        self.bias_correction = 1.0 / self.expA  # e^{-A_e Ts}: see NOTES-paper.md
+        self.bias_correction = 1.0 / self.expA  # e^{-A_e Ts}: see docs/paper-readings.md
         self.z_hat = np.zeros(a.shape)
 
     def reset(self, z: np.ndarray) -> None:

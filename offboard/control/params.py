@@ -56,7 +56,7 @@ class L1Gains:
     d_omega: d_w(s) = d_omega / s of (34).
     bias_compensation: feed e^{-A_v Ts} sigma^_v into the thrust filter, removing the steady-state
         adaptation bias (1 - e^{A_v Ts}) sigma_v of the piecewise-constant law at MAVLink rates (see
-        NOTES-paper.md). False gives the paper-literal law.
+        docs/paper-readings.md). False gives the paper-literal law.
     adaptive: False turns the law into the nonadaptive baseline (sigma from the nominal model).
     max_body_rate: |omega_d| clamp per axis, rad/s.
     """

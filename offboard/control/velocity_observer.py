@@ -36,15 +36,19 @@ class VelocityObserverConfig:
     """bandwidth_rad_s: w above (0: off, the velocity passes unchanged). damping: zeta.
     max_bias_mps: |b^| per axis is clamped to this (a larger disagreement is not a bias to trust).
     max_gap_s: a position sample further apart than this from the previous one restarts the observer
-    from that sample with its bias kept (a gap is not information about the bias)."""
+    from that sample with its bias kept (a gap is not information about the bias).
+    max_jump_m: a sample this far from the prediction is a jump of the estimate (an EKF reset, a GPS
+    glitch), not a drift: the observer restarts from it with its bias kept. A drift of 0.2 m/s moves the
+    prediction by less than 2 mm per 125 Hz sample."""
 
     bandwidth_rad_s: float = 0.0
     damping: float = 0.7
     max_bias_mps: float = 0.5
     max_gap_s: float = 0.5
+    max_jump_m: float = 0.1
 
     def __post_init__(self) -> None:
-        for name in ("bandwidth_rad_s", "damping", "max_bias_mps", "max_gap_s"):
+        for name in ("bandwidth_rad_s", "damping", "max_bias_mps", "max_gap_s", "max_jump_m"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"velocity observer: {name} must be a finite number >= 0, got {v!r}")
@@ -72,6 +76,7 @@ class VelocityBiasObserver:
     bias: np.ndarray = field(default_factory=lambda: np.zeros(3))
     t: float | None = None
     v_last: np.ndarray | None = None
+    restarts: int = 0  # jumps and gaps the observer restarted on
 
     def reset(self) -> None:
         self.x_hat, self.t, self.v_last = None, None, None
@@ -89,6 +94,8 @@ class VelocityBiasObserver:
         if not (math.isfinite(t) and np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
             return v - self.bias
         if self.x_hat is None or self.t is None or self.v_last is None or t - self.t > cfg.max_gap_s:
+            if self.x_hat is not None:
+                self.restarts += 1
             self.x_hat, self.t, self.v_last = p.copy(), t, v.copy()
             return v - self.bias
         dt = t - self.t
@@ -100,6 +107,10 @@ class VelocityBiasObserver:
         # otherwise look like a bias of a few mm/s), then the correction over the interval (dt << 1/w)
         x_pred = self.x_hat + (0.5 * (v + self.v_last) - self.bias) * dt
         r = p - x_pred
+        if float(np.max(np.abs(r))) > cfg.max_jump_m:
+            self.restarts += 1
+            self.x_hat, self.t, self.v_last = p.copy(), t, v.copy()
+            return v - self.bias
         self.x_hat = x_pred + l1 * dt * r
         self.bias = np.clip(self.bias - l2 * dt * r, -cfg.max_bias_mps, cfg.max_bias_mps)
         self.t, self.v_last = t, v.copy()

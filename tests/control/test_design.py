@@ -107,7 +107,7 @@ def test_filters_poles_and_feedthrough_products():
 
 
 # ------------------------------------------------------------------------------------------------------
-# Table I (the numbers the paper prints, where it is consistent; NOTES-paper.md)
+# Table I (the numbers the paper prints, where it is consistent; docs/paper-readings.md)
 # ------------------------------------------------------------------------------------------------------
 
 
@@ -168,7 +168,7 @@ def test_table1_bounds(table1):
     g2 = nominal.value("kinvC") * inputs.L_rho_r * g1 + nominal.value("kinvCHe") * inputs.gamma0_bar  # (67)
     assert b.gamma_2 == pytest.approx(g2)
     assert b.rho_u == pytest.approx(b.rho_ur + b.gamma_2)
-    # Table I's rho_ur = 41.5 is 0.45 x (L rho_r + b): kappa_v = 1/m = 1/0.45 with C^ (NOTES-paper.md)
+    # Table I's rho_ur = 41.5 is 0.45 x (L rho_r + b): kappa_v = 1/m = 1/0.45 with C^ (docs/paper-readings.md)
     assert 0.45 * den == pytest.approx(41.5, abs=0.1)
     bt = performance_bounds(true, inputs, condition_53(true, inputs, 1.0))
     assert bt.rho_ur == pytest.approx(den / KV_TRUE, rel=1e-6)  # ||C_v|| = 1 with the true gain too

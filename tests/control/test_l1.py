@@ -25,7 +25,7 @@ def test_thrust_filter_dc_gain_and_poles():
     f = ThrustFilter(kv, 18280.0, (96.0, 3069.0, 0.0), 0.004)
     assert f.dc_gain == pytest.approx(1.0)
     p = np.sort(np.abs(f.poles()))
-    # C^_v's poles lie at 26-35 rad/s (NOTES-paper.md)
+    # C^_v's poles lie at 26-35 rad/s (docs/paper-readings.md)
     assert np.all(np.real(f.poles()) < 0) and 25.0 < p[0] and p[-1] < 36.0
     # step response: settles at the input; y' and y'' -> 0
     for _ in range(2000):
@@ -78,7 +78,7 @@ def test_predictor_matches_expm_reference():
 @pytest.mark.parametrize("Ts", [1e-3, 4e-3, 2e-2])
 def test_adaptation_steady_state(Ts):
     """Against z' = A_e z + sigma with constant sigma, the law settles at sigma^ = e^{A_e Ts} sigma
-    (NOTES-paper.md); e^{-A_e Ts} sigma^ removes that bias exactly."""
+    (docs/paper-readings.md); e^{-A_e Ts} sigma^ removes that bias exactly."""
     a = np.array([-3.0, -3.0, -3.0])
     ad = PiecewiseConstantAdaptation(a, Ts)
     sigma = np.array([1.0, -0.5, 12.6])

@@ -57,11 +57,17 @@ def test_off_passes_the_velocity_through() -> None:
     assert np.all(obs.bias == 0.0)
 
 
-def test_nan_stale_and_gaps_change_nothing_or_restart() -> None:
+def _at_rest_with(bias: np.ndarray, n: int) -> VelocityBiasObserver:
+    """An observer that has seen n samples of a vehicle at rest whose velocity reads ``bias``."""
     obs = VelocityBiasObserver(VelocityObserverConfig(bandwidth_rad_s=1.0))
-    bias = np.array([0.2, 0.0, 0.0])
-    for k in range(1000):
+    for k in range(n):
         obs.update(k * DT, np.zeros(3), bias)
+    return obs
+
+
+def test_nan_stale_and_gaps_change_nothing_or_restart() -> None:
+    bias = np.array([0.2, 0.0, 0.0])
+    obs = _at_rest_with(bias, 1000)
     b0 = obs.bias.copy()
     nan3 = np.full(3, np.nan)
     out = obs.update(1000 * DT, nan3, bias)  # a NaN position: ignored, the velocity still corrected
@@ -74,6 +80,16 @@ def test_nan_stale_and_gaps_change_nothing_or_restart() -> None:
     # a 2 s gap: the position restarts the observer, the bias is kept
     obs.update(1000 * DT + 2.0, np.array([5.0, 0.0, 0.0]), bias)
     assert obs.x_hat == pytest.approx([5.0, 0.0, 0.0]) and obs.bias == pytest.approx(b0)
+
+
+def test_a_jump_of_the_estimate_restarts_without_touching_the_bias() -> None:
+    """An EKF reset moves the position by 0.5 m at once: that is no velocity bias."""
+    bias = np.array([0.0, 0.1, 0.0])
+    obs = _at_rest_with(bias, 2000)
+    b0 = obs.bias.copy()
+    out = [obs.update((2000 + k) * DT, np.array([0.0, 0.0, 0.5]), bias) for k in range(500)]
+    assert obs.restarts == 1
+    assert np.max(np.abs(np.array(out) - (bias - b0))) < 0.01  # the corrected velocity barely moves
 
 
 def test_the_bias_is_clamped() -> None:

@@ -127,7 +127,7 @@ def _late_oscillation(res, t_from: float = 5.0) -> tuple[float, float]:
         (-20.0, 1, True),  # paper_fig3_50hz's choice
         (-30.0, 1, True),  # Table I at 50 Hz, one-sample delay: stable, near the boundary (-35)
         (-45.0, 1, False),
-        (-30.0, 2, False),  # NOTES-paper.md's "A_t = -30 is unstable at 50 Hz" needs two samples of delay
+        (-30.0, 2, False),  # docs/paper-readings.md's "A_t = -30 is unstable at 50 Hz" needs two samples of delay
     ],
 )
 def test_sampled_data_verdict_agrees_with_simulation(A_t, delay, expect_stable):

@@ -24,6 +24,7 @@ import csv
 import json
 import math
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -230,6 +231,23 @@ def test_sitl_like_ground_offset_and_lossy_link(tmp_path):
     assert s["origin_ned"][2] == pytest.approx(0.2, abs=0.1)
     assert s["link"]["dropped_duplicate"] > 0
     assert s["missed_periods"] > 0 and s["rms_position_error_m"] < SHORT_RMS_MAX
+
+
+def test_signed_flight_against_the_signing_emulator(tmp_path):
+    """--signing-key + --require-signed: the built-in emulator gets the same key (through its stdin, never
+    on a command line), both sides sign everything and act on correctly signed frames only, and the
+    mission flies. The key is in no log."""
+    code, s = run_fly(tmp_path, str(short_mission(tmp_path)), "--stale-ms", "400",
+                      "--signing-key", "a test passphrase", "--require-signed")
+    assert code == 0, s["reason"]
+    assert s["link"]["bad_frames"] == 0
+    logdir = Path(s["log_dir"])
+    for f in logdir.iterdir():
+        assert b"a test passphrase" not in f.read_bytes(), f
+    other = tmp_path / "nokey"
+    other.mkdir()
+    code, _ = run_fly(other, str(short_mission(other)), "--require-signed")
+    assert code == 2  # --require-signed without a key: refused before anything is sent
 
 
 def test_odometry_as_position_source_and_truth_request(tmp_path):
@@ -528,6 +546,27 @@ def test_telemetry_loss_triggers_hold(tmp_path, emulator):
     assert rows[-1].split(",")[2] == "mission"
 
 
+@pytest.mark.parametrize("cut_s,trips", [(0.05, False), (0.25, True)])
+def test_the_stale_watchdog_at_its_default_limit(tmp_path, emulator, cut_s, trips):
+    """The default watchdog limit is max(100 ms, 5 periods) = 100 ms at 250 Hz, on the vehicle clock (a gap
+    between samples) and on the wall clock (silence): a 50 ms outage passes, a 250 ms one stops the flight
+    with the watchdog's reason and Hold. (Below/above with a margin for a loaded test machine; the other
+    link tests use 1-1.5 s outages.)"""
+    srv, port = emulator()
+    rec = Recorder()
+    _mission_then(rec, 0.3, lambda: srv.cut_link(srv.sim_time, cut_s))
+    sess = session(short_mission(tmp_path, duration=3.0), port, tmp_path, rec)
+    assert sess.stale_limit == pytest.approx(0.1)
+    res = sess.run()
+    if trips:
+        assert res.exit_code == ExitCode.FAILSAFE
+        assert re.match(r"telemetry (gap of \d+ ms \(vehicle clock; limit 100 ms\)|stale: no attitude sample for "
+                        r"\d+ ms \(limit 100 ms\))", res.summary["failsafe"]), res.summary["failsafe"]
+        assert srv.wait_for(lambda s: s.mode == "HOLD", timeout_s=10.0).armed
+    else:
+        assert res.exit_code == ExitCode.OK, res.reason
+
+
 def test_position_dropout_triggers_hold(tmp_path, emulator):
     srv, port = emulator()
     rec = Recorder()
@@ -570,6 +609,46 @@ def test_estimated_height_drift_does_not_stop_the_landing(tmp_path, emulator, dr
     assert ("away from the arming height" in touchdown) == (drift_m < 0), touchdown
     assert res.summary["failsafe"] is None
     assert not srv.status().armed
+
+
+@pytest.mark.parametrize("jump_m,limit_m,warn_m,outcome", [
+    (0.9, 0.6, 0.45, "abort"),  # above the limit: stopped, the exact reason
+    (0.5, 1.0, 0.3, "warn"),  # above the warning, below the limit: said once, flown to the end
+    (0.0, 1.0, 0.45, "quiet"),  # the twin's own hover (errors ~0.1-0.3 m): neither
+])
+def test_tracking_error_limit_and_warning(tmp_path, emulator, jump_m, limit_m, warn_m, outcome):
+    """The estimate jumps by jump_m (z) mid-mission: the tracking error crosses the warning and/or the
+    limit at once."""
+    srv, port = emulator()
+    rec = Recorder()
+    if jump_m:
+        _mission_then(rec, 0.5, lambda: srv.call(lambda px4: setattr(px4.streams, "local_z_offset_m", jump_m)))
+    extra = f"limits: {{max_position_error_m: {limit_m}, warn_position_error_m: {warn_m}}}"
+    res = session(short_mission(tmp_path, "track", extra, duration=5.0), port, tmp_path, rec).run()
+    warned = [e for e in rec.events if "WARNING: tracking error" in e]
+    if outcome == "abort":
+        assert res.exit_code == ExitCode.FAILSAFE and res.summary["completed"] is False
+        assert re.search(r"limit: tracking error 0\.[6-9]\d m > limits\.max_position_error_m 0\.6",
+                         res.summary["failsafe"]), res.summary["failsafe"]
+        assert srv.wait_for(lambda s: s.mode == "HOLD", timeout_s=5.0).armed
+    else:
+        assert res.exit_code == ExitCode.OK, res.reason
+        assert len(warned) == (1 if outcome == "warn" else 0), warned
+
+
+def test_a_take_off_that_does_not_happen_ends_disarmed_on_the_ground(tmp_path, emulator):
+    """Rotors of 2 N (SIH_T_MAX; the vehicle file says 5 N) cannot lift the 1 kg airframe: at the end of
+    the climb the daemon cuts the thrust and disarms, exit 5 with the reason; no mission is flown."""
+    srv, port = emulator(params={"SIH_T_MAX": 2.0})
+    rec = Recorder()
+    res = session(short_mission(tmp_path, "heavy"), port, tmp_path, rec).run()
+    assert res.exit_code == ExitCode.FAILSAFE, res.reason
+    assert res.summary["completed"] is False
+    assert re.match(r"take-off did not happen: -?0\.[0-2]\d m above the arming point after the 2 s climb to 1 m",
+                    res.summary["failsafe"]), res.summary["failsafe"]  # the estimate's own error: +-0.2 m
+    assert not rec.has("phase mission")
+    assert rec.has("phase disarm") and not srv.status().armed
+    assert srv.status().altitude_m < 0.05
 
 
 def test_px4_leaving_offboard_stops_commanding_and_never_fights(tmp_path, emulator):

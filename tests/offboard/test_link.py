@@ -301,6 +301,49 @@ def test_first_autopilot_heard_wins_without_target_system(pair):
     assert link.target == (2, 1)  # sysid 2's autopilot spoke first; GCS, gimbal and camera were ignored
 
 
+def test_a_stranger_can_neither_redirect_nor_feed_the_link(pair):
+    """udpin pins the autopilot's address at its first valid heartbeat. A stranger on another port that
+    then sends garbage and forged heartbeats with the autopilot's own ids (armed, OFFBOARD) changes
+    nothing: its datagrams are dropped unread, and setpoints go to the autopilot only."""
+    import socket
+
+    link, px4 = pair()
+    px4.start()
+    link.wait_heartbeat(3.0)
+    ap = px4.conn.port.getsockname()
+    assert link.autopilot_address == ("127.0.0.1", ap[1])
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stranger.bind(("127.0.0.1", 0))
+    stranger.setblocking(False)
+    try:
+        forger = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        forged = forger.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, armed,
+                                         encode_px4_custom_mode(OFFBOARD), mavlink.MAV_STATE_ACTIVE).pack(forger)
+        rng = np.random.default_rng(3)
+        port = link.config.url.rsplit(":", 1)[1]
+        for k in range(300):
+            data = forged if k % 10 == 0 else rng.integers(0, 256, int(rng.integers(1, 280)), dtype=np.uint8).tobytes()
+            stranger.sendto(data, ("127.0.0.1", int(port)))
+        t_end = time.perf_counter() + 1.0
+        while time.perf_counter() < t_end and link.stats.foreign_datagrams < 300:
+            link.poll(0.05)
+        assert link.stats.foreign_datagrams >= 300
+        assert link.status.mode == HOLD and not link.status.armed  # the fake's, not the forger's
+        assert link.autopilot_address == ("127.0.0.1", ap[1])
+        n0 = len(px4.setpoints)
+        for _ in range(5):
+            link.send_rates_thrust((0.0, 0.0, 0.0), 0.0)
+        t_end = time.perf_counter() + 1.0
+        while time.perf_counter() < t_end and len(px4.setpoints) < n0 + 5:
+            time.sleep(0.01)
+        assert len(px4.setpoints) >= n0 + 5
+        with pytest.raises(BlockingIOError):
+            stranger.recvfrom(65535)  # not one datagram went to the stranger
+    finally:
+        stranger.close()
+
+
 def test_streams_ticks_and_our_heartbeat(pair):
     link, px4 = pair()
     px4.start()
@@ -417,24 +460,52 @@ def test_setpoint_wire_format_and_nan_never_sent(pair):
     assert link.stats.setpoints_sent == 2
 
 
-@pytest.mark.parametrize("same_key", [True, False])
-def test_signing(pair, same_key):
+@pytest.mark.parametrize("same_key,require", [(True, True), (False, True), (False, False)])
+def test_signing(pair, same_key, require):
+    """The fake autopilot signs everything and acts on correctly signed frames only. With the right key
+    both sides hear each other; with a wrong key and require_signed the daemon hears nothing (not even
+    heartbeats); without require_signed it does not check (PX4 v1.15 signs nothing) but its own frames,
+    signed with the wrong key, are refused by the autopilot."""
     key = bytes(range(32))
-    link, px4 = pair(link_kw={"signing": SigningConfig(key=key if same_key else bytes(32))}, signing_key=key)
+    cfg = SigningConfig(key=key if same_key else bytes(32), require_signed=require)
+    link, px4 = pair(link_kw={"signing": cfg}, signing_key=key)
     px4.start()
-    link.wait_heartbeat(3.0)  # heartbeats are accepted unsigned/mis-signed, as PX4 keeps them unsigned
+    if not same_key and require:
+        with pytest.raises(NoVehicleError):
+            link.wait_heartbeat(1.0)
+        assert link.stats.bad_frames > 0
+        return
+    link.wait_heartbeat(3.0)
     t_end = time.perf_counter() + 0.5
     ticks = 0
     while time.perf_counter() < t_end:
         if link.poll(0.05) is not None:
             ticks += 1
+    assert ticks > 0
+    link.send_heartbeat()
+    time.sleep(0.2)
+    link.poll(0.01)
     if same_key:
-        assert ticks > 0 and link.stats.bad_frames == 0
-        link.send_heartbeat()
-        time.sleep(0.2)
+        assert link.stats.bad_frames == 0
         assert px4.heartbeats_rx  # the fake only accepts signed frames
     else:
-        assert ticks == 0 and link.stats.bad_frames > 0
+        assert not px4.heartbeats_rx
+
+
+def test_signing_key_from_file(tmp_path):
+    raw = bytes(range(32))
+    (tmp_path / "raw.key").write_bytes(raw)
+    (tmp_path / "hex.key").write_text(raw.hex() + "\n")
+    (tmp_path / "pass.key").write_text("a passphrase\n")
+    assert SigningConfig.from_file(str(tmp_path / "raw.key")).key == raw
+    assert SigningConfig.from_file(str(tmp_path / "hex.key")).key == raw
+    import hashlib
+
+    assert SigningConfig.from_file(str(tmp_path / "pass.key")).key == hashlib.sha256(b"a passphrase").digest()
+    assert SigningConfig(key=raw, require_signed=True).accept_unsigned == frozenset({"RADIO_STATUS"})
+    assert SigningConfig(key=raw).accept_unsigned is None
+    with pytest.raises(ValueError, match="empty"):
+        SigningConfig.from_text("")
 
 
 def _ticks(link: MavLink, n: int, timeout_s: float = 3.0) -> list:

@@ -50,7 +50,7 @@ def test_offboard_law_at_mavlink_rates(path, rate, bound):
 
 
 def test_paper_literal_law_hangs_low_by_the_sampling_bias(fig3):
-    """l1-paper settles about 9.7 Ts metres low (NOTES-paper.md); the compensated law does not."""
+    """l1-paper settles about 9.7 Ts metres low (docs/paper-readings.md); the compensated law does not."""
     for rate in (50.0, 125.0):
         lit = simulate.run(fig3, controller="l1-paper", rate_hz=rate, duration=8.0, warmup_s=3.0)
         comp = simulate.run(fig3, controller="l1", rate_hz=rate, duration=8.0, warmup_s=3.0)
