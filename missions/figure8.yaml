@@ -27,7 +27,7 @@ gains:                      # tuned for PX4's rate loop, not Table I's (see offb
                             # quieter) tracks this figure eight at 8-9 cm RMS, 0.45x at 5-6 cm, 0.5x at 4-5 cm
                             # but with a 55 ms delay margin and twice the rate noise when PX4's P is 0.7x
   d_omega: 56.0
-  bias_compensation: true   # feed e^{-A_v Ts} sigma^ to the filter: no sampling sag (NOTES-paper.md)
+  bias_compensation: true   # feed e^{-A_v Ts} sigma^ to the filter: no sampling sag (docs/paper-readings.md)
 trajectory:
   type: figure8
   length_m: 2.0             # a: half-extent along x (north), m

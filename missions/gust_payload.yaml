@@ -28,7 +28,7 @@ gains:                      # tuned for PX4's rate loop, not Table I's (see offb
                             # this bandwidth: 0.45x holds 5.6-6.6 cm RMS here (simulated, 50-250 Hz), hover's
                             # quieter 0.35x 9-10 cm
   d_omega: 56.0
-  bias_compensation: true   # feed e^{-A_v Ts} sigma^ to the filter: no sampling sag (NOTES-paper.md)
+  bias_compensation: true   # feed e^{-A_v Ts} sigma^ to the filter: no sampling sag (docs/paper-readings.md)
 trajectory:
   type: setpoints
   filter: {order: 5, bandwidth_rad_s: 2.0}

@@ -16,7 +16,7 @@ gains:                      # Table I
   dv_num: 18280.0           # d_v(s) = 18280 / (s^3 + 96 s^2 + 3069 s)
   dv_den: [96.0, 3069.0, 0.0]
   d_omega: 56.0             # d_w(s) = 56 / s
-  bias_compensation: true   # remove the piecewise-constant law's sampling bias (NOTES-paper.md)
+  bias_compensation: true   # remove the piecewise-constant law's sampling bias (docs/paper-readings.md)
 trajectory:
   type: setpoints
   filter: {order: 5, bandwidth_rad_s: 2.0}

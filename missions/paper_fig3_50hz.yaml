@@ -1,6 +1,6 @@
 # Fig. 3 (see paper_fig3.yaml) flown at 50 Hz: the paper's A_t = -30 sits at the edge of sampled-data
 # stability at 50 Hz with a one-sample command delay and a PX4-like rate loop (offboard design shows
-# the margin); A_t = -20 restores it without losing accuracy (NOTES-paper.md).
+# the margin); A_t = -20 restores it without losing accuracy (docs/paper-readings.md).
 name: paper_fig3_50hz
 description: Fig. 3 at a 50 Hz MAVLink rate, A_t relaxed to -20 for sampled-data margin
 vehicle: paper              # nominal airframe the controller believes (offboard/vehicles/paper.yaml)
@@ -16,7 +16,7 @@ gains:                      # Table I
   dv_num: 18280.0           # d_v(s) = 18280 / (s^3 + 96 s^2 + 3069 s)
   dv_den: [96.0, 3069.0, 0.0]
   d_omega: 56.0             # d_w(s) = 56 / s
-  bias_compensation: true   # remove the piecewise-constant law's sampling bias (NOTES-paper.md)
+  bias_compensation: true   # remove the piecewise-constant law's sampling bias (docs/paper-readings.md)
 trajectory:
   type: setpoints
   filter: {order: 5, bandwidth_rad_s: 2.0}

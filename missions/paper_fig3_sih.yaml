@@ -27,7 +27,7 @@ gains:                      # tuned for PX4's rate loop, not Table I's (see offb
                             # still below the 8 rad/s A_t loop. The reference acceleration reaches the thrust only
                             # through sigma^ and this filter, so its lag sets the tracking error in the transitions
   d_omega: 56.0
-  bias_compensation: true   # feed e^{-A_v Ts} sigma^ to the filter: no sampling sag (NOTES-paper.md)
+  bias_compensation: true   # feed e^{-A_v Ts} sigma^ to the filter: no sampling sag (docs/paper-readings.md)
 trajectory:
   type: setpoints
   filter: {order: 5, bandwidth_rad_s: 2.0}
