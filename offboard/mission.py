@@ -9,6 +9,7 @@ Errors are :class:`MissionError` with the field path, the bad value and what was
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -35,6 +36,7 @@ class MissionError(ValueError):
     def __init__(self, field: str, message: str, source: str | None = None):
         self.field = field
         self.source = source
+        self.message = message
         where = f"{source}: " if source else ""
         super().__init__(f"{where}{field}: {message}")
 
@@ -131,17 +133,56 @@ def _show(v: Any) -> str:
     return s if len(s) < 60 else s[:57] + "..."
 
 
-def _read_yaml(path: Path) -> Any:
+MAX_FILE_BYTES = 1 << 20  # a mission, vehicle or campaign file is a few kB; refuse anything above 1 MiB
+MAX_YAML_NODES = 100_000  # values after alias expansion (a "billion laughs" file expands to far more)
+
+
+def yaml_too_big(data: Any, limit: int = MAX_YAML_NODES) -> bool:
+    """True when the loaded document holds more than ``limit`` values once its aliases are expanded.
+    Stops counting at the limit, so a YAML bomb costs no more than a big honest file."""
+    n = 0
+    stack = [data]
+    while stack:
+        x = stack.pop()
+        n += 1
+        if n > limit:
+            return True
+        if isinstance(x, dict):
+            stack.extend(x.keys())
+            stack.extend(x.values())
+        elif isinstance(x, list | tuple):
+            stack.extend(x)
+    return False
+
+
+def read_yaml_text(path: Path, what: str = "file") -> Any:
+    """A YAML file, bounded: at most MAX_FILE_BYTES and MAX_YAML_NODES values. Raises MissionError with
+    the field "(file)" for anything unreadable, too large, or not YAML."""
     try:
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise MissionError("(file)", f"{size} bytes: too large for a {what} (at most {MAX_FILE_BYTES})", str(path))
         text = path.read_text()
     except OSError as e:
         raise MissionError("(file)", f"cannot read {path}: {e.strerror or e}") from e
+    except UnicodeDecodeError as e:
+        raise MissionError("(file)", f"not text (UTF-8): {e.reason} at byte {e.start}", str(path)) from e
     try:
-        return yaml.safe_load(text)
+        data = yaml.safe_load(text)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         raise MissionError("(file)", f"not valid YAML{where}: {getattr(e, 'problem', e)}", str(path)) from e
+    except RecursionError as e:
+        raise MissionError("(file)", "nested too deeply", str(path)) from e
+    if yaml_too_big(data):
+        raise MissionError("(file)", f"more than {MAX_YAML_NODES} values once its aliases are expanded "
+                           "(a YAML bomb?)", str(path))
+    return data
+
+
+def _read_yaml(path: Path) -> Any:
+    return read_yaml_text(path, "mission or vehicle file")
 
 
 # -- vehicle files --------------------------------------------------------------------------------------
@@ -408,7 +449,34 @@ def parse_mission(data: Any, source: str | None = None, vehicle_override: str | 
     limits = _parse_limits(n.node("limits"))
     flight = _parse_dataclass(n.node("flight"), FlightPlan)
     n.done()
+    _check_feasible(trajectory, limits, flight, vehicle.nominal, source)
     return Mission(name, desc, trajectory, rate, ctrl, scenario, vehicle, gains, design, limits, flight, source)
+
+
+def _check_feasible(traj: Trajectory, limits: Limits, flight: FlightPlan, nom: NominalModel,
+                    source: str | None) -> None:
+    """Refuse a trajectory that leaves the geofence or needs more thrust than the vehicle has: sampled
+    every 20 ms (and at the end). The fence is around the arming point; the mission origin is
+    ``flight.takeoff_altitude_m`` above it. Thrust: ``m^ |a - g e_z + d v|`` (the nominal model's drag)."""
+    dur = float(traj.duration)
+    n = max(2, int(math.ceil(dur / 0.02)) + 1)
+    up = np.array([0.0, 0.0, -float(flight.takeoff_altitude_m)])
+    lo, hi = np.asarray(limits.geofence_min, float), np.asarray(limits.geofence_max, float)
+    drag = np.asarray(nom.drag_accel_per_mps, float)
+    g = np.array([0.0, 0.0, nom.gravity])
+    for k in range(n):
+        t = min(dur, k * dur / (n - 1))
+        r = traj.sample(t)
+        rel = np.asarray(r.position, float) + up
+        if np.any(rel < lo) or np.any(rel > hi):
+            raise MissionError("trajectory", f"leaves the geofence at t = {t:.2f} s: {np.round(rel, 2).tolist()} m "
+                               f"from the arming point, outside {lo.tolist()}..{hi.tolist()} (limits.geofence)",
+                               source)
+        need = nom.mass_kg * float(np.linalg.norm(np.asarray(r.acceleration, float) - g
+                                                  + drag * np.asarray(r.velocity, float)))
+        if need > nom.thrust_max_n:
+            raise MissionError("trajectory", f"needs {need:.1f} N of thrust at t = {t:.2f} s, more than the "
+                               f"vehicle's thrust_max_n {nom.thrust_max_n:g} N", source)
 
 
 def _parse_gains(n: _Node) -> L1Gains:

@@ -761,6 +761,26 @@ def _deep_merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]
     return out
 
 
+MAX_FILE_BYTES = 1 << 20  # a scenario file is a few kB
+MAX_YAML_NODES = 100_000  # values after alias expansion
+
+
+def _too_many_values(data: Any, limit: int = MAX_YAML_NODES) -> bool:
+    """Count the loaded document's values (aliases expanded), stopping at the limit."""
+    n, stack = 0, [data]
+    while stack:
+        x = stack.pop()
+        n += 1
+        if n > limit:
+            return True
+        if isinstance(x, Mapping):
+            stack.extend(x.keys())
+            stack.extend(x.values())
+        elif isinstance(x, list | tuple):
+            stack.extend(x)
+    return False
+
+
 def load_scenario(name_or_path: str | Path, overrides: Mapping[str, Any] | None = None) -> Scenario:
     """Load a preset by name (``plant_emulator/scenarios/NAME.yaml``) or a YAML file by path.
 
@@ -785,9 +805,18 @@ def load_scenario(name_or_path: str | Path, overrides: Mapping[str, Any] | None 
         presets = ", ".join(list_scenarios())
         raise ScenarioError("scenario", s, f"an existing YAML file (or a preset: {presets})")
     try:
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ScenarioError("<file>", f"{size} bytes", f"a scenario file of at most {MAX_FILE_BYTES} bytes",
+                                str(path))
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
         raise ScenarioError("<file>", str(path), f"valid YAML ({exc})") from exc
+    except (UnicodeDecodeError, RecursionError) as exc:
+        raise ScenarioError("<file>", str(path), f"a readable YAML text ({type(exc).__name__})") from exc
+    if _too_many_values(data):
+        raise ScenarioError("<file>", str(path), f"at most {MAX_YAML_NODES} values once its aliases are expanded "
+                            "(a YAML bomb?)")
     if data is None:
         data = {}
     if not isinstance(data, Mapping):

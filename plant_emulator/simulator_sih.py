@@ -247,6 +247,9 @@ class SihVehicle:
         self._ekf_th = [0.0, 0.0, 0.0]  # tilt-error model: attitude error (body rotation vector), rad
         self._ekf_dv = [0.0, 0.0, 0.0]  # ... the velocity error it integrates into, m/s
         self._ekf_dp = [0.0, 0.0, 0.0]  # ... and the position error, m
+        self._ekf_buf: list[float] = []
+        self._ekf_i = 0
+        self._ekf_k: tuple[float, ...] | None = None
         self._torque = (0.0, 0.0, 0.0)
         self._update_imu()
 
@@ -496,17 +499,26 @@ class SihVehicle:
         velocity error it integrates into, and the position error that follows (see SensorParams)."""
         std, tau, tau_v, tau_p = self._tilt_f
         th, dv, dp = self._ekf_th, self._ekf_dv, self._ekf_dp
-        nz = self._ekf_rng.standard_normal(3)
+        i = self._ekf_i  # normals drawn in blocks (the same sequence as three at a time)
+        if i + 3 > len(self._ekf_buf):
+            self._ekf_buf = self._ekf_rng.standard_normal(3 * 4096).tolist()
+            i = 0
+        self._ekf_i = i + 3
+        nz = self._ekf_buf
         if dt is None:
-            th = [std[0] * nz[0], std[1] * nz[1], std[2] * nz[2]]  # the stationary distribution
+            th = [std[0] * nz[i], std[1] * nz[i + 1], std[2] * nz[i + 2]]  # the stationary distribution
         elif dt > 0.0:
-            a = math.exp(-dt / tau)
-            c = math.sqrt(1.0 - a * a)
-            th = [a * th[0] + c * std[0] * nz[0], a * th[1] + c * std[1] * nz[1], a * th[2] + c * std[2] * nz[2]]
-            e = _cross_rotated(q, th, self._accel)
-            av, ap = math.exp(-dt / tau_v), math.exp(-dt / tau_p)
-            dv = [av * dv[k] + tau_v * (1.0 - av) * e[k] for k in range(3)]
-            dp = [ap * dp[k] + tau_p * (1.0 - ap) * dv[k] for k in range(3)]
+            k = self._ekf_k
+            if k is None or k[0] != dt:  # the factors of the last interval (the tick is constant)
+                a = math.exp(-dt / tau)
+                av, ap = math.exp(-dt / tau_v), math.exp(-dt / tau_p)
+                k = self._ekf_k = (dt, a, math.sqrt(1.0 - a * a), av, tau_v * (1.0 - av), ap, tau_p * (1.0 - ap))
+            _, a, c, av, bv, ap, bp = k
+            th = [a * th[0] + c * std[0] * nz[i], a * th[1] + c * std[1] * nz[i + 1],
+                  a * th[2] + c * std[2] * nz[i + 2]]
+            e0, e1, e2 = _cross_rotated(q, th, self._accel)
+            dv = [av * dv[0] + bv * e0, av * dv[1] + bv * e1, av * dv[2] + bv * e2]
+            dp = [ap * dp[0] + bp * dv[0], ap * dp[1] + bp * dv[1], ap * dp[2] + bp * dv[2]]
         self._ekf_th, self._ekf_dv, self._ekf_dp = th, dv, dp
         return th, dv, dp
 

@@ -21,9 +21,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from ..mission import CONTROLLERS, MISSION_DIR, resolve_mission_path
+from ..mission import CONTROLLERS, MISSION_DIR, MissionError, read_yaml_text, resolve_mission_path
 
 CAMPAIGN_DIR = MISSION_DIR / "campaigns"
 MODES = ("simulate", "loopback")
@@ -265,15 +264,9 @@ def load_campaign(path: str | Path) -> Campaign:
     """Load and validate a campaign file (a path, or a name in missions/campaigns/)."""
     p = resolve_campaign_path(path)
     try:
-        text = p.read_text()
-    except OSError as e:
-        raise CampaignError("(file)", f"cannot read {p}: {e.strerror or e}") from e
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise CampaignError("(file)", f"not valid YAML{where}: {getattr(e, 'problem', e)}", str(p)) from e
+        data = read_yaml_text(p, "campaign file")  # bounded: size, alias expansion
+    except MissionError as e:
+        raise CampaignError(e.field, e.message, str(p)) from e
     return parse_campaign(data, str(p), base_dir=p.resolve().parent)
 
 
@@ -415,11 +408,11 @@ def _mission_ref(name: str, base_dir: Path | None, where: str, source: str | Non
     if path is None:
         known = ", ".join(sorted(x.stem for x in MISSION_DIR.glob("*.yaml")))
         raise CampaignError(where, f"no mission {name!r} (a path, or a name in missions/: {known})", source)
-    text = path.read_text()
     try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        raise CampaignError(where, f"mission {path} is not valid YAML: {e}", source) from e
+        data = read_yaml_text(path, "mission file")
+        text = path.read_text()
+    except MissionError as e:
+        raise CampaignError(where, f"mission {path}: {e.message}", source) from e
     if not isinstance(data, dict):
         raise CampaignError(where, f"mission {path} is not a mapping", source)
     key = Path(name).stem

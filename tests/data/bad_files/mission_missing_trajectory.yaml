@@ -1,0 +1,47 @@
+# Hover: take off to 1 m above the arming position, hold the mission origin for 10 s, land.
+# The simplest flight, and the first one to try on a new airframe or on PX4 SITL. It flies PX4 SITL's SIH
+# quadrotor by default (vehicle and scenario px4_sih_quadx) with gains for PX4's rate loop:
+#   offboard fly missions/hover.yaml --connect udpin:0.0.0.0:14540
+# (`--vehicle px4_sih_quadx` is the default now; the built-in emulator flies the SIH twin).
+# Positions are NED metres relative to the mission origin = arming position raised by
+# flight.takeoff_altitude_m (negative z is up).
+name: hover
+description: Take off to 1 m, hover 10 s at the mission origin, land
+vehicle: px4_sih_quadx      # nominal airframe (offboard/vehicles/NAME.yaml); --vehicle overrides
+scenario: px4_sih_quadx     # true plant for `offboard simulate` and the built-in emulator; --scenario overrides
+controller: l1              # l1 | l1-paper | l1-onboard | backstepping | pid
+rate_hz: 250                # control rate: telemetry is requested at this rate and each sample is answered
+gains:                      # tuned for PX4's rate loop, not Table I's (see offboard/vehicles/px4_sih_quadx.yaml:
+                            # PX4 answers a rate step after ~46 ms of dead time with a ~48 ms lag, 63 % at ~100 ms)
+  A_x: -1.0                 # (8) position error pole, 1/s: the outer loop, 8x slower than the A_t loop
+  A_v: -1.5                 # (13) velocity error pole, 1/s: 5x slower than A_t. Faster position/velocity
+                            # loops follow the estimator's drift no better (the hover error is the EKF's
+                            # 5-8 cm wander) but tilt more: A_x -1.3, A_v -2 with the 0.35x filter: 4.8 deg
+  A_t: -8.0                 # (23) thrust-vector error pole, 1/s: this loop closes through PX4's rate loop. Its
+                            # crossover (~8 rad/s) sits where the rate loop's ~0.1 s lag costs ~40 deg, and
+                            # `offboard design` (FOPDT rate loop) gives stability for -23.1 < A_t < 0 at
+                            # 250 Hz (-20.0 at 50 Hz), a gain margin >= 2.4 (7.8 dB) and a delay margin
+                            # >= 120 ms at 50-250 Hz. Table I's -30 is unstable on PX4 (the 2 Hz limit cycle).
+  A_r: -60.0                # (30), a_wz (31), d_omega (34): used by the onboard law only (Table I)
+  a_wz: -3.0
+  dv_num: 507.8             # (15)-(17) C^_v = 507.8 / (s^3 + 24 s^2 + 191.8 s + 507.8) with kappa^_v = 1/kg:
+  dv_den: [24.0, 191.8, 0.0]  # Table I's filter slowed 0.25x (poles 6.6, 8.7 +- 1.2j rad/s, -3 dB at 4.0 rad/s),
+                            # below the 8 rad/s A_t loop so that PX4 can follow the thrust vector it asks for.
+                            # The fast adaptation differentiates the EKF's velocity noise; this filter is what
+                            # keeps the resulting tilt near 3 deg in hover (simulated on the SIH twin with its
+                            # EKF-like errors: 0.35x with A_x -1.3, A_v -2: 4.8 deg; 0.5x: 9 deg)
+  d_omega: 56.0
+  bias_compensation: true   # feed e^{-A_v Ts} sigma^ to the filter: no sampling sag (docs/paper-readings.md)
+limits:                     # the daemon's failsafe envelope (exceeding it -> stop commanding, PX4 Hold)
+  max_tilt_deg: 35.0        # measured tilt
+  max_body_rate_rad_s: 4.0  # measured |rate| per axis; commanded rates are clamped to it
+  geofence: {min: [-3.0, -3.0, -3.0], max: [3.0, 3.0, 1.0]}   # m NED box around the arming position
+                            # (no floor while landing: EKF2's height drifts; touchdown ends the descent)
+  max_position_error_m: 1.5 # |x - x_ref| during the mission (vs the estimate): past it, stop (safe action)
+  warn_position_error_m: 0.5  # past it, a WARNING in the events (once per excursion)
+flight:                     # the legs `offboard fly` adds around the trajectory
+  takeoff_altitude_m: 1.0   # climb above the arming position: the mission origin
+  takeoff_duration_s: 4.0   # s of C^4 climb
+  settle_s: 1.0             # s holding the first mission point before the mission clock starts
+  land_speed_m_s: 0.5       # descent speed after the mission
+  prestream_s: 1.5          # s of setpoints streamed before asking for OFFBOARD (PX4 needs about 1 s)
