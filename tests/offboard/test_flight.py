@@ -579,9 +579,12 @@ def test_position_dropout_triggers_hold(tmp_path, emulator):
 
 
 def test_geofence_breach_triggers_hold(tmp_path, emulator):
+    """The mission (1 m up) is inside the fence (1.2 m up); mid-mission the estimate jumps 0.5 m up (an EKF
+    reset), which puts the vehicle outside it: stop commanding, Hold."""
     srv, port = emulator()
     rec = Recorder()
-    extra = "limits: {geofence: {min: [-3.0, -3.0, -0.6], max: [3.0, 3.0, 1.0]}}"
+    _mission_then(rec, 0.3, lambda: srv.call(lambda px4: setattr(px4.streams, "local_z_offset_m", -0.5)))
+    extra = "limits: {geofence: {min: [-3.0, -3.0, -1.2], max: [3.0, 3.0, 1.0]}}"
     res = session(short_mission(tmp_path, "fence", extra), port, tmp_path, rec).run()
     assert res.exit_code == ExitCode.FAILSAFE
     assert "geofence" in res.summary["failsafe"]
