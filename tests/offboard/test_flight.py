@@ -33,10 +33,12 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
 from offboard import fly
+from offboard.control.types import VehicleState
 from offboard.flight import ExitCode, FlightSession, SessionConfig
 from offboard.flightlog import FlightLog
 from offboard.fly import free_udp_port
@@ -141,6 +143,23 @@ def session(mission_path: Path, port: int, tmp_path: Path, rec: Recorder, link_k
 
 
 # ---- pure pieces -----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("tilt_deg,rate,why", [
+    (34.9, 3.99, ""),
+    (35.1, 0.0, "tilt 35.1 deg > limits.max_tilt_deg 35"),
+    (0.0, 4.01, "body rate 4.01 rad/s > limits.max_body_rate_rad_s 4"),
+    (0.0, -4.01, "body rate 4.01 rad/s > limits.max_body_rate_rad_s 4"),
+])
+def test_tilt_and_body_rate_limits_at_their_thresholds(tilt_deg, rate, why):
+    """missions/hover.yaml's limits (35 deg, 4 rad/s), just below and just above, with the exact reason."""
+    sess = FlightSession(load(ROOT / "missions" / "hover.yaml"), LinkConfig(),
+                         SessionConfig(install_signal_handlers=False))
+    sess.home = np.zeros(3)
+    h = math.radians(tilt_deg) / 2.0
+    st = VehicleState(t=0.0, position=np.zeros(3), velocity=np.zeros(3),
+                      attitude=np.array([math.cos(h), math.sin(h), 0.0, 0.0]), body_rates=np.array([0.0, rate, 0.0]))
+    assert sess._limits_violation(st) == why
 
 
 def test_truth_tracking_error_interpolates_the_reference_over_its_window():
