@@ -122,8 +122,8 @@ def emulator():
 
     def make(scenario: str = "px4_sih_quadx", **kw) -> tuple[EmulatorServer, int]:
         port = free_udp_port()
-        srv = EmulatorServer(scenario=scenario, bind=("127.0.0.1", 0), peer=("127.0.0.1", port), lockstep=True,
-                             **kw)
+        kw.setdefault("lockstep", True)
+        srv = EmulatorServer(scenario=scenario, bind=("127.0.0.1", 0), peer=("127.0.0.1", port), **kw)
         srv.start()
         servers.append(srv)
         return srv, port
@@ -584,6 +584,35 @@ def test_the_stale_watchdog_at_its_default_limit(tmp_path, emulator, cut_s, trip
         assert srv.wait_for(lambda s: s.mode == "HOLD", timeout_s=10.0).armed
     else:
         assert res.exit_code == ExitCode.OK, res.reason
+
+
+@pytest.mark.parametrize("silent_s,trips", [(1.0, False), (5.0, True)])
+def test_heartbeat_loss_at_its_default_limit(tmp_path, emulator, silent_s, trips):
+    """PX4's heartbeat stops while the telemetry goes on (SessionConfig.heartbeat_lost_s = 3.5 s, wall
+    clock, so the emulator runs in real time here). Heartbeats come at 1 Hz, so a 1 s drop removes one and
+    leaves 2 s between two of them, which passes; a 5 s drop (6 s between two) stops the flight with the
+    exact reason. The watchdog is at 400 ms: real time on a loaded test machine."""
+    srv, port = emulator(lockstep=False, estimator_startup_s=1.0)
+    rec = Recorder()
+    _mission_then(rec, 0.3, lambda: srv.drop_stream("HEARTBEAT", srv.sim_time, silent_s))
+    res = session(short_mission(tmp_path, duration=7.0), port, tmp_path, rec, stale_limit_s=0.4).run()
+    if trips:
+        assert res.exit_code == ExitCode.FAILSAFE
+        assert re.fullmatch(r"no heartbeat for 3\.[5-9] s", res.summary["failsafe"]), res.summary["failsafe"]
+    else:
+        assert res.exit_code == ExitCode.OK, res.reason
+
+
+def test_disarmed_in_the_air_stops_commanding(tmp_path, emulator):
+    """PX4 disarms mid-flight (a kill switch, a failsafe: here a forced disarm): the daemon stops, exit 5,
+    with the reason, and sends no setpoint after it."""
+    srv, port = emulator()
+    rec = Recorder()
+    _mission_then(rec, 0.5, lambda: srv.call(lambda px4: px4.commander.disarm(srv.sim_time, forced=True)))
+    res = session(short_mission(tmp_path, duration=6.0), port, tmp_path, rec).run()
+    assert res.exit_code == ExitCode.FAILSAFE
+    assert res.summary["failsafe"] == "vehicle disarmed in the air (kill switch or PX4 failsafe)"
+    assert not srv.status().armed
 
 
 def test_position_dropout_triggers_hold(tmp_path, emulator):
