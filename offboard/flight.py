@@ -780,6 +780,7 @@ class FlightSession:
         phase = self.phase
         if self._stop_commanding:
             return
+        self._observe_velocity(tick)  # every new, finite position sample, before arming too
         if phase in _ARMED:
             self._missed(tick)
             if math.isfinite(tick.gap_s) and tick.gap_s > self.stale_limit:
@@ -793,15 +794,12 @@ class FlightSession:
             if not tick.state.is_finite():
                 self._abort("non-finite state (NaN/inf in telemetry)")
                 return
-            self._observe_velocity(tick)
             if phase in _CLOSED_LOOP:
                 self._closed_loop(tick)
             else:
                 self._touchdown_tick(tick)
             return
         # pre-arm phases: neutral setpoints, sequencing
-        if tick.state is not None and tick.state.is_finite():
-            self._observe_velocity(tick)
         if phase == Phase.PREFLIGHT:
             if self._preflight_ok(tick):
                 if self._good_since is None:
@@ -1115,6 +1113,11 @@ class FlightSession:
         if self.phase == Phase.LAND:
             self._detect_touchdown(sm, ref, t)
 
+    def _px4_on_ground(self) -> bool:
+        """PX4's land detector says ON_GROUND in an EXTENDED_SYS_STATE received within the last 0.5 s."""
+        st = self.link.status
+        return st.landed_state == LandedState.ON_GROUND and time.perf_counter() - st.ext_state_rx < 0.5
+
     def _check_tracking(self, t: float, err: float, sm: VehicleState) -> bool:
         """The take-off check at the end of the climb, and the tracking-error limit and warning during the
         mission. True when the flight was stopped (the setpoint already sent stands; nothing more)."""
@@ -1123,9 +1126,7 @@ class FlightSession:
             home_z = float((self.home - self.origin)[2])
             climbed = home_z - float(sm.position[2])
             want = self.mission.flight.takeoff_altitude_m
-            st = self.link.status
-            ess_fresh = time.perf_counter() - st.ext_state_rx < 0.5
-            on_ground = st.landed_state == LandedState.ON_GROUND and ess_fresh
+            on_ground = self._px4_on_ground()
             if climbed < self.cfg.takeoff_min_fraction * want or (on_ground and climbed < 0.5 * want):
                 why = (f"take-off did not happen: {climbed:.2f} m above the arming point after the "
                        f"{self.mission.flight.takeoff_duration_s:g} s climb to {want:g} m"
@@ -1149,14 +1150,12 @@ class FlightSession:
         return False
 
     def _detect_touchdown(self, sm: VehicleState, ref: Reference, t: float) -> None:
-        st = self.link.status
         home_z = float((self.home - self.origin)[2])
         agl = home_z - float(sm.position[2])
         blocked = abs(float(sm.velocity[2])) < 0.2 and float(ref.position[2]) - float(sm.position[2]) > 0.25
         # PX4's landed state counts only when it is fresh and the state agrees (near home height): a stale
         # or wrong ON_GROUND must never cut the thrust in the air
-        ess_fresh = time.perf_counter() - st.ext_state_rx < 0.5
-        px4_landed = st.landed_state == LandedState.ON_GROUND and ess_fresh and t - self.phase_t0 > 0.5
+        px4_landed = self._px4_on_ground() and t - self.phase_t0 > 0.5
         on_ground = px4_landed and agl < 0.5
         # PX4's land detector and a descent that cannot go on agree, whatever the estimated height says:
         # EKF2's height can drift by a metre over a flight (PX4 SITL SIH), so that the ground is not where
