@@ -83,6 +83,7 @@ from .link import (
     LAND,
     OFFBOARD,
     LandedState,
+    LinkBusyError,
     LinkConfig,
     LinkError,
     MavLink,
@@ -170,6 +171,7 @@ class SessionConfig:
     land_level_agl_m: float = 0.10  # landing: below this height above home, command level (zero) body rates
     takeoff_min_fraction: float = 0.3  # the climb must reach this share of the take-off altitude, else disarm
     disarm_timeout_s: float = 15.0
+    land_timeout_s: float = 15.0  # no touchdown this long after the descent's reference ended -> LAND
     abort_linger_s: float = 3.0
     rate_tolerance: float = 0.10
     prestream: bool = True
@@ -370,6 +372,9 @@ class FlightSession:
         self._abort_code = ExitCode.FAILSAFE
         self._abort_reason = ""
         self._abort_mode = HOLD
+        self._land_blocked = False  # landing: the last tick's descent was stopped (the vehicle is down)
+        self._reboots = 0  # autopilot reboots handled (link.stats.reboots)
+        self._hb_returns = 0  # heartbeats back after a silence handled (link.stats.heartbeat_returns)
         # the wait for a (booting) vehicle
         self._wait_t0 = time.perf_counter()
         self._wait_deadline = math.inf
@@ -406,6 +411,8 @@ class FlightSession:
             try:
                 link = MavLink(self.link_config, on_statustext=self._on_statustext)
                 link.open()
+            except LinkBusyError as e:  # another daemon listens there: never share a vehicle's link
+                return self._finish_now(ExitCode.REFUSED, str(e))
             except LinkError as e:
                 return self._finish_now(ExitCode.NO_VEHICLE, str(e))
             self.link = link
@@ -501,7 +508,11 @@ class FlightSession:
         self._result = FlightResult(code, reason, self._summary(code, reason),
                                     str(self.log.directory) if self.log is not None else None)
         if self.log is not None:
-            self.log.write_summary(self._result.summary)
+            try:
+                self.log.write_summary(self._result.summary)
+            except OSError as e:  # a full disk: the result still reaches the caller (and --summary)
+                if self.on_event is not None:
+                    self.on_event(f"cannot write summary.json: {e}")
         self._finished = True
         return self._result
 
@@ -596,22 +607,12 @@ class FlightSession:
             self._finish_now(ExitCode.INTERRUPTED, "interrupted before take-off; nothing flown")
             return
 
-        self._set_phase(Phase.STREAMS)
-        answer = None if not cfg.prestream else (lambda tick: self._send_neutral(tick))
-        plan = link.stream_plan(self.rate_hz)
-        self._stream_plan = dict(plan)
-        for name, hz in plan.items():  # one by one, so that a signal is not kept waiting for all the ACKs
-            if self._interrupts:
-                self._finish_now(ExitCode.INTERRUPTED, "interrupted while asking for the telemetry streams; "
-                                 "nothing flown")
-                return
-            res = link.request_streams(self.rate_hz, {name: hz}, on_tick=answer)[name]
-            self._stream_results[name] = res.name
-            self._event(f"SET_MESSAGE_INTERVAL {name} {hz:g} Hz (interval {1e6 / hz:.0f} us) -> {res.name}")
-            if name == link.TRUTH_MSG and not res.accepted:
-                self._truth_note(f"PX4 answered {res.name} to SET_MESSAGE_INTERVAL HIL_STATE_QUATERNION")
-        self._set_phase(Phase.PREFLIGHT)
-        self._deadline = self._wait_deadline
+        if st.armed:  # before anything is sent: no stream request, no setpoint
+            self._finish_now(ExitCode.REFUSED, "vehicle already armed (a flight in progress, another controller's?): "
+                             "refusing to take over; nothing sent")
+            return
+        if not self._request_streams():
+            return
 
         self._last_tick_rx = time.perf_counter()
         truth = self.link_config.truth
@@ -635,6 +636,8 @@ class FlightSession:
                         self._on_silence()
                     else:
                         self._on_tick(tick)
+                if not self._finished and self.log is not None and self.log.failed:
+                    self._on_log_failure()
                 if not self._finished:
                     self._check_deadlines()
                 if not self._finished and self.phase == Phase.PREFLIGHT:
@@ -651,6 +654,50 @@ class FlightSession:
                     self._abort_code = ExitCode.ERROR
                 else:
                     self._finish_now(ExitCode.ERROR, f"internal error: {e!r}")
+
+    def _request_streams(self) -> bool:
+        """The STREAMS step, then PREFLIGHT. False if a signal ended it (the session is finished)."""
+        link = self.link
+        self._set_phase(Phase.STREAMS)
+        answer = None if not self.cfg.prestream else (lambda tick: self._send_neutral(tick))
+        plan = link.stream_plan(self.rate_hz)
+        self._stream_plan = dict(plan)
+        for name, hz in plan.items():  # one by one, so that a signal is not kept waiting for all the ACKs
+            if self._interrupts:
+                self._finish_now(ExitCode.INTERRUPTED, "interrupted while asking for the telemetry streams; "
+                                 "nothing flown")
+                return False
+            res = link.request_streams(self.rate_hz, {name: hz}, on_tick=answer)[name]
+            self._stream_results[name] = res.name
+            self._event(f"SET_MESSAGE_INTERVAL {name} {hz:g} Hz (interval {1e6 / hz:.0f} us) -> {res.name}")
+            if name == link.TRUTH_MSG and not res.accepted:
+                self._truth_note(f"PX4 answered {res.name} to SET_MESSAGE_INTERVAL HIL_STATE_QUATERNION")
+        self._set_phase(Phase.PREFLIGHT)
+        self._deadline = self._wait_deadline
+        self._good_since = None
+        return True
+
+    def _on_reboot(self) -> None:
+        """The link saw the autopilot's clock restart after a heartbeat silence: PX4 rebooted."""
+        info = self.link.last_reboot
+        self._reboots += 1
+        what = (f"the autopilot rebooted: its heartbeat came back after {info.silence_s:.1f} s of silence and its "
+                f"clock restarted ({info.clock_before_s:.1f} s -> {info.clock_after_s:.1f} s)")
+        if self.phase == Phase.ABORT:  # the watchdog stopped commanding when it went silent
+            self._event(what + "; it is disarmed: nothing more sent")
+            self._finish_now(self._abort_code, f"{self._abort_reason}; then {what}")
+        elif self.phase in _ARMED:
+            self._stop(ExitCode.FAILSAFE, f"in flight, {what}; stopped commanding")
+        elif self.phase in _PRE_ARM:
+            self._event(what + " (its streams were asked for again when its heartbeat came back)")
+
+    def _on_log_failure(self) -> None:
+        """A write to the flight log failed (full disk): what flies from now on would not be recorded."""
+        why = f"flight log write failed ({self.log.failed})"
+        if self.phase in _ARMED and not self._stop_commanding:
+            self._abort(why)
+        elif self.phase in _PRE_ARM:
+            self._finish_now(ExitCode.REFUSED, why + " before arming; nothing flown")
 
     def _poll_timeout(self) -> float:
         if self.phase in _ARMED and not self._stop_commanding:
@@ -695,6 +742,19 @@ class FlightSession:
         """Mode and armed changes from the heartbeat; heartbeat loss."""
         link = self.link
         st = link.status
+        if link.stats.reboots != self._reboots:
+            self._on_reboot()
+            return
+        if link.stats.heartbeat_returns != self._hb_returns:
+            self._hb_returns = link.stats.heartbeat_returns
+            if self.phase in _PRE_ARM and self.phase != Phase.CONNECT:
+                # PX4 may have rebooted (and forgotten SET_MESSAGE_INTERVAL): ask again, wait again
+                self._event(f"the autopilot's heartbeat came back after {link.last_silence_s:.1f} s of silence "
+                            "(a reboot?): asking for the streams again, then waiting for valid telemetry")
+                self._pending = None
+                self._offboard_seen = False
+                self._request_streams()
+                return
         if self.phase == Phase.ABORT:
             if time.perf_counter() - self.phase_wall0 > self.cfg.abort_linger_s or (
                     self._pending is not None and self._pending.done and st.heartbeat_seq > self._hb_seq_mark):
@@ -711,6 +771,12 @@ class FlightSession:
             return
         if self.phase in _ARMED and self._armed_seen and not st.armed:
             if self.phase in (Phase.TOUCHDOWN, Phase.DISARM):
+                self._landed_done()
+            elif self.phase == Phase.LAND and self._land_blocked:
+                # PX4's commander disarms COM_DISARM_LAND (2 s) after its land detector says landed, in
+                # any mode: it can come before our own touchdown (here the descent had stopped)
+                self._event("PX4 disarmed by itself while the descent was stopped on the ground (its land "
+                            "detector and COM_DISARM_LAND)")
                 self._landed_done()
             else:
                 self._stop(ExitCode.FAILSAFE, "vehicle disarmed in the air (kill switch or PX4 failsafe)")
@@ -800,14 +866,16 @@ class FlightSession:
                 self._touchdown_tick(tick)
             return
         # pre-arm phases: neutral setpoints, sequencing
+        if phase in _PRE_ARM and phase != Phase.ARMING and self.link.status.armed:
+            # armed by someone else while we wait (another controller, a ground station): hands off
+            self._refused("vehicle armed by someone else before our arming request: refusing to take over; "
+                          "no setpoint sent since")
+            return
         if phase == Phase.PREFLIGHT:
             if self._preflight_ok(tick):
                 if self._good_since is None:
                     self._good_since = tick.t
                 st = self.link.status
-                if st.armed:
-                    self._refused("vehicle already armed: refusing to take over")
-                    return
                 if st.landed_state == LandedState.IN_AIR:
                     self._refused("vehicle reports IN_AIR: refusing to take off from the air")
                     return
@@ -989,7 +1057,7 @@ class FlightSession:
                                            floor_z=float(home_mf[2]) + 1.0, ramp_s=1.0, hold_s=hold_s)
         self._ref_t0 = self._t_now
         self._touch_since = None
-        self._land_deadline = self._t_now + self._ref_traj.duration + 15.0
+        self._land_deadline = self._t_now + self._ref_traj.duration + self.cfg.land_timeout_s
         self._set_phase(Phase.LAND, f"descending at {fp.land_speed_m_s:g} m/s")
 
     def _observe_velocity(self, tick: Tick) -> None:
@@ -1153,6 +1221,7 @@ class FlightSession:
         home_z = float((self.home - self.origin)[2])
         agl = home_z - float(sm.position[2])
         blocked = abs(float(sm.velocity[2])) < 0.2 and float(ref.position[2]) - float(sm.position[2]) > 0.25
+        self._land_blocked = blocked
         # PX4's landed state counts only when it is fresh and the state agrees (near home height): a stale
         # or wrong ON_GROUND must never cut the thrust in the air
         px4_landed = self._px4_on_ground() and t - self.phase_t0 > 0.5
@@ -1174,7 +1243,8 @@ class FlightSession:
         else:
             self._touch_since = None
         if t > self._land_deadline:
-            self._abort("no touchdown within the expected landing time", mode=LAND)
+            self._abort(f"no touchdown within the expected landing time (the descent's {self._ref_traj.duration:.1f} s "
+                        f"+ {self.cfg.land_timeout_s:g} s)", mode=LAND)
 
     def _touchdown_tick(self, tick: Tick) -> None:
         t = tick.t

@@ -22,9 +22,11 @@ Layout of one flight's directory (``<root>/<YYYYmmdd-HHMMSS>-<mission>[-N]/``):
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
+import shutil
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -97,8 +99,18 @@ def unique_dir(root: Path, name: str) -> Path:
             p = base.with_name(f"{base.name}-{k}")
 
 
+class LogWriteError(OSError):
+    """The flight log cannot be written (no space, read-only or missing directory)."""
+
+
 class FlightLog:
-    """Writes one flight's directory. Use as a context manager; safe to use after a failure."""
+    """Writes one flight's directory. Use as a context manager; safe to use after a failure.
+
+    The files are created, and their headers written through to the disk (flush + fsync), in the
+    constructor, so a directory that cannot be written or a full disk is a :class:`LogWriteError` before
+    anything flies. A write that fails later (the disk filled up) raises nothing: :attr:`failed` says why
+    (the first error), writing stops, and the flight session turns it into its safe action.
+    """
 
     def __init__(self, root: str | os.PathLike, name: str = "flight", flush_interval_s: float = 1.0,
                  directory: str | os.PathLike | None = None) -> None:
@@ -109,9 +121,23 @@ class FlightLog:
         self.events_path = self.directory / "events.log"
         self.summary_path = self.directory / "summary.json"
         self.flush_interval_s = flush_interval_s
-        self._csv = open(self.csv_path, "w", buffering=1 << 16, newline="")
-        self._csv.write(",".join(CSV_COLUMNS) + "\n")
-        self._events = open(self.events_path, "w", buffering=1)
+        self.failed: str | None = None
+        self._csv = self._events = None
+        try:
+            self._csv = open(self.csv_path, "w", buffering=1 << 16, newline="")
+            self._csv.write(",".join(CSV_COLUMNS) + "\n")
+            self._events = open(self.events_path, "w", buffering=1)
+            for f in (self._csv, self._events):
+                f.flush()
+                os.fsync(f.fileno())
+        except OSError as e:
+            for f in (self._csv, self._events):
+                if f is not None:
+                    try:
+                        f.close()
+                    except OSError:
+                        pass
+            raise LogWriteError(e.errno, f"cannot write the flight log in {self.directory}: {e.strerror or e}") from e
         self._last_flush = time.monotonic()
         self._truth = None  # truth.csv, opened at the first truth row
         self._truth_failed = False
@@ -120,19 +146,26 @@ class FlightLog:
         self.truth_rows = 0
         self.closed = False
 
+    def _fail(self, what: str, e: OSError) -> None:
+        if self.failed is None:
+            self.failed = f"{what}: {e.strerror or e}"
+
     def row(self, values: Sequence) -> None:
         """One control step; ``values`` in :data:`CSV_COLUMNS` order (``None`` = empty cell)."""
-        if self.closed:
+        if self.closed or self.failed:
             return
-        self._csv.write(",".join(map(_fmt, values)) + "\n")
-        self.rows += 1
-        now = time.monotonic()
-        if now - self._last_flush >= self.flush_interval_s:
-            self._csv.flush()
-            if self._truth is not None:  # truth rows stop when the stream does: flush them with ours
-                self._truth.flush()
-                self._truth_flush = now
-            self._last_flush = now
+        try:
+            self._csv.write(",".join(map(_fmt, values)) + "\n")
+            self.rows += 1
+            now = time.monotonic()
+            if now - self._last_flush >= self.flush_interval_s:
+                self._csv.flush()
+                if self._truth is not None:  # truth rows stop when the stream does: flush them with ours
+                    self._truth.flush()
+                    self._truth_flush = now
+                self._last_flush = now
+        except OSError as e:
+            self._fail(self.csv_path.name, e)
 
     def truth_row(self, values: Sequence) -> None:
         """One ground-truth sample; ``values`` in :data:`TRUTH_COLUMNS` order. Opens truth.csv at the first."""
@@ -145,19 +178,25 @@ class FlightLog:
                 self._truth_failed = True  # the flight goes on without it
                 return
             self._truth.write(",".join(TRUTH_COLUMNS) + "\n")
-        self._truth.write(",".join(map(_fmt, values)) + "\n")
-        self.truth_rows += 1
-        now = time.monotonic()
-        if now - self._truth_flush >= self.flush_interval_s:
-            self._truth.flush()
-            self._truth_flush = now
+        try:
+            self._truth.write(",".join(map(_fmt, values)) + "\n")
+            self.truth_rows += 1
+            now = time.monotonic()
+            if now - self._truth_flush >= self.flush_interval_s:
+                self._truth.flush()
+                self._truth_flush = now
+        except OSError:
+            self._truth_failed = True  # the truth is a by-product: the flight goes on without it
 
     def flush(self) -> None:
-        if not self.closed:
-            self._csv.flush()
-            self._events.flush()
-            if self._truth is not None:
-                self._truth.flush()
+        if not self.closed and not self.failed:
+            try:
+                self._csv.flush()
+                self._events.flush()
+                if self._truth is not None:
+                    self._truth.flush()
+            except OSError as e:
+                self._fail("flush", e)
             self._last_flush = time.monotonic()
 
     def event(self, text: str, t_vehicle: float | None = None) -> None:
@@ -165,7 +204,17 @@ class FlightLog:
             return
         stamp = time.strftime("%Y-%m-%dT%H:%M:%S") + f".{int(time.time() * 1000) % 1000:03d}"
         tv = f"{t_vehicle:.3f}" if t_vehicle is not None and math.isfinite(t_vehicle) else "-"
-        self._events.write(f"{stamp} t={tv} {text}\n")
+        try:
+            self._events.write(f"{stamp} t={tv} {text}\n")
+        except OSError as e:
+            self._fail(self.events_path.name, e)
+
+    def check_free_space(self, need_bytes: float) -> None:
+        """:class:`LogWriteError` if the log's file system has less than ``need_bytes`` free."""
+        free = shutil.disk_usage(self.directory).free
+        if free < need_bytes:
+            raise LogWriteError(errno.ENOSPC, f"only {free / 1e6:.1f} MB free under {self.directory}; this "
+                                f"flight's log needs about {need_bytes / 1e6:.1f} MB")
 
     def write_summary(self, summary: dict) -> Path:
         tmp = self.summary_path.with_suffix(".json.tmp")
@@ -185,7 +234,10 @@ class FlightLog:
                 os.fsync(f.fileno())
             except OSError:
                 pass
-            f.close()
+            try:
+                f.close()
+            except OSError:  # a buffer the full disk still refuses
+                pass
 
     def __enter__(self) -> FlightLog:
         return self

@@ -111,6 +111,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no live status line")
 
 
+LOG_ROW_BYTES = 600  # a flight.csv row is 350-450 bytes (55 columns); with margin
+
+
+def log_bytes_needed(mission, rate_hz: float) -> float:
+    """Disk space a flight's log needs: one row per control step over the trajectory, the pre-stream and
+    take-off legs and a minute for the landing, twice over, plus 1 MB for the events."""
+    f = mission.flight
+    legs_s = f.prestream_s + f.takeoff_duration_s + f.settle_s + 60.0  # + the landing, generously
+    seconds = float(mission.trajectory.duration) + legs_s
+    return 2.0 * LOG_ROW_BYTES * float(rate_hz) * seconds + 1e6
+
+
 def free_udp_port() -> int:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
@@ -388,6 +400,12 @@ def fly_main(args: argparse.Namespace) -> int:
         log = FlightLog(args.log, mission.name)
     except OSError as e:
         console.event(f"offboard fly: cannot create the log under {args.log}: {e}")
+        return int(ExitCode.BAD_MISSION)
+    try:
+        log.check_free_space(log_bytes_needed(mission, args.rate or mission.rate_hz))
+    except OSError as e:
+        log.close()
+        console.event(f"offboard fly: refused before connecting: {e}")
         return int(ExitCode.BAD_MISSION)
     try:
         src = Path(mission.source) if mission.source else None

@@ -31,6 +31,7 @@ time received (PX4 sends ``time_usec`` = 0) and converted to NED metres by :func
 
 from __future__ import annotations
 
+import errno
 import math
 import os
 import select
@@ -59,10 +60,12 @@ __all__ = [
     "CommandResult",
     "LandedState",
     "LinkConfig",
+    "LinkBusyError",
     "LinkError",
     "LinkStats",
     "MavLink",
     "NoVehicleError",
+    "RebootInfo",
     "PX4Mode",
     "PendingCommand",
     "SigningConfig",
@@ -182,6 +185,10 @@ class NoVehicleError(LinkError):
     """No autopilot heartbeat within the timeout."""
 
 
+class LinkBusyError(LinkError):
+    """The UDP port to listen on is already bound by another program (a second daemon?)."""
+
+
 @dataclass(frozen=True)
 class SigningConfig:
     """MAVLink 2 message signing.
@@ -259,6 +266,9 @@ class LinkConfig:
     predict_max_s: prediction horizon (vehicle clock); an older sample is held, not predicted (the
         flight session sets it to its watchdog limit, past which it stops commanding anyway).
     truth: also ask for HIL_STATE_QUATERNION (PX4 SIH ground truth) at ``truth_rate_hz``.
+    reboot_silence_s: a vehicle clock that went back (an older time_boot_ms) is taken for an autopilot
+        reboot only after a heartbeat silence of at least this long, at the first sample since; otherwise
+        an older timestamp is dropped like any out-of-order sample.
     """
 
     url: str = "udpin:0.0.0.0:14540"
@@ -278,6 +288,7 @@ class LinkConfig:
     truth: bool = False
     truth_rate_hz: float = 50.0
     signing: SigningConfig | None = None
+    reboot_silence_s: float = 2.0
 
     def __post_init__(self) -> None:
         if self.position_source not in ("local_position_ned", "odometry"):
@@ -472,6 +483,17 @@ class VehicleStatus:
         return self.autopilot == mavlink.MAV_AUTOPILOT_PX4
 
 
+@dataclass(frozen=True)
+class RebootInfo:
+    """An autopilot reboot seen on the link: the heartbeat silence before it (s, wall clock), the
+    vehicle clock before and after (s) and when it was seen (perf_counter)."""
+
+    silence_s: float
+    clock_before_s: float
+    clock_after_s: float
+    rx: float
+
+
 @dataclass
 class Tick:
     """A new attitude sample: one control period.
@@ -555,6 +577,8 @@ class LinkStats:
     position_predicted: int = 0
     position_held: int = 0
     truth_samples: int = 0
+    reboots: int = 0  # vehicle clock restarts after a heartbeat silence (see LinkConfig.reboot_silence_s)
+    heartbeat_returns: int = 0  # heartbeats back after a silence of at least LinkConfig.reboot_silence_s
 
 
 # --------------------------------------------------------------------------------------------------
@@ -562,6 +586,35 @@ class LinkStats:
 # --------------------------------------------------------------------------------------------------
 
 _SERIAL_PREFIXES = ("/dev/", "COM", "com")
+
+
+def _check_udp_port_free(url: str) -> None:
+    """Refuse a ``udpin:``/``udp:`` port that another program already listens on.
+
+    pymavlink binds its listening socket with SO_REUSEADDR, and Linux then lets a second such socket bind
+    the same port and hands each unicast datagram to one of them only (the last bound). A second daemon
+    would so take the vehicle's telemetry away from the one flying it. A probe bound without
+    SO_REUSEADDR fails on a port already in use, which this turns into :class:`LinkBusyError`."""
+    kind, _, rest = url.partition(":")
+    if kind not in ("udpin", "udp"):
+        return
+    host, _, port = rest.rpartition(":")
+    try:
+        addr = (host or "0.0.0.0", int(port))
+    except ValueError:
+        return  # pymavlink reports the malformed URL
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.bind(addr)
+    except OSError as e:
+        if e.errno == errno.EADDRINUSE:
+            raise LinkBusyError(
+                f"cannot open {url!r}: UDP port {addr[1]} is already in use by another program (another "
+                "offboard daemon?). Refusing to share it: the vehicle's telemetry would go to one of the two "
+                "only") from e
+        raise LinkError(f"cannot open {url!r}: {e}") from e
+    finally:
+        probe.close()
 
 
 def _split_serial(url: str, baud: int) -> tuple[str, int]:
@@ -626,6 +679,9 @@ class MavLink:
         self._udp = False
         # UDP: the autopilot's (host, port), pinned at its first valid heartbeat (see _read_udp)
         self.autopilot_address: tuple[str, int] | None = None
+        self._silence_s: float | None = None  # the heartbeat came back after this silence (s), clock not seen yet
+        self.last_reboot: RebootInfo | None = None
+        self.last_silence_s = 0.0  # the last heartbeat silence of at least reboot_silence_s, s
 
     # ---- lifecycle ---------------------------------------------------------------------------
 
@@ -644,9 +700,12 @@ class MavLink:
                     autoreconnect=True,
                 )
             else:
+                _check_udp_port_free(url)
                 conn = mavutil.mavlink_connection(
                     url, source_system=cfg.source_system, source_component=cfg.source_component
                 )
+        except LinkError:
+            raise
         except (OSError, ValueError) as e:
             raise LinkError(f"cannot open {url!r}: {e}") from e
         self._conn = conn
@@ -846,7 +905,12 @@ class MavLink:
         s.base_mode, s.custom_mode, s.system_status = msg.base_mode, msg.custom_mode, msg.system_status
         s.mode = decode_px4_custom_mode(msg.custom_mode)
         s.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-        s.heartbeat_rx = time.perf_counter()
+        now = time.perf_counter()
+        if s.heartbeats > 0 and now - s.heartbeat_rx >= self.config.reboot_silence_s:
+            self._silence_s = now - s.heartbeat_rx  # back after a silence: a restarted clock is a reboot
+            self.stats.heartbeat_returns += 1
+            self.last_silence_s = self._silence_s
+        s.heartbeat_rx = now
         if s.heartbeats == 0:
             self._next_heartbeat = 0.0  # introduce ourselves at once (udpin could not send before)
         s.heartbeats += 1
@@ -872,9 +936,10 @@ class MavLink:
         last = self._att.t if self._att is not None else None
         if self._new_tick:
             last = self._new_tick[-1].t
-        if last is not None and t <= last:
+        if last is not None and t <= last and not self._clock_restarted(t, last):
             self.stats.dropped_duplicate += 1
             return
+        self._silence_s = None  # the clock runs on: whatever the silence was, not a reboot
         qa = np.array(q, dtype=float)
         sample = AttitudeSample(
             t=t, q=qa / np.linalg.norm(qa), rates=np.array(w, dtype=float), rx=time.perf_counter()
@@ -882,8 +947,28 @@ class MavLink:
         self._new_tick.append(sample)
         self._count_rx(self.TICK_MSG, t)
 
+    def _clock_restarted(self, t: float, last: float) -> bool:
+        """A sample stamped ``t`` older than ``last``: the autopilot rebooted if its heartbeat came back
+        after a silence (:attr:`LinkConfig.reboot_silence_s`) and this is the first sample since.
+        Then every sample of the old clock is forgotten (nothing of the old boot is used again), the
+        stream-rate counters restart, ``stats.reboots`` counts it and :attr:`last_reboot` says what
+        happened; True. Otherwise False (an out-of-order or forged timestamp, dropped by the caller)."""
+        if self._silence_s is None:
+            return False
+        self.stats.reboots += 1
+        self.last_reboot = RebootInfo(silence_s=self._silence_s, clock_before_s=last, clock_after_s=t,
+                                      rx=time.perf_counter())
+        self._silence_s = None
+        self._att = None
+        self._pos = None
+        self._imu = None
+        self._new_tick = []
+        self._last_tick_t = None
+        self.reset_rate_counters()
+        return True
+
     def _accept_position(self, t: float, p, v, name: str) -> None:
-        if self._pos is not None and t <= self._pos.t:
+        if self._pos is not None and t <= self._pos.t and not self._clock_restarted(t, self._pos.t):
             self.stats.dropped_duplicate += 1
             return
         self._pos = PositionSample(
@@ -923,7 +1008,7 @@ class MavLink:
             self.stats.dropped_nonfinite += 1
             return
         t = msg.time_usec * 1e-6
-        if self._imu is not None and t <= self._imu.t:
+        if self._imu is not None and t <= self._imu.t and not self._clock_restarted(t, self._imu.t):
             self.stats.dropped_duplicate += 1
             return
         self._imu = ImuSample(

@@ -189,6 +189,9 @@ class EmulatorServer:
                         local_z_offset_m=float(local_z_offset_m), control_hz=float(control_hz),
                         max_stream_hz=self.physics_hz)
         self.px4 = Px4(self.vehicle, params=params, config=cfg, stream_suppressed=self._stream_suppressed)
+        self._rate_loop = rate_loop
+        self._reboot_down_s: float | None = None  # a reboot asked for (see reboot())
+        self.reboots = 0
         self._up, self._down = make_channels(self.impairment, self.seed)
         self.bind = (bind[0], int(bind[1]))
         self.peer = None if peer is None else (peer[0], int(peer[1]))
@@ -307,6 +310,43 @@ class EmulatorServer:
                 dn = downlink if isinstance(downlink, DirectionImpairment) else DirectionImpairment.from_dict(downlink)
                 self.impairment.downlink = dn
                 self._down.spec = dn
+
+    def reboot(self, down_s: float = 3.0) -> None:
+        """Fault injection: the autopilot resets now, in whatever state it is (a watchdog reset or a
+        brownout; on command PX4 reboots only disarmed: commander, VEHICLE_CMD_PREFLIGHT_REBOOT_SHUTDOWN).
+
+        As PX4 SITL SIH, whose simulation restarts with the px4 process, the vehicle and PX4 start again
+        from boot: clock at 0, on the ground, disarmed, default stream intervals, EKF2 start-up again, the
+        UDP client latch free. Parameters are kept (PX4 stores them). Nothing goes in or out for
+        ``down_s`` simulated seconds (the boot); the link's cuts and sensor dropouts of the old boot are
+        dropped. Done by the loop between two events."""
+        if not (math.isfinite(float(down_s)) and down_s >= 0.0):
+            raise ValueError(f"down_s must be >= 0, got {down_s!r}")
+        with self.lock:
+            self._reboot_down_s = float(down_s)
+
+    def _do_reboot(self) -> None:
+        """The reboot asked for by :meth:`reboot` (lock held)."""
+        down_s, self._reboot_down_s = self._reboot_down_s, None
+        old = self.px4
+        kept = dict(old.params.values)
+        self.vehicle = make_vehicle(self.scenario, physics_hz=self.physics_hz, rate_loop=self._rate_loop,
+                                    seed=self.seed + 1000 * (self.reboots + 1))
+        self.px4 = Px4(self.vehicle, params=kept, config=old.config, stream_suppressed=self._stream_suppressed)
+        if self.signing is not None:
+            enable_signing(self.px4.mavlink_out.mav, self.signing, sign_outgoing=True)
+        self.impairment.cuts = [Window(0.0, float(down_s))]
+        self.impairment.sensor_dropouts = []
+        self._up, self._down = make_channels(self.impairment, self.seed + 1000 * (self.reboots + 1))
+        if self.endpoint is not None:
+            self.endpoint.client = None
+        self._reset_parser()
+        self.gate.armed = False
+        self._sync_lost = False
+        self.clock.reset(self.vehicle.t)
+        self._next_virtual_sync = self.vehicle.t
+        self.reboots += 1
+        log.info("autopilot rebooted (fault injection): %g s of boot silence", down_s)
 
     def _stream_suppressed(self, name: str, t: float) -> bool:
         drops = self.impairment.sensor_dropouts
@@ -536,6 +576,13 @@ class EmulatorServer:
         with lock:
             self._instant(veh.t)
         while not stop.is_set():
+            if self._reboot_down_s is not None:
+                with lock:
+                    t_old = veh.t
+                    self._do_reboot()
+                    veh, px4 = self.vehicle, self.px4
+                    t_end = t_end - t_old + veh.t
+                    self._sim_start = self._sim_start - t_old + veh.t  # stats count simulated time on
             if gate.armed:  # lockstep: the clock is stopped until the client answers (or timeout)
                 rem = gate.remaining()
                 if rem > 0.0:

@@ -45,7 +45,6 @@ from offboard.fly import free_udp_port
 from offboard.link import LinkConfig
 from offboard.mission import load
 from plant_emulator.px4 import NavState
-from plant_emulator.server import EmulatorServer
 
 from .fakepx4 import FakePX4
 
@@ -113,24 +112,6 @@ class Recorder:
 
     def has(self, text: str) -> bool:
         return any(text in e for e in self.events)
-
-
-@pytest.fixture
-def emulator():
-    """An in-thread lockstep emulator whose state the test can read and poke."""
-    servers = []
-
-    def make(scenario: str = "px4_sih_quadx", **kw) -> tuple[EmulatorServer, int]:
-        port = free_udp_port()
-        kw.setdefault("lockstep", True)
-        srv = EmulatorServer(scenario=scenario, bind=("127.0.0.1", 0), peer=("127.0.0.1", port), **kw)
-        srv.start()
-        servers.append(srv)
-        return srv, port
-
-    yield make
-    for s in servers:
-        s.stop()
 
 
 def session(mission_path: Path, port: int, tmp_path: Path, rec: Recorder, link_kw: dict | None = None,
@@ -480,6 +461,42 @@ def test_slower_attitude_rebuilds_the_controller_hold_mode_and_no_truth(tmp_path
     assert not (Path(res.log_dir) / "truth.csv").exists()
 
 
+@pytest.mark.parametrize("imu_hz,rebuilt", [(229, False), (221, True)])
+def test_rate_rebuild_and_refusal_at_the_10_percent_tolerance(tmp_path, emulator, imu_hz, rebuilt):
+    """EKF2 publishing vehicle_attitude at imu_hz caps the 250 Hz asked: at 229 Hz (91.6 %, within the 10 %
+    tolerance) the controller stays at 250 Hz and the design is not re-checked; at 221 Hz (88.4 %) it is
+    rebuilt for 221 Hz after the design re-check, which here refuses: exit 4 with its reason, before
+    OFFBOARD is asked for."""
+    data = yaml.safe_load((ROOT / "plant_emulator" / "scenarios" / "px4_sih_quadx.yaml").read_text())
+    data["estimator"]["imu_hz"] = float(imu_hz)
+    data["name"] = "px4_sih_quadx_slow_attitude"
+    path = tmp_path / "slow_attitude.yaml"
+    path.write_text(yaml.safe_dump(data))
+    srv, port = emulator(scenario=str(path))
+    rec = Recorder()
+    checked: list[float] = []
+
+    def refuse(hz: float) -> str:
+        checked.append(hz)
+        return "(test) the design check refuses it"
+
+    sess = session(short_mission(tmp_path), port, tmp_path, rec, stale_limit_s=0.4, rate_check=refuse)
+    rec.on("phase offboard", sess.request_stop)  # the decision is made by then: end before arming
+    res = sess.run()
+    if rebuilt:
+        assert len(checked) == 1 and checked[0] in (221.0, 222.0)  # the delivered rate, rounded
+        hz = int(checked[0])
+        assert res.exit_code == ExitCode.REFUSED
+        assert res.reason == (f"PX4 delivers {hz} Hz and the pre-arm design check refuses that rate: (test) the "
+                              "design check refuses it")
+        assert rec.has(f"controller built for the delivered {hz} Hz instead of 250 Hz")
+        assert not rec.has("phase offboard") and not srv.status().armed
+    else:
+        assert checked == [] and not rec.has("controller built for")
+        assert res.exit_code == ExitCode.INTERRUPTED and res.summary["rate_hz"] == 250.0
+    assert res.summary["stream_rates_hz"]["ATTITUDE_QUATERNION"] == pytest.approx(imu_hz, abs=1.0)
+
+
 @pytest.mark.parametrize("missing", ["attitude", "position"])
 def test_wait_bound_exit_3_and_nothing_requested(tmp_path, fake, missing):
     boot = {"boot_att_s": 1e6} if missing == "attitude" else {"boot_pos_s": 1e6}
@@ -660,6 +677,42 @@ def test_estimated_height_drift_does_not_stop_the_landing(tmp_path, emulator, dr
     assert ("away from the arming height" in touchdown) == (drift_m < 0), touchdown
     assert res.summary["failsafe"] is None
     assert not srv.status().armed
+
+
+@pytest.mark.parametrize("ground_back_s,disarm_land_s,outcome", [
+    (14.5, 0.0, "ON_GROUND"), (15.5, 0.0, "timeout"), (math.inf, 2.0, "PX4 disarmed")])
+def test_landing_timeout_at_its_default_limit(tmp_path, emulator, ground_back_s, disarm_land_s, outcome):
+    """No touchdown is seen: the estimate is 0.8 m above the truth (EKF2's height drift), so the vehicle
+    on the ground looks 0.8 m up, and PX4's EXTENDED_SYS_STATE (ON_GROUND) stops from the start of the
+    descent. With PX4's auto-disarm off (COM_DISARM_LAND 0), ON_GROUND comes back ``ground_back_s`` after
+    the descent's reference ends: 0.5 s before the default 15 s landing limit the daemon lands and
+    disarms; 0.5 s after it, it has asked PX4 for LAND, with the reason. With PX4's default (2 s), PX4
+    disarms by itself on the ground first, which is a landing, not a disarm in the air."""
+    srv, port = emulator(params={"COM_DISARM_LAND": disarm_land_s})
+    rec = Recorder()
+    _mission_then(rec, 0.5, lambda: srv.call(lambda px4: setattr(px4.streams, "local_z_offset_m", -0.8)))
+    sess_box: list[FlightSession] = []
+
+    def no_ground() -> None:
+        dur = sess_box[0]._ref_traj.duration
+        srv.drop_stream("EXTENDED_SYS_STATE", srv.sim_time, min(dur + ground_back_s, 600.0))
+
+    rec.on("phase land", no_ground)
+    extra = "limits: {geofence: {min: [-3.0, -3.0, -3.0], max: [3.0, 3.0, 0.5]}}"
+    sess = session(short_mission(tmp_path, "landto", extra, duration=3.0), port, tmp_path, rec)
+    sess_box.append(sess)
+    res = sess.run()
+    if outcome == "ON_GROUND":
+        assert res.exit_code == ExitCode.OK, res.reason
+        assert "ON_GROUND" in next(e for e in rec.events if "phase touchdown" in e)
+    elif outcome == "PX4 disarmed":
+        assert res.exit_code == ExitCode.OK and res.summary["failsafe"] is None, res.reason
+        assert rec.has("PX4 disarmed by itself while the descent was stopped on the ground")
+    else:
+        assert res.exit_code == ExitCode.FAILSAFE, res.reason
+        assert re.fullmatch(r"no touchdown within the expected landing time \(the descent's \d+\.\d s \+ 15 s\)",
+                            res.summary["failsafe"]), res.summary["failsafe"]
+        assert rec.has("asking PX4 for AUTO.LAND")
 
 
 @pytest.mark.parametrize("jump_m,limit_m,warn_m,outcome", [
