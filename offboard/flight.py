@@ -372,6 +372,7 @@ class FlightSession:
         self._abort_code = ExitCode.FAILSAFE
         self._abort_reason = ""
         self._abort_mode = HOLD
+        self._abort_resends = 0  # safe-mode requests sent again after a timeout (at most 2)
         self._land_blocked = False  # landing: the last tick's descent was stopped (the vehicle is down)
         self._reboots = 0  # autopilot reboots handled (link.stats.reboots)
         self._hb_returns = 0  # heartbeats back after a silence handled (link.stats.heartbeat_returns)
@@ -756,6 +757,18 @@ class FlightSession:
                 self._request_streams()
                 return
         if self.phase == Phase.ABORT:
+            pc = self._pending
+            if (pc is not None and pc.done and pc.result.result is None and self._abort_resends < 2
+                    and self._last_tick_rx > pc.sent_at + pc.timeout_s):
+                # no answer at all (the link was down: the usual cause of the abort), and PX4's telemetry is
+                # back on the same clock (a reboot would have been seen on that sample, and ended the flight)
+                self._abort_resends += 1
+                self._event(f"no answer to DO_SET_MODE {self._abort_mode.name} (link down?); PX4 is heard again: "
+                            "asking again")
+                self._pending = link.set_mode_async(self._abort_mode)
+                self._hb_seq_mark = st.heartbeat_seq
+                self.phase_wall0 = time.perf_counter()  # the linger starts again
+                return
             if time.perf_counter() - self.phase_wall0 > self.cfg.abort_linger_s or (
                     self._pending is not None and self._pending.done and st.heartbeat_seq > self._hb_seq_mark):
                 self._linger_done()

@@ -567,16 +567,20 @@ def _mission_then(rec: Recorder, delay_s: float, fn) -> None:
     rec.on("phase mission", lambda: threading.Timer(delay_s, fn).start())
 
 
-def test_telemetry_loss_triggers_hold(tmp_path, emulator):
+@pytest.mark.parametrize("safe_action", ["hold", "land"])
+def test_telemetry_loss_triggers_the_safe_action(tmp_path, emulator, safe_action):
+    """A 1.5 s link cut mid-mission: the watchdog stops commanding and asks PX4 for the safe mode, Hold by
+    default and Land with --safe-action land; PX4 gets there (its own offboard-loss failsafe would too)."""
     srv, port = emulator()
     rec = Recorder()
     _mission_then(rec, 0.2, lambda: srv.cut_link(srv.sim_time, 1.5))
-    res = session(short_mission(tmp_path, duration=6.0), port, tmp_path, rec).run()
+    res = session(short_mission(tmp_path, duration=6.0), port, tmp_path, rec, safe_action=safe_action).run()
     assert res.exit_code == ExitCode.FAILSAFE
     assert "stale" in res.summary["failsafe"] or "gap" in res.summary["failsafe"]
-    assert rec.has("asking PX4 for AUTO.LOITER")
-    st = srv.wait_for(lambda s: s.mode == "HOLD", timeout_s=10.0)
-    assert st.armed and st.altitude_m > 0.4  # holding in the air, not falling
+    px4_mode, mode = ("AUTO.LOITER", "HOLD") if safe_action == "hold" else ("AUTO.LAND", "LAND")
+    assert rec.has(f"asking PX4 for {px4_mode}")
+    st = srv.wait_for(lambda s: s.mode == mode, timeout_s=10.0)
+    assert st.armed and st.altitude_m > 0.4  # holding (or starting to land) in the air, not falling
     # not a single setpoint after the trip: the log stops there
     rows = (Path(res.log_dir) / "flight.csv").read_text().splitlines()
     assert rows[-1].split(",")[2] == "mission"
@@ -821,12 +825,16 @@ def test_sigint_mid_flight_lands(tmp_path):
 
 
 def test_killed_daemon_leaves_the_emulator_in_hold(tmp_path, emulator):
-    srv, port = emulator()
+    """kill -9 in flight (real time, as on a vehicle): PX4's offboard-loss failsafe holds the vehicle, and
+    the flight log on disk is readable up to the last flush (the daemon flushes every second)."""
+    srv, port = emulator(lockstep=False, estimator_startup_s=1.0)
+    logs = tmp_path / "logs"
     cmd = [sys.executable, "-m", "offboard.fly", str(short_mission(tmp_path, duration=30.0)), "--connect",
-           f"udpin:127.0.0.1:{port}", "--log", str(tmp_path / "logs"), "--quiet", "--stale-ms", "400"]
+           f"udpin:127.0.0.1:{port}", "--log", str(logs), "--quiet", "--stale-ms", "400"]
     proc = subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         srv.wait_for(lambda s: s.mode == "OFFBOARD" and s.armed and s.altitude_m > 0.8, timeout_s=60.0)
+        time.sleep(2.0)  # some of the mission
         proc.kill()
         proc.wait(timeout=10)
         t_kill = srv.sim_time
@@ -837,3 +845,12 @@ def test_killed_daemon_leaves_the_emulator_in_hold(tmp_path, emulator):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+    flight = next(logs.glob("*/flight.csv"))
+    lines = flight.read_text().splitlines()
+    header = lines[0].split(",")
+    rows = [ln.split(",") for ln in lines[1:]]
+    complete = [r for r in rows if len(r) == len(header)]
+    assert len(rows) - len(complete) <= 1  # at most the line being written when it died is cut short
+    t_last = float(complete[-1][header.index("t")])
+    assert t_kill - t_last < 1.5, (t_kill, t_last)  # the last second or so, not more, is lost
+    assert "phase mission" in next(logs.glob("*/events.log")).read_text()

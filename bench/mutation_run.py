@@ -1,0 +1,361 @@
+"""A mutation run over the safety rules: one-line mutations, each must make a test fail.
+
+Each mutation disables or weakens one rule of the daemon's safety list (``offboard/flight.py``), one PX4
+rule the emulator imitates (``plant_emulator``) or the thrust mapping, in a copy of the committed tree
+(``git archive HEAD``; the working tree is never touched). For each, pytest runs first the tests meant to
+catch it, then the rest of the suites that cover the file, stopping at the first failure (``-x``). A
+mutation that no test catches *survives*; the run prints each outcome and the survivors, and writes them
+as JSON (``--out``).
+
+    python bench/mutation_run.py                  # all mutations (about 20-40 minutes on 2 cores)
+    python bench/mutation_run.py --only tilt,gap  # some of them, by name
+    python bench/mutation_run.py --list
+
+Run it on an idle machine: some of the killing tests fly in real time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+FLIGHT = "offboard/flight.py"
+FLIGHT_TESTS = ["tests/offboard/test_flight.py", "tests/reliability"]
+EMU_TESTS = ["tests/plant_emulator", "tests/offboard/test_flight.py"]
+THRUST_TESTS = ["tests/offboard/test_mission.py", "tests/plant_emulator/test_actuators.py", "tests/offboard",
+                "tests/plant_emulator"]
+
+
+@dataclass(frozen=True)
+class Mutation:
+    name: str
+    path: str
+    old: str  # must occur exactly once in the file
+    new: str
+    rule: str
+    killers: tuple[str, ...] = ()  # run first
+    suites: tuple[str, ...] = field(default_factory=lambda: tuple(FLIGHT_TESTS))
+
+
+def _t(name: str) -> str:
+    return f"tests/offboard/test_flight.py::{name}"
+
+
+MUTATIONS: tuple[Mutation, ...] = (
+    Mutation(
+        'gap', FLIGHT,
+        'if math.isfinite(tick.gap_s) and tick.gap_s > self.stale_limit:',
+        'if False:',
+        'vehicle-clock gap between ticks',
+        (_t('test_the_stale_watchdog_at_its_default_limit'),),
+    ),
+    Mutation(
+        'silence', FLIGHT,
+        '            if quiet > self.stale_limit:',
+        '            if False:',
+        'wall-clock silence watchdog',
+        (_t('test_the_stale_watchdog_at_its_default_limit'),),
+    ),
+    Mutation(
+        'position_age', FLIGHT,
+        'if tick.state is None or tick.position_age_s > self.stale_limit:',
+        'if tick.state is None:',
+        'position sample age',
+        (_t('test_position_dropout_triggers_hold'),),
+    ),
+    Mutation(
+        'stale_default', FLIGHT,
+        'self.stale_limit = self.cfg.stale_limit_s or max(0.1, 5.0 / self.rate_hz)',
+        'self.stale_limit = self.cfg.stale_limit_s or max(0.9, 5.0 / self.rate_hz)',
+        'default stale limit 0.1 s',
+        (_t('test_the_stale_watchdog_at_its_default_limit'),),
+    ),
+    Mutation(
+        'tilt', FLIGHT,
+        'if cos_tilt < self._cos_max_tilt:',
+        'if False:',
+        'tilt limit',
+        (_t('test_tilt_and_body_rate_limits_at_their_thresholds'),),
+    ),
+    Mutation(
+        'body_rate', FLIGHT,
+        '        if w > self.max_rate:',
+        '        if False:',
+        'body-rate limit',
+        (_t('test_tilt_and_body_rate_limits_at_their_thresholds'),),
+    ),
+    Mutation(
+        'tracking', FLIGHT,
+        '        if err > self._max_err_limit:',
+        '        if False:',
+        'tracking-error limit',
+        (_t('test_tracking_error_limit_and_warning'),),
+    ),
+    Mutation(
+        'nonfinite_state', FLIGHT,
+        '            if not tick.state.is_finite():',
+        '            if False:',
+        'non-finite state',
+        ('tests/reliability/test_fuzz.py',),
+    ),
+    Mutation(
+        'nonfinite_output', FLIGHT,
+        '        if not sp.is_finite():',
+        '        if False:',
+        'non-finite controller output',
+        ('tests/reliability/test_fuzz.py',),
+    ),
+    Mutation(
+        'geofence', FLIGHT,
+        '            if rel < lo[i] or rel > (hi[i] if i < 2 else floor):',
+        '            if False:',
+        'geofence',
+        (_t('test_geofence_breach_triggers_hold'),),
+    ),
+    Mutation(
+        'heartbeat_loss', FLIGHT,
+        'if self.phase in _ARMED and time.perf_counter() - st.heartbeat_rx > self.cfg.heartbeat_lost_s:',
+        'if False:',
+        'heartbeat loss',
+        (_t('test_heartbeat_loss_at_its_default_limit'),),
+    ),
+    Mutation(
+        'disarm_in_air', FLIGHT,
+        '                self._stop(ExitCode.FAILSAFE, "vehicle disarmed in the air (kill switch or PX4 failsafe)")',
+        '                pass',
+        'disarm in the air',
+        (_t('test_disarmed_in_the_air_stops_commanding'),),
+    ),
+    Mutation(
+        'safe_action_land', FLIGHT,
+        'return LAND if self.cfg.safe_action == "land" else HOLD',
+        'return HOLD',
+        '--safe-action land',
+        (_t('test_telemetry_loss_triggers_the_safe_action'),),
+    ),
+    Mutation(
+        'land_during_landing', FLIGHT,
+        '        if self.phase in (Phase.LAND, Phase.TOUCHDOWN, Phase.DISARM):\n            return LAND',
+        '        if False:\n            return LAND',
+        'Land as the safe action while landing',
+        (_t('test_landing_timeout_at_its_default_limit'),),
+    ),
+    Mutation(
+        'rate_rebuild', FLIGHT,
+        'if math.isfinite(delivered) and abs(delivered - rate) > self.cfg.rate_tolerance * rate:',
+        'if False:',
+        'controller rebuilt for the delivered rate',
+        (_t('test_rate_rebuild_and_refusal_at_the_10_percent_tolerance'),),
+    ),
+    Mutation(
+        'rate_refusal', FLIGHT,
+        '            if why:\n                self._refused(f"PX4 delivers',
+        '            if False:\n                self._refused(f"PX4 delivers',
+        'design check refusing a rate',
+        (_t('test_rate_rebuild_and_refusal_at_the_10_percent_tolerance'),),
+    ),
+    Mutation(
+        'landing_timeout', FLIGHT,
+        '        if t > self._land_deadline:',
+        '        if False:',
+        'landing timeout',
+        (_t('test_landing_timeout_at_its_default_limit'),),
+    ),
+    Mutation(
+        'takeoff_check', FLIGHT,
+        'if climbed < self.cfg.takeoff_min_fraction * want or',
+        'if False and',
+        'take-off that does not happen',
+        (_t('test_a_take_off_that_does_not_happen_ends_disarmed_on_the_ground'),),
+    ),
+    Mutation(
+        'armed_at_connect', FLIGHT,
+        '        if st.armed:  # before anything is sent',
+        '        if False:',
+        'refuse an armed vehicle',
+        ('tests/reliability/test_process_faults.py',),
+    ),
+    Mutation(
+        'reboot', FLIGHT,
+        '        if link.stats.reboots != self._reboots:',
+        '        if False:',
+        'autopilot reboot',
+        ('tests/reliability/test_process_faults.py',),
+    ),
+    Mutation(
+        'log_failure', FLIGHT,
+        '                    self._on_log_failure()',
+        '                    pass',
+        'log write failure in flight',
+        ('tests/reliability/test_process_faults.py',),
+    ),
+    Mutation(
+        'left_offboard', FLIGHT,
+        'if self._offboard_seen and st.mode != OFFBOARD and st.heartbeat_seq > self._hb_seq_mark:',
+        'if False:',
+        'PX4 leaving OFFBOARD',
+        (_t('test_px4_leaving_offboard_stops_commanding_and_never_fights'),),
+    ),
+    Mutation(
+        'udp_port_busy', 'offboard/link.py',
+        '    _check_udp_port_free(url)\n',
+        '',
+        'second daemon on the same port',
+        ('tests/reliability/test_process_faults.py',),
+    ),
+    Mutation(
+        'pin_autopilot', 'offboard/link.py',
+        '                self._pin_autopilot(conn, sender)',
+        '                pass',
+        'autopilot address pinned',
+        ('tests/offboard/test_link.py',), ('tests/offboard/test_link.py', 'tests/reliability'),
+    ),
+    Mutation(
+        'offboard_only', 'plant_emulator/flight_mode_manager.py',
+        '        if nav != NavState.OFFBOARD:\n            return',
+        '        if False:\n            return',
+        'setpoints act only in OFFBOARD',
+        (), tuple(EMU_TESTS),
+    ),
+    Mutation(
+        'offboard_loss', 'plant_emulator/commander.py',
+        'return t < self.last_proof_of_life + max(0.0, self.params.values["COM_OF_LOSS_T"]) - EPS_T',
+        'return t < self.last_proof_of_life + 10.0 * max(0.0, self.params.values["COM_OF_LOSS_T"]) - EPS_T',
+        'offboard-loss failsafe after COM_OF_LOSS_T',
+        (), tuple(EMU_TESTS),
+    ),
+    Mutation(
+        'arm_not_ready', 'plant_emulator/commander.py',
+        '        reason = None\n        if not self.estimator_ready(t):',
+        '        reason = None\n        if False:',
+        'arming refused while EKF2 starts',
+        (), tuple(EMU_TESTS),
+    ),
+    Mutation(
+        'arm_mode', 'plant_emulator/commander.py',
+        '        elif not self.can_run(nav, t):',
+        '        elif False:',
+        'arming refused when the mode cannot run (no offboard stream)',
+        (), tuple(EMU_TESTS),
+    ),
+    Mutation(
+        'thrust_model', 'offboard/mission.py',
+        '        f = self.thr_mdl_fac if self.kind == "px4_quadratic" else 0.0\n'
+        '        if f <= 0.0:\n            return r',
+        '        f = 0.0\n        if f <= 0.0:\n            return r',
+        "THR_MDL_FAC in the daemon's thrust mapping",
+        (), tuple(THRUST_TESTS),
+    ),
+    Mutation(
+        'emulator_thrust_model', 'plant_emulator/actuators.py',
+        '    return rel_from_motor_command(u, act.thr_mdl_fac)',
+        '    return rel_from_motor_command(u, 0.0)',
+        "THR_MDL_FAC in the emulator's inverse mapping",
+        (), tuple(THRUST_TESTS),
+    ),
+)
+
+
+def _copy_tree(dest: Path) -> None:
+    """The committed tree (HEAD) into dest."""
+    data = subprocess.run(["git", "archive", "--format=tar", "HEAD"], cwd=ROOT, check=True, capture_output=True).stdout
+    tar = dest.with_suffix(".tar")
+    tar.write_bytes(data)
+    with tarfile.open(tar) as tf:
+        tf.extractall(dest, filter="data")
+    tar.unlink()
+
+
+def _apply(tree: Path, m: Mutation) -> str:
+    p = tree / m.path
+    text = p.read_text()
+    n = text.count(m.old)
+    if n != 1:
+        raise SystemExit(f"mutation {m.name}: the line occurs {n} times in {m.path} (must be once): stale list?")
+    p.write_text(text.replace(m.old, m.new))
+    return text
+
+
+def _pytest(tree: Path, args: list[str], timeout_s: float) -> tuple[int, str, float]:
+    env = dict(os.environ, PYTHONPATH=str(tree), PYTHONDONTWRITEBYTECODE="1")
+    t0 = time.perf_counter()
+    try:
+        r = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *args], cwd=tree,
+                           env=env, capture_output=True, text=True, timeout=timeout_s)
+        code, out = r.returncode, r.stdout + r.stderr
+    except subprocess.TimeoutExpired:
+        code, out = -1, "timeout"
+    return code, out, time.perf_counter() - t0
+
+
+def _first_failure(out: str) -> str:
+    for line in out.splitlines():
+        if line.startswith("FAILED ") or line.startswith("ERROR "):
+            return line.split(" - ")[0]
+    return out.strip().splitlines()[-1] if out.strip() else ""
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--only", help="comma-separated mutation names")
+    ap.add_argument("--list", action="store_true")
+    ap.add_argument("--out", default="build/mutation_run.json")
+    ap.add_argument("--timeout-s", type=float, default=1200.0, help="per mutation")
+    args = ap.parse_args(argv)
+    muts = list(MUTATIONS)
+    if args.list:
+        for m in muts:
+            print(f"{m.name:22s} {m.path:40s} {m.rule}")
+        return 0
+    if args.only:
+        want = set(args.only.split(","))
+        unknown = want - {m.name for m in muts}
+        if unknown:
+            raise SystemExit(f"unknown mutation(s): {sorted(unknown)}")
+        muts = [m for m in muts if m.name in want]
+    results = []
+    with tempfile.TemporaryDirectory(prefix="l1-mutation-") as tmp:
+        tree = Path(tmp) / "tree"
+        _copy_tree(tree)
+        where = subprocess.run([sys.executable, "-c", "import offboard, plant_emulator; print(offboard.__file__)"],
+                               cwd=tree, env=dict(os.environ, PYTHONPATH=str(tree)), capture_output=True,
+                               text=True, check=True).stdout.strip()
+        if not where.startswith(str(tree)):
+            raise SystemExit(f"the copy's packages are not the ones imported ({where}): cannot mutate safely")
+        for m in muts:
+            original = _apply(tree, m)
+            try:
+                tests = list(dict.fromkeys([*m.killers, *m.suites]))
+                code, out, dt = _pytest(tree, tests, args.timeout_s)
+            finally:
+                (tree / m.path).write_text(original)
+            outcome = "killed" if code not in (0, 5) else "SURVIVED"
+            if code == -1:
+                outcome = "timeout"
+            by = _first_failure(out) if outcome == "killed" else ""
+            results.append({"name": m.name, "file": m.path, "rule": m.rule, "outcome": outcome, "by": by,
+                            "seconds": round(dt, 1)})
+            print(f"{outcome:9s} {m.name:22s} {dt:6.0f} s  {by}", flush=True)
+    survivors = [r for r in results if r["outcome"] != "killed"]
+    out_path = ROOT / args.out
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    out_path.write_text(json.dumps({"commit": subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, text=True,
+                                                              capture_output=True).stdout.strip(),
+                                    "results": results}, indent=2) + "\n")
+    print(f"\n{len(results) - len(survivors)} of {len(results)} mutations killed; survivors: "
+          f"{', '.join(r['name'] for r in survivors) or 'none'}  ({out_path})")
+    return 1 if survivors else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
