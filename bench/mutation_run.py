@@ -2,12 +2,13 @@
 
 Each mutation disables or weakens one rule of the daemon's safety list (``offboard/flight.py``), one PX4
 rule the emulator imitates (``plant_emulator``) or the thrust mapping, in a copy of the committed tree
-(``git archive HEAD``; the working tree is never touched). For each, pytest runs first the tests meant to
-catch it, then the rest of the suites that cover the file, stopping at the first failure (``-x``). A
-mutation that no test catches *survives*; the run prints each outcome and the survivors, and writes them
-as JSON (``--out``).
+(``git archive HEAD``; the working tree is never touched). For each, pytest runs the tests written for
+that rule (a daemon rule: those only, each at its threshold), and for the emulator's rules and the thrust
+mapping also the rest of that package's tests, stopping at the first failure (``-x``). A mutation that
+none of them catches *survives*; the run prints each outcome and the survivors, and writes them as JSON
+(``--out``).
 
-    python bench/mutation_run.py                  # all mutations (about 20-40 minutes on 2 cores)
+    python bench/mutation_run.py                  # all mutations (about 15 minutes on 2 cores)
     python bench/mutation_run.py --only tilt,gap  # some of them, by name
     python bench/mutation_run.py --list
 
@@ -30,10 +31,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 FLIGHT = "offboard/flight.py"
-FLIGHT_TESTS = ["tests/offboard/test_flight.py", "tests/reliability"]
-EMU_TESTS = ["tests/plant_emulator", "tests/offboard/test_flight.py"]
-THRUST_TESTS = ["tests/offboard/test_mission.py", "tests/plant_emulator/test_actuators.py", "tests/offboard",
-                "tests/plant_emulator"]
+FLIGHT_TESTS: list[str] = []  # the daemon's rules: their own tests (killers) only
+EMU_TESTS = ["tests/plant_emulator"]
+THRUST_TESTS = ["tests/offboard/test_mission.py", "tests/plant_emulator/test_actuators.py", "tests/control"]
 
 
 @dataclass(frozen=True)
@@ -57,14 +57,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         'if math.isfinite(tick.gap_s) and tick.gap_s > self.stale_limit:',
         'if False:',
         'vehicle-clock gap between ticks',
-        (_t('test_the_stale_watchdog_at_its_default_limit'),),
+        (_t('test_the_vehicle_clock_gap_check_alone'),),
     ),
     Mutation(
         'silence', FLIGHT,
         '            if quiet > self.stale_limit:',
         '            if False:',
         'wall-clock silence watchdog',
-        (_t('test_the_stale_watchdog_at_its_default_limit'),),
+        (_t('test_the_silence_watchdog_alone'),),
     ),
     Mutation(
         'position_age', FLIGHT,
@@ -106,14 +106,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         '            if not tick.state.is_finite():',
         '            if False:',
         'non-finite state',
-        ('tests/reliability/test_fuzz.py',),
+        ('tests/reliability/test_setpoint_properties.py',),
     ),
     Mutation(
         'nonfinite_output', FLIGHT,
         '        if not sp.is_finite():',
         '        if False:',
         'non-finite controller output',
-        ('tests/reliability/test_fuzz.py',),
+        ('tests/reliability/test_setpoint_properties.py',),
     ),
     Mutation(
         'geofence', FLIGHT,
@@ -218,35 +218,36 @@ MUTATIONS: tuple[Mutation, ...] = (
         '                self._pin_autopilot(conn, sender)',
         '                pass',
         'autopilot address pinned',
-        ('tests/offboard/test_link.py',), ('tests/offboard/test_link.py', 'tests/reliability'),
+        ('tests/offboard/test_link.py',),
     ),
     Mutation(
         'offboard_only', 'plant_emulator/flight_mode_manager.py',
         '        if nav != NavState.OFFBOARD:\n            return',
         '        if False:\n            return',
         'setpoints act only in OFFBOARD',
-        (), tuple(EMU_TESTS),
+        ('tests/plant_emulator/test_px4.py',), tuple(EMU_TESTS),
     ),
     Mutation(
         'offboard_loss', 'plant_emulator/commander.py',
         'return t < self.last_proof_of_life + max(0.0, self.params.values["COM_OF_LOSS_T"]) - EPS_T',
         'return t < self.last_proof_of_life + 10.0 * max(0.0, self.params.values["COM_OF_LOSS_T"]) - EPS_T',
         'offboard-loss failsafe after COM_OF_LOSS_T',
-        (), tuple(EMU_TESTS),
+        ('tests/plant_emulator/test_commander.py::test_offboard_loss_holds_position',), tuple(EMU_TESTS),
     ),
     Mutation(
         'arm_not_ready', 'plant_emulator/commander.py',
         '        reason = None\n        if not self.estimator_ready(t):',
         '        reason = None\n        if False:',
         'arming refused while EKF2 starts',
-        (), tuple(EMU_TESTS),
+        ('tests/plant_emulator/test_commander.py::test_arming_rejected_until_ready_then_accepted',), tuple(EMU_TESTS),
     ),
     Mutation(
         'arm_mode', 'plant_emulator/commander.py',
         '        elif not self.can_run(nav, t):',
         '        elif False:',
         'arming refused when the mode cannot run (no offboard stream)',
-        (), tuple(EMU_TESTS),
+        ('tests/plant_emulator/test_commander.py::test_offboard_disarmed_is_accepted_but_arming_needs_the_stream',),
+        tuple(EMU_TESTS),
     ),
     Mutation(
         'thrust_model', 'offboard/mission.py',
@@ -254,14 +255,14 @@ MUTATIONS: tuple[Mutation, ...] = (
         '        if f <= 0.0:\n            return r',
         '        f = 0.0\n        if f <= 0.0:\n            return r',
         "THR_MDL_FAC in the daemon's thrust mapping",
-        (), tuple(THRUST_TESTS),
+        ('tests/offboard/test_mission.py::test_thrust_models_roundtrip',), tuple(THRUST_TESTS),
     ),
     Mutation(
         'emulator_thrust_model', 'plant_emulator/actuators.py',
         '    return rel_from_motor_command(u, act.thr_mdl_fac)',
         '    return rel_from_motor_command(u, 0.0)',
         "THR_MDL_FAC in the emulator's inverse mapping",
-        (), tuple(THRUST_TESTS),
+        ('tests/plant_emulator/test_actuators.py',), tuple(THRUST_TESTS),
     ),
 )
 

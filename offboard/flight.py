@@ -58,7 +58,14 @@ Safety (the daemon never sends a setpoint computed from stale or non-finite data
 * SIGINT/SIGTERM: a controlled landing from where the reference is (hold 1 s, then descend); a second
   signal: stop commanding and ask for Hold.
 * PX4 leaving OFFBOARD by itself (RC takeover, failsafe) or disarming in the air: stop commanding at
-  once and report; the daemon never requests a mode back (never fights the pilot).
+  once and report; the daemon never requests a mode back (never fights the pilot). PX4 disarming by
+  itself while the descent is stopped on the ground (COM_DISARM_LAND) is a landing.
+* No touchdown ``land_timeout_s`` after the descent's reference ended -> Land.
+* A vehicle already armed at the first heartbeat, or armed by someone else during the wait: refused
+  (exit 4) before anything is sent (a second daemon never takes over a flight in progress).
+* An autopilot reboot (the link: heartbeat back after a silence, clock restarted): in flight the daemon
+  ends, sending nothing more; before arming it asks for its streams again and waits again.
+* The flight log failing to write (full disk): the safe action in flight, a refusal before arming.
 """
 
 from __future__ import annotations
@@ -114,7 +121,7 @@ class ExitCode(IntEnum):
     ERROR = 1  # unexpected internal error
     BAD_MISSION = 2  # mission/vehicle/scenario file refused; nothing was sent
     NO_VEHICLE = 3  # no autopilot heartbeat, link could not be opened, or telemetry never became valid
-    REFUSED = 4  # PX4 refused OFFBOARD or arming, or pre-flight checks failed (armed / in the air)
+    REFUSED = 4  # PX4 refused OFFBOARD or arming, pre-flight checks failed (armed / in the air), port in use
     FAILSAFE = 5  # aborted in flight: watchdog, limits, NaN, PX4 left OFFBOARD, disarmed in the air
     INTERRUPTED = 6  # SIGINT/SIGTERM: landed after the first signal, or Hold after the second
 

@@ -454,6 +454,18 @@ def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
+# Plausibility bounds on telemetry (a finite float32 can still be 3e38): far beyond any multicopter, so
+# that only corrupt or forged values are dropped (counted as dropped_nonfinite, as NaNs are)
+MAX_POSITION_M = 1.0e7  # local frame: 10,000 km
+MAX_SPEED_M_S = 1.0e3
+MAX_BODY_RATE_RAD_S = 100.0  # PX4's gyros saturate at 2000 deg/s = 35 rad/s
+MAX_SPECIFIC_FORCE_M_S2 = 1.0e3  # IMUs saturate at 16-32 g
+
+
+def _plausible(values, bound: float) -> bool:
+    return all(math.isfinite(v) and abs(v) <= bound for v in values)
+
+
 # --------------------------------------------------------------------------------------------------
 # Status, ticks, commands
 # --------------------------------------------------------------------------------------------------
@@ -564,7 +576,7 @@ class LinkStats:
 
     messages: int = 0
     bad_frames: int = 0
-    dropped_nonfinite: int = 0
+    dropped_nonfinite: int = 0  # NaN, inf or beyond the plausibility bounds (MAX_POSITION_M, ...)
     dropped_duplicate: int = 0
     foreign: int = 0  # messages from other systems/components
     foreign_datagrams: int = 0  # UDP datagrams from another address than the autopilot's, dropped unread
@@ -929,7 +941,8 @@ class MavLink:
     def _on_attitude(self, msg) -> None:
         q = (msg.q1, msg.q2, msg.q3, msg.q4)
         w = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
-        if not _finite(*q, *w) or not (0.5 < math.sqrt(sum(c * c for c in q)) < 1.5):
+        if not _finite(*q) or not _plausible(w, MAX_BODY_RATE_RAD_S) or \
+                not (0.5 < math.sqrt(sum(c * c for c in q)) < 1.5):
             self.stats.dropped_nonfinite += 1
             return
         t = msg.time_boot_ms * 1e-3
@@ -980,7 +993,7 @@ class MavLink:
         if self.config.position_source != "local_position_ned":
             return
         vals = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
-        if not _finite(*vals):
+        if not _plausible(vals[:3], MAX_POSITION_M) or not _plausible(vals[3:], MAX_SPEED_M_S):
             self.stats.dropped_nonfinite += 1
             return
         self._accept_position(msg.time_boot_ms * 1e-3, vals[:3], vals[3:], "LOCAL_POSITION_NED")
@@ -990,7 +1003,7 @@ class MavLink:
             return
         vals = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
         q = tuple(msg.q)
-        if not _finite(*vals):
+        if not _plausible(vals[:3], MAX_POSITION_M) or not _plausible(vals[3:], MAX_SPEED_M_S):
             self.stats.dropped_nonfinite += 1
             return
         v = np.array(vals[3:], dtype=float)
@@ -1004,7 +1017,7 @@ class MavLink:
     def _on_imu(self, msg) -> None:
         f = (msg.xacc, msg.yacc, msg.zacc)
         g = (msg.xgyro, msg.ygyro, msg.zgyro)
-        if not _finite(*f):
+        if not _plausible(f, MAX_SPECIFIC_FORCE_M_S2):
             self.stats.dropped_nonfinite += 1
             return
         t = msg.time_usec * 1e-6

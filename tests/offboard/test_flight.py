@@ -607,6 +607,37 @@ def test_the_stale_watchdog_at_its_default_limit(tmp_path, emulator, cut_s, trip
         assert res.exit_code == ExitCode.OK, res.reason
 
 
+@pytest.mark.parametrize("drop_s,trips", [(0.05, False), (0.25, True)])
+def test_the_vehicle_clock_gap_check_alone(tmp_path, emulator, drop_s, trips):
+    """ATTITUDE_QUATERNION stops for drop_s of vehicle time while the rest flows: in lockstep the emulator
+    then runs on without waiting (no sync point), so the gap passes in a few wall-clock milliseconds and
+    only the vehicle-clock gap check can see it: 50 ms passes, 250 ms stops the flight with its reason."""
+    srv, port = emulator()
+    rec = Recorder()
+    _mission_then(rec, 0.3, lambda: srv.drop_stream("ATTITUDE_QUATERNION", srv.sim_time, drop_s))
+    res = session(short_mission(tmp_path, duration=3.0), port, tmp_path, rec).run()
+    if trips:
+        assert res.exit_code == ExitCode.FAILSAFE
+        assert re.fullmatch(r"telemetry gap of 2[5-9]\d ms \(vehicle clock; limit 100 ms\)",
+                            res.summary["failsafe"]), res.summary["failsafe"]
+    else:
+        assert res.exit_code == ExitCode.OK, res.reason
+
+
+def test_the_silence_watchdog_alone(tmp_path, emulator):
+    """The link goes down for good mid-mission: no sample ever comes back to show a gap, so only the
+    wall-clock silence watchdog can stop commanding, at its 100 ms limit."""
+    srv, port = emulator()
+    rec = Recorder()
+    _mission_then(rec, 0.3, lambda: srv.cut_link(srv.sim_time, 1e6))
+    t0 = time.perf_counter()
+    res = session(short_mission(tmp_path, duration=3.0), port, tmp_path, rec).run()
+    assert res.exit_code == ExitCode.FAILSAFE
+    assert re.fullmatch(r"telemetry stale: no attitude sample for 1[0-4]\d ms \(limit 100 ms\)",
+                        res.summary["failsafe"]), res.summary["failsafe"]
+    assert time.perf_counter() - t0 < 60.0
+
+
 @pytest.mark.parametrize("silent_s,trips", [(1.0, False), (5.0, True)])
 def test_heartbeat_loss_at_its_default_limit(tmp_path, emulator, silent_s, trips):
     """PX4's heartbeat stops while the telemetry goes on (SessionConfig.heartbeat_lost_s = 3.5 s, wall

@@ -588,3 +588,20 @@ def test_truth_stream_request_and_samples(pair, truth):
         assert ts.lat_deg == pytest.approx(FakePX4.LAT0, abs=1e-6) and ts.q[0] == pytest.approx(1.0, abs=1e-3)
     gaps = np.diff([ts.t for ts in samples])
     assert np.median(gaps) == pytest.approx(0.020, abs=0.001)
+
+
+@pytest.mark.parametrize("field,value,kept", [
+    ("vx", 999.0, True), ("vx", 1001.0, False), ("x", 9.9e6, True), ("x", 1.1e7, False), ("vz", 3e38, False)])
+def test_implausible_position_and_velocity_are_dropped(field, value, kept):
+    """A finite float32 can be 3e38: LOCAL_POSITION_NED beyond 1000 m/s or 10,000 km is dropped (counted as
+    non-finite), just inside the bounds it is taken."""
+    link = MavLink(LinkConfig(url="udpin:127.0.0.1:0", target_system=1)).open()
+    try:
+        tx = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        vals = {"x": 0.0, "y": 0.0, "z": 0.0, "vx": 0.0, "vy": 0.0, "vz": 0.0, field: value}
+        msg = tx.local_position_ned_encode(1000, vals["x"], vals["y"], vals["z"], vals["vx"], vals["vy"], vals["vz"])
+        link.handle_datagram(bytes(msg.pack(tx)), ("127.0.0.1", 14580))
+        assert (link.last_position_t is not None) == kept
+        assert link.stats.dropped_nonfinite == (0 if kept else 1)
+    finally:
+        link.close()
