@@ -148,7 +148,7 @@ MUTATIONS: tuple[Mutation, ...] = (
         '        if self.phase in (Phase.LAND, Phase.TOUCHDOWN, Phase.DISARM):\n            return LAND',
         '        if False:\n            return LAND',
         'Land as the safe action while landing',
-        (_t('test_landing_timeout_at_its_default_limit'),),
+        (_t('test_a_failsafe_while_landing_asks_for_land'),),
     ),
     Mutation(
         'rate_rebuild', FLIGHT,
@@ -180,7 +180,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         'armed_at_connect', FLIGHT,
-        '        if st.armed:  # before anything is sent',
+        '        if st.armed:  # before anything is sent: no stream request, no setpoint',
         '        if False:',
         'refuse an armed vehicle',
         ('tests/reliability/test_process_faults.py',),
@@ -225,7 +225,8 @@ MUTATIONS: tuple[Mutation, ...] = (
         '        if nav != NavState.OFFBOARD:\n            return',
         '        if False:\n            return',
         'setpoints act only in OFFBOARD',
-        ('tests/plant_emulator/test_px4.py',), tuple(EMU_TESTS),
+        ('tests/plant_emulator/test_flight_mode_manager.py::test_a_rate_setpoint_outside_offboard_is_ignored_at_once',),
+        tuple(EMU_TESTS),
     ),
     Mutation(
         'offboard_loss', 'plant_emulator/commander.py',
@@ -343,6 +344,8 @@ def main(argv: list[str] | None = None) -> int:
             outcome = "killed" if code not in (0, 5) else "SURVIVED"
             if code == -1:
                 outcome = "timeout"
+            elif "SyntaxError" in out or "IndentationError" in out or code in (3, 4):
+                outcome = "INVALID"  # the mutant does not even import: a bad mutation, not a kill
             by = _first_failure(out) if outcome == "killed" else ""
             results.append({"name": m.name, "file": m.path, "rule": m.rule, "outcome": outcome, "by": by,
                             "seconds": round(dt, 1)})

@@ -586,6 +586,18 @@ def test_telemetry_loss_triggers_the_safe_action(tmp_path, emulator, safe_action
     assert rows[-1].split(",")[2] == "mission"
 
 
+def test_a_failsafe_while_landing_asks_for_land(tmp_path, emulator):
+    """A link cut during the descent: with the default safe action (Hold) the daemon still asks PX4 for
+    Land, the safe action of a vehicle already on its way down."""
+    srv, port = emulator()
+    rec = Recorder()
+    rec.on("phase land", lambda: threading.Timer(0.3, lambda: srv.cut_link(srv.sim_time, 1.5)).start())
+    res = session(short_mission(tmp_path, duration=2.0), port, tmp_path, rec).run()
+    assert res.exit_code == ExitCode.FAILSAFE
+    assert res.summary["failsafe"].startswith("telemetry "), res.summary["failsafe"]
+    assert rec.has("asking PX4 for AUTO.LAND") and not rec.has("asking PX4 for AUTO.LOITER")
+
+
 @pytest.mark.parametrize("cut_s,trips", [(0.05, False), (0.25, True)])
 def test_the_stale_watchdog_at_its_default_limit(tmp_path, emulator, cut_s, trips):
     """The default watchdog limit is max(100 ms, 5 periods) = 100 ms at 250 Hz, on the vehicle clock (a gap

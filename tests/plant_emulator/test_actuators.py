@@ -42,6 +42,10 @@ def test_thrust_curves():
     assert normalized_to_thrust_n(0.5, a) == pytest.approx(5.0)
     assert thrust_n_to_normalized(5.0, a) == pytest.approx(0.5)
     assert motor_command_from_rel(0.25, 1.0) == pytest.approx(0.5)
+    # PX4 assumes quadratic rotors (THR_MDL_FAC 1), the rotors are linear: u = sqrt(r), T = T_max sqrt(r)
+    a = load_scenario("px4_sih_quadx", overrides={"actuator": {"thr_mdl_fac": 1.0, "motor_curve_fac": 0.0}}).actuator
+    assert normalized_to_thrust_n(0.5, a) == pytest.approx(20.0 * 0.5 ** 0.5)
+    assert thrust_n_to_normalized(20.0 * 0.5 ** 0.5, a) == pytest.approx(0.5)
 
 
 def test_first_order_alpha():

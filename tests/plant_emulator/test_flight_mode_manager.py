@@ -15,10 +15,12 @@ from plant_emulator.px4 import (
 from .conftest import (
     ACC,
     ARM,
+    RATES_ONLY,
     SET_MODE,
     Harness,
     M,
     armed_offboard,
+    climb,
 )
 
 # --------------------------------------------------------------------------------------------------
@@ -80,3 +82,21 @@ def test_attitude_mode_wins_when_bit_128_is_clear(harness) -> None:
     est_roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     assert est_roll == pytest.approx(roll, abs=0.03)
     assert max(abs(c) for c in st.body_rates) < 0.3
+
+
+def test_a_rate_setpoint_outside_offboard_is_ignored_at_once(harness) -> None:
+    """In Hold (armed, in the air) SET_ATTITUDE_TARGET is a proof of life, not a command: at the very instant
+    it arrives the rates and thrust handed to the vehicle are still Hold's (a later look would only see Hold
+    overwrite it). Back in OFFBOARD the same message is in effect at once."""
+    h = harness()
+    armed_offboard(h)
+    climb(h, -2.0, 4.0)
+    assert h.command(SET_MODE, 1, 4, 3) == ACC  # AUTO.LOITER
+    h.run(0.5)
+    assert h.px4.mode == "HOLD"
+    before = (h.px4.output.rates, h.px4.output.thrust01)
+    h.sat(RATES_ONLY, (3.0, -3.0, 1.0), 1.0)
+    assert (h.px4.output.rates, h.px4.output.thrust01) == before
+    assert h.command(SET_MODE, 1, 6) == ACC
+    h.sat(RATES_ONLY, (3.0, -3.0, 1.0), 1.0)
+    assert h.px4.output.rates == (3.0, -3.0, 1.0) and h.px4.output.thrust01 == 1.0
