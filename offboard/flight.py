@@ -74,6 +74,7 @@ import math
 import signal
 import threading
 import time
+from array import array
 from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -400,11 +401,13 @@ class FlightSession:
         self._truth_note_done = False
         self._truth_last = None  # newest TruthSample
         self._truth_home: np.ndarray | None = None  # true NED (link frame) at arming
-        self._truth_t: list[float] = []  # after arming: vehicle time and true mission-frame position
-        self._truth_p: list[tuple[float, float, float]] = []
+        # after arming: vehicle time and true mission-frame position (x, y, z flat), in compact arrays
+        self._truth_t = array("d")
+        self._truth_p = array("d")
         self._truth_received = 0
-        self._ref_t: list[float] = []  # reference over the error window (t_mission >= 0.5 s)
-        self._ref_p: list[tuple[float, float, float]] = []
+        # the reference over the error window (t_mission >= 0.5 s), kept only to score it against the truth
+        self._ref_t = array("d")
+        self._ref_p = array("d")
 
     # ---- public ------------------------------------------------------------------------------
 
@@ -1189,9 +1192,10 @@ class FlightSession:
             qx, qy = float(s.attitude[1]), float(s.attitude[2])
             tilt = math.degrees(math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (qx * qx + qy * qy)))))
             if self.acc.mission_step(t - self._mission_t0, err_vec, thrust_n, u, rates, sigma, zt, tilt):
-                rp = ref.position
-                self._ref_t.append(t)
-                self._ref_p.append((float(rp[0]), float(rp[1]), float(rp[2])))
+                if self.link_config.truth:
+                    rp = ref.position
+                    self._ref_t.append(t)
+                    self._ref_p.extend((float(rp[0]), float(rp[1]), float(rp[2])))
         if self.log is not None:
             self.log.row(self._row(tick, sm, ref, rates, thrust_n, u, latency, sigma, zt, err))
         if self.phase in _CLOSED_LOOP:
@@ -1456,7 +1460,7 @@ class FlightSession:
             if home is not None:
                 z_up = self.mission.flight.takeoff_altitude_m  # mission frame = arming point raised by this
                 self._truth_t.append(ts.t)
-                self._truth_p.append((float(rel[0]), float(rel[1]), float(rel[2]) + z_up))
+                self._truth_p.extend((float(rel[0]), float(rel[1]), float(rel[2]) + z_up))
             if self.log is not None:
                 roll, pitch, yaw = euler_deg(ts.q)
                 self.log.truth_row([ts.t, self.phase.value, "arming" if home is not None else "first",

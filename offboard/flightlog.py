@@ -32,6 +32,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+LATENCY_BIN_S = 1e-5  # the summary's latency histogram: 10 us bins ...
+LATENCY_BINS = 10_000  # ... up to 100 ms (longer ones share the last bin; the maximum is kept exactly)
 SUMMARY_SKIP_S = 0.5  # error figures over t >= 0.5 s of the mission, as in offboard.simulate
 
 CSV_COLUMNS: tuple[str, ...] = (
@@ -254,21 +256,6 @@ def _json_default(o):
     return str(o)
 
 
-def percentile(sorted_values: Sequence[float], q: float) -> float | None:
-    """Linear-interpolated percentile (q in 0..100) of already sorted values; None if empty."""
-    n = len(sorted_values)
-    if n == 0:
-        return None
-    if n == 1:
-        return float(sorted_values[0])
-    pos = (n - 1) * q / 100.0
-    lo = int(math.floor(pos))
-    hi = min(lo + 1, n - 1)
-    frac = pos - lo
-    a, b = float(sorted_values[lo]), float(sorted_values[hi])
-    return min(max(a + (b - a) * frac, min(a, b)), max(a, b))
-
-
 def _norm(v: Iterable[float]) -> float:
     return math.sqrt(sum(x * x for x in v))
 
@@ -282,7 +269,9 @@ def _clean(x: float | None) -> float | None:
 
 @dataclass
 class SummaryAccumulator:
-    """Accumulates the summary figures step by step (no history kept except latencies).
+    """Accumulates the summary figures step by step, in constant memory (a flight of any length): the
+    latencies go into a histogram of 10 us bins up to 100 ms (percentiles to within a bin; the maximum
+    exact).
 
     The control-core keys (``rms_position_error_m``, ``max_position_error_m`` over ``t_mission >= 0.5 s``;
     ``max_thrust_n``, ``max_body_rate_rad_s``, ``max_sigma_v`` (largest |sigma_hat|), ``max_z_tilde`` over
@@ -308,7 +297,9 @@ class SummaryAccumulator:
     sum_sigma_z: float = 0.0
     sum_thrust_norm: float = 0.0
     sum_thrust_n: float = 0.0
-    latencies_s: list[float] = field(default_factory=list)
+    latency_counts: list[int] = field(default_factory=lambda: [0] * (LATENCY_BINS + 1))
+    latency_n: int = 0
+    latency_max_s: float = 0.0
     t_first: float | None = None
     t_last: float | None = None
     steps: int = 0  # control steps with a setpoint sent (all phases)
@@ -323,7 +314,22 @@ class SummaryAccumulator:
         self.t_last = t
         self.steps += 1
         if latency_s is not None and math.isfinite(latency_s):
-            self.latencies_s.append(latency_s)
+            k = min(max(int(latency_s / LATENCY_BIN_S), 0), LATENCY_BINS)
+            self.latency_counts[k] += 1
+            self.latency_n += 1
+            self.latency_max_s = max(self.latency_max_s, latency_s)
+
+    def latency_percentile_s(self, q: float) -> float | None:
+        """The q-th percentile (0..100) of the latencies: the middle of its bin, at most the maximum."""
+        if not self.latency_n:
+            return None
+        want = max(1, math.ceil(self.latency_n * q / 100.0))
+        seen = 0
+        for k, c in enumerate(self.latency_counts):
+            seen += c
+            if seen >= want:
+                return min((k + 0.5) * LATENCY_BIN_S, self.latency_max_s)
+        return self.latency_max_s
 
     def mission_step(self, t_mission: float, error: Sequence[float], thrust_n: float, thrust_norm: float,
                      body_rates: Sequence[float], sigma_hat: Sequence[float], z_tilde: float,
@@ -351,7 +357,7 @@ class SummaryAccumulator:
         return False
 
     def result(self) -> dict:
-        lat = sorted(self.latencies_s)
+        lat = self.latency_n > 0
         span = (self.t_last - self.t_first) if self.t_first is not None and self.t_last is not None else 0.0
         rate = (self.steps - 1) / span if span > 0 and self.steps > 1 else None
         out = {
@@ -362,9 +368,9 @@ class SummaryAccumulator:
             "max_sigma_v": _clean(self.max_sigma) if self.n_mission and self.adaptive else None,
             "max_z_tilde": _clean(self.max_z_tilde) if self.n_mission else None,
             "rate_hz_achieved": _clean(rate),
-            "loop_latency_p50_ms": _clean(percentile(lat, 50) * 1e3) if lat else None,
-            "loop_latency_p99_ms": _clean(percentile(lat, 99) * 1e3) if lat else None,
-            "loop_latency_max_ms": _clean(lat[-1] * 1e3) if lat else None,
+            "loop_latency_p50_ms": _clean(self.latency_percentile_s(50) * 1e3) if lat else None,
+            "loop_latency_p99_ms": _clean(self.latency_percentile_s(99) * 1e3) if lat else None,
+            "loop_latency_max_ms": _clean(self.latency_max_s * 1e3) if lat else None,
             "control_steps": self.steps,
             "missed_periods": self.missed_periods,
             "missed_period_share": (self.missed_periods / (self.steps + self.missed_periods))

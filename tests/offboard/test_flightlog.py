@@ -10,11 +10,19 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from offboard.flightlog import CSV_COLUMNS, TRUTH_COLUMNS, FlightLog, SummaryAccumulator, percentile, unique_dir
+from offboard.flightlog import (
+    CSV_COLUMNS,
+    LATENCY_BIN_S,
+    TRUTH_COLUMNS,
+    FlightLog,
+    SummaryAccumulator,
+    unique_dir,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -138,13 +146,19 @@ def test_empty_summary_is_json_clean():
     json.dumps(r)
 
 
-@given(st.lists(st.floats(-1e6, 1e6), min_size=1, max_size=200), st.floats(0, 100))
-def test_percentile_within_range_and_monotone(values, q):
-    v = sorted(values)
-    p = percentile(v, q)
-    assert v[0] <= p <= v[-1]
-    assert percentile(v, 0) == v[0] and percentile(v, 100) == v[-1]
-    assert percentile(v, min(100.0, q + 1)) >= p - 1e-9 * max(1.0, abs(p))
+@given(st.lists(st.floats(0.0, 0.2), min_size=1, max_size=300), st.floats(0, 100))
+def test_latency_histogram_percentiles(values, q):
+    """The summary keeps latencies in 10 us bins (constant memory): each percentile is within a bin of the
+    exact nearest-rank percentile (below 100 ms), never above the maximum, and monotone in q."""
+    acc = SummaryAccumulator()
+    for i, v in enumerate(values):
+        acc.step(float(i), v)
+    exact = float(np.percentile(values, q, method="inverted_cdf"))
+    p = acc.latency_percentile_s(q)
+    assert p <= max(values) and acc.latency_max_s == max(values)
+    if exact < 0.1:
+        assert abs(p - exact) <= LATENCY_BIN_S
+    assert acc.latency_percentile_s(min(100.0, q + 1)) >= p
 
 
 def test_adaptation_figures_only_for_adaptive_controllers():

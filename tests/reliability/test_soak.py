@@ -4,8 +4,9 @@
 
 Skipped unless ``L1_SOAK_S`` (the mission's length in seconds) is set. The daemon (``offboard fly`` as a
 process, the default 100 ms watchdog) flies the figure eight, looped for ``L1_SOAK_S`` seconds, against
-the in-process emulator on the wall clock (``px4_sih_quadx``, as PX4 SITL). Every 10 s the test samples
-the daemon's resident memory and CPU time (``/proc``) and the rows its flight.csv holds. It checks:
+the in-process emulator on the wall clock (``px4_sih_quadx``, as PX4 SITL). Every 10 s (shorter soaks:
+more often) the test samples the daemon's resident memory and CPU time (``/proc``) and the rows its
+flight.csv holds. It checks:
 
 * the flight ends as a success (exit 0, landed) and no record is lost: flight.csv has one row per
   control step of the summary, each row complete;
@@ -38,7 +39,7 @@ SOAK_S = float(os.environ.get("L1_SOAK_S", "0") or 0)
 pytestmark = pytest.mark.skipif(SOAK_S <= 0, reason="the soak runs only with L1_SOAK_S=<seconds> (30 min: 1800)")
 
 RATE_HZ = 250.0
-SAMPLE_S = 10.0
+SAMPLE_S = min(10.0, max(1.0, SOAK_S / 30.0))  # 10 s for the 30-minute soak
 _TICK = os.sysconf("SC_CLK_TCK")
 
 
@@ -114,8 +115,11 @@ def test_soak(tmp_path):
     full = [m for m in np.unique(minutes) if (minutes == m).sum() > 0 and m < minutes.max()]
     per_min = [float((minutes == m).sum()) / 60.0 for m in full]
 
-    # memory and CPU over the mission (the samples between its first and last minute)
-    mission_samples = [x for x in samples if x["wall_s"] > 60.0 and x["wall_s"] < samples[-1]["wall_s"] - 30.0]
+    # memory and CPU over the mission: without the first 15 % of the samples (start-up, take-off) and the
+    # last 10 % (landing)
+    n = len(samples)
+    mission_samples = samples[int(0.15 * n):max(int(0.15 * n) + 4, int(0.9 * n))]
+    assert len(mission_samples) >= 4, samples
     w = np.array([x["wall_s"] for x in mission_samples])
     rss = np.array([x["rss_mb"] for x in mission_samples])
     slope_mb_per_s = float(np.polyfit(w, rss, 1)[0])
