@@ -4,9 +4,9 @@
 
 Skipped unless ``L1_SOAK_S`` (the mission's length in seconds) is set. The daemon (``offboard fly`` as a
 process, the default 100 ms watchdog) flies the figure eight, looped for ``L1_SOAK_S`` seconds, against
-the in-process emulator on the wall clock (``px4_sih_quadx``, as PX4 SITL). Every 10 s (shorter soaks:
-more often) the test samples the daemon's resident memory and CPU time (``/proc``) and the rows its
-flight.csv holds. It checks:
+the emulator (``python -m plant_emulator``, ``px4_sih_quadx``, a process of its own as PX4 SITL is) on the
+wall clock. Every 10 s (shorter soaks: more often) the test samples both processes' resident memory and
+CPU time (``/proc``) and the rows the daemon's flight.csv holds. It checks:
 
 * the flight ends as a success (exit 0, landed) and no record is lost: flight.csv has one row per
   control step of the summary, each row complete;
@@ -32,7 +32,6 @@ import pytest
 import yaml
 
 from offboard.fly import free_udp_port
-from plant_emulator.server import EmulatorServer
 from tests.offboard.test_flight import ROOT, _env
 
 SOAK_S = float(os.environ.get("L1_SOAK_S", "0") or 0)
@@ -70,10 +69,11 @@ def test_soak(tmp_path):
     mission["name"] = "soak"
     mpath = tmp_path / "soak.yaml"
     mpath.write_text(yaml.safe_dump(mission))
-    port = free_udp_port()
-    srv = EmulatorServer(scenario="px4_sih_quadx", bind=("127.0.0.1", 0), peer=("127.0.0.1", port),
-                         lockstep=False, estimator_startup_s=1.0, seed=7)
-    srv.start()
+    port, emu_port = free_udp_port(), free_udp_port()
+    emu = subprocess.Popen([sys.executable, "-m", "plant_emulator", "--scenario", "px4_sih_quadx", "--bind",
+                            f"127.0.0.1:{emu_port}", "--peer", f"127.0.0.1:{port}", "--estimator-startup-s", "1",
+                            "--seed", "7", "--quiet"], env=_env(), stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL)
     logs, summary_path = tmp_path / "logs", tmp_path / "summary.json"
     cmd = [sys.executable, "-m", "offboard.fly", str(mpath), "--connect", f"udpin:127.0.0.1:{port}", "--log",
            str(logs), "--summary", str(summary_path), "--quiet", "--wait-s", "60"]
@@ -86,16 +86,16 @@ def test_soak(tmp_path):
             try:
                 samples.append({"wall_s": time.monotonic() - t0, "rss_mb": _rss_mb(proc.pid),
                                 "cpu_s": _cpu_s(proc.pid), "rows": _rows(csv) if csv else 0,
-                                "emulator_rss_mb": _rss_mb(os.getpid()), "sim_s": srv.sim_time})
+                                "emulator_rss_mb": _rss_mb(emu.pid), "emulator_cpu_s": _cpu_s(emu.pid)})
             except (FileNotFoundError, ProcessLookupError, IndexError):
                 break  # it just exited
             time.sleep(SAMPLE_S)
         code = proc.wait(timeout=120)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        srv.stop()
+        for p in (proc, emu):
+            if p.poll() is None:
+                p.kill()
+                p.wait()
     s = json.loads(summary_path.read_text())
     assert code == 0, s["reason"]
     assert s["completed"] is True and s["failsafe"] is None
@@ -111,9 +111,10 @@ def test_soak(tmp_path):
     # loop rate on the vehicle clock, per minute of the mission
     i_t, i_tm = header.index("t"), header.index("t_mission")
     t_mission = np.array([float(r[i_t]) for r in rows if r[i_tm]])
-    minutes = np.floor((t_mission - t_mission[0]) / 60.0)
-    full = [m for m in np.unique(minutes) if (minutes == m).sum() > 0 and m < minutes.max()]
-    per_min = [float((minutes == m).sum()) / 60.0 for m in full]
+    window_s = 60.0 if SOAK_S >= 180.0 else 10.0  # per minute (a short trial soak: per 10 s)
+    minutes = np.floor((t_mission - t_mission[0]) / window_s)
+    full = [m for m in np.unique(minutes) if m < minutes.max()]  # the last window is partial
+    per_min = [float((minutes == m).sum()) / window_s for m in full]
 
     # memory and CPU over the mission: without the first 15 % of the samples (start-up, take-off) and the
     # last 10 % (landing)
@@ -143,6 +144,8 @@ def test_soak(tmp_path):
         "daemon_cpu_share": {"first_quarter": cpu_first, "last_quarter": cpu_last},
         "emulator_rss_mb": {"first": mission_samples[0]["emulator_rss_mb"],
                             "last": mission_samples[-1]["emulator_rss_mb"]},
+        "emulator_cpu_share": (mission_samples[-1]["emulator_cpu_s"] - mission_samples[0]["emulator_cpu_s"])
+        / (mission_samples[-1]["wall_s"] - mission_samples[0]["wall_s"]),
     }
     out = Path(os.environ.get("L1_SOAK_OUT", ROOT / "build" / "soak.json"))
     out.parent.mkdir(parents=True, exist_ok=True)
