@@ -33,6 +33,7 @@ setpoint and thrust handed to it.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -401,9 +402,10 @@ class Px4:
             dt = t - self._last_tick_t if t > self._last_tick_t else self.dt_ctrl
             self._last_tick_t = t
             self._tick(t, min(dt, 0.1))
-            self._next_tick += self.dt_ctrl
-            if self._next_tick <= t + EPS_T:
-                self._next_tick = t + self.dt_ctrl
+            # the next tick on the loop's grid, k * dt (adding dt at each tick drifted off the grid by ~1e-9 s
+            # after 500 s, past the server's tolerance: the clock then stopped at that instant)
+            k = math.floor(t / self.dt_ctrl + 1e-6) + 1
+            self._next_tick = k * self.dt_ctrl
         out = self.mavlink_out.take()
         if t >= self.streams.next_stream_t - EPS_T:
             self.streams.emit(t, out)

@@ -54,6 +54,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
+from .mavlink_main import EPS_T
 from .mavlink_signing import SigningKey, enable_signing, signing_counts
 from .px4 import MSG_ATTITUDE_QUATERNION, MSG_SET_ATTITUDE_TARGET, Px4, Px4Config, Px4Status, crc_x25, mavlink
 from .scenario import Scenario, load_scenario
@@ -615,6 +616,8 @@ class EmulatorServer:
                         wait = min(clock.wall_until(t_next), 0.02)
                 if wait <= 0.0:
                     n = math.ceil((t_next - t) * hz - 1e-6)
+                    if n <= 0 and t_next > t + EPS_T:
+                        n = 1  # due "now" to within a step's rounding but not yet to the autopilot: step on
                     if n > 0:
                         veh.advance(n * h)
                         self._steps += n

@@ -569,16 +569,32 @@ def _mission_then(rec: Recorder, delay_s: float, fn) -> None:
 
 @pytest.mark.parametrize("safe_action", ["hold", "land"])
 def test_telemetry_loss_triggers_the_safe_action(tmp_path, emulator, safe_action):
-    """A 1.5 s link cut mid-mission: the watchdog stops commanding and asks PX4 for the safe mode, Hold by
-    default and Land with --safe-action land; PX4 gets there (its own offboard-loss failsafe would too)."""
+    """A 2 s link cut mid-mission, both sides' safe actions: the daemon's watchdog stops commanding and asks
+    PX4 for the safe mode, Hold by default and Land with --safe-action land (asked again when the link is
+    back: the requests of the cut got no answer); the emulator's own offboard-loss failsafe fires after
+    COM_OF_LOSS_T (1 s) without setpoints. The report says what tripped and what PX4 answered."""
     srv, port = emulator()
     rec = Recorder()
-    _mission_then(rec, 0.2, lambda: srv.cut_link(srv.sim_time, 1.5))
-    res = session(short_mission(tmp_path, duration=6.0), port, tmp_path, rec, safe_action=safe_action).run()
+    failsafe_seen = threading.Event()
+    done = threading.Event()
+
+    def watch() -> None:  # PX4's side, from the emulator's own status
+        while not done.wait(0.01):
+            if srv.status().failsafe:
+                failsafe_seen.set()
+
+    _mission_then(rec, 0.2, lambda: srv.cut_link(srv.sim_time, 2.0))
+    threading.Thread(target=watch, daemon=True).start()
+    try:
+        res = session(short_mission(tmp_path, duration=6.0), port, tmp_path, rec, safe_action=safe_action).run()
+    finally:
+        done.set()
     assert res.exit_code == ExitCode.FAILSAFE
     assert "stale" in res.summary["failsafe"] or "gap" in res.summary["failsafe"]
     px4_mode, mode = ("AUTO.LOITER", "HOLD") if safe_action == "hold" else ("AUTO.LAND", "LAND")
     assert rec.has(f"asking PX4 for {px4_mode}")
+    assert failsafe_seen.is_set()  # PX4's offboard-loss failsafe fired during the cut
+    assert re.search(rf"\(PX4 -> {px4_mode}: ACCEPTED\)$", res.reason), res.reason
     st = srv.wait_for(lambda s: s.mode == mode, timeout_s=10.0)
     assert st.armed and st.altitude_m > 0.4  # holding (or starting to land) in the air, not falling
     # not a single setpoint after the trip: the log stops there

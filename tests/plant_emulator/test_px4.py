@@ -122,3 +122,33 @@ def test_sih_twin_rate_gain_through_the_parameter_protocol() -> None:
     assert veh.px4_params()["MC_ROLLRATE_P"][1] == pytest.approx(0.1)
     r = h.send(h.tx.param_request_read_encode(1, 1, b"SIH_MASS", -1))
     assert r[0].param_value == pytest.approx(1.0)
+
+
+@pytest.mark.slow
+def test_the_autopilot_clock_never_stops_in_a_long_flight():
+    """Regression: the autopilot's control tick was scheduled by adding dt at each tick; after 514.42 s of
+    simulated time (seed 7, SIH at 250 Hz, a 30-minute soak found it) it had drifted 1e-9 s off the
+    physics grid, past the event loop's tolerance, and the clock stopped there. 600 s, stepped exactly as
+    the server steps (next event, whole physics steps), must keep moving."""
+    import math
+
+    from plant_emulator.px4 import Px4, Px4Config
+    from plant_emulator.scenario import load_scenario
+    from plant_emulator.vehicle import make_vehicle
+
+    veh = make_vehicle(load_scenario("px4_sih_quadx"), physics_hz=1000.0, seed=7)
+    hz = veh.physics_hz
+    px4 = Px4(veh, config=Px4Config(estimator_startup_s=1.0, max_stream_hz=hz))
+    for name, rate in (("ATTITUDE_QUATERNION", 250), ("LOCAL_POSITION_NED", 250), ("HIGHRES_IMU", 250),
+                       ("EXTENDED_SYS_STATE", 50)):
+        px4.set_stream_rate(name, rate)
+    idle = 0
+    while veh.t < 600.0:
+        n = math.ceil((px4.next_event_time() - veh.t) * hz - 1e-6)
+        if n > 0:
+            veh.advance(n / hz)
+            idle = 0
+        else:
+            idle += 1
+            assert idle < 3, f"the clock stopped at {veh.t!r} (next event {px4.next_event_time()!r})"
+        px4.on_time(veh.t)
