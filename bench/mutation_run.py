@@ -237,8 +237,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         'arm_not_ready', 'plant_emulator/commander.py',
-        '        reason = None\n        if not self.estimator_ready(t):',
-        '        reason = None\n        if False:',
+        '        if not self.estimator_ready(t):\n            return False\n        if nav == NavState.OFFBOARD:',
+        '        if False:\n            return False\n        if nav == NavState.OFFBOARD:',
         'arming refused while EKF2 starts',
         ('tests/plant_emulator/test_commander.py::test_arming_rejected_until_ready_then_accepted',), tuple(EMU_TESTS),
     ),

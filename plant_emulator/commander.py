@@ -244,19 +244,14 @@ class Commander:
         self.nav_after_disarm = NavState.AUTO_LOITER
 
     def arm(self, t: float) -> int:
-        """Arm (MAV_RESULT)."""
+        """Arm (MAV_RESULT). Commander::arm: one check, HealthAndArmingChecks::canArm(nav_state), covers the
+        estimator (EKF2 not initialised yet) and the mode's requirements (OFFBOARD: a fresh setpoint stream),
+        with one text for all of them."""
         if self.armed:
             return ACCEPTED
         nav = self.nav_state
-        reason = None
-        if not self.estimator_ready(t):
-            reason = "system not ready (estimator initialising)"
-        elif nav in PREVENTS_ARMING:
-            reason = "mode not suitable for arming"
-        elif not self.can_run(nav, t):
-            reason = f"{mode_name(nav).lower()} mode not available"
-        if reason is not None:
-            self.out.statustext(f"Arming denied: {reason}", mavlink.MAV_SEVERITY_CRITICAL)
+        if nav in PREVENTS_ARMING or not self.can_run(nav, t):
+            self.out.statustext("Arming denied: Resolve system health failures first", mavlink.MAV_SEVERITY_CRITICAL)
             return TEMPORARILY_REJECTED
         self.armed = True
         self._arm_t = t

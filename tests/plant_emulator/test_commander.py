@@ -55,7 +55,10 @@ def test_arming_rejected_until_ready_then_accepted(harness) -> None:
     h = harness(estimator_startup_s=1.0)
     h.run(0.5)
     assert h.command(ARM, 1) == TMP
-    assert any(b"Arming denied" in m.text.encode() for m in h.of_type("STATUSTEXT"))
+    # PX4 v1.15's Commander::arm text for a failed HealthAndArmingChecks::canArm (EKF2 not ready yet), in the
+    # 50 characters a STATUSTEXT carries
+    assert [m.text for m in h.of_type("STATUSTEXT") if m.text.startswith("Arming")] == \
+        ["Arming denied: Resolve system health failures first"[:50]]
     h.run(0.6)
     assert h.command(ARM, 1) == ACC
     assert h.px4.armed
