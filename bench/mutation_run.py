@@ -244,8 +244,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         'arm_mode', 'plant_emulator/commander.py',
-        '        elif not self.can_run(nav, t):',
-        '        elif False:',
+        '        if nav == NavState.OFFBOARD:\n            return self.offboard_available(t)',
+        '        if False:\n            return self.offboard_available(t)',
         'arming refused when the mode cannot run (no offboard stream)',
         ('tests/plant_emulator/test_commander.py::test_offboard_disarmed_is_accepted_but_arming_needs_the_stream',),
         tuple(EMU_TESTS),
