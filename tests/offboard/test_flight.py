@@ -115,9 +115,9 @@ class Recorder:
 
 
 def session(mission_path: Path, port: int, tmp_path: Path, rec: Recorder, link_kw: dict | None = None,
-            **cfg) -> FlightSession:
+            log: FlightLog | None = None, **cfg) -> FlightSession:
     m = load(mission_path)
-    log = FlightLog(tmp_path / "logs", m.name)
+    log = log if log is not None else FlightLog(tmp_path / "logs", m.name)
     cfg.setdefault("wait_s", 60.0)  # a broken test vehicle must not be waited for forever
     return FlightSession(m, LinkConfig(url=f"udpin:127.0.0.1:{port}", **(link_kw or {})),
                          SessionConfig(install_signal_handlers=False, **cfg), log=log, on_event=rec)

@@ -23,12 +23,11 @@ from pathlib import Path
 
 import pytest
 
-from offboard.flight import ExitCode, FlightSession, SessionConfig
+from offboard.flight import ExitCode, FlightSession
 from offboard.flightlog import FlightLog, LogWriteError
 from offboard.link import LinkConfig, MavLink, RebootInfo
-from offboard.mission import load
 from plant_emulator.px4 import NavState
-from tests.offboard.test_flight import Recorder, _env, _mission_then, short_mission
+from tests.offboard.test_flight import Recorder, _env, _mission_then, session, short_mission
 
 pytestmark = pytest.mark.slow
 
@@ -38,12 +37,8 @@ REALTIME = {"lockstep": False, "estimator_startup_s": 1.0}  # the reboot tests: 
 
 def _session(path: Path, port: int, tmp_path: Path, rec: Recorder, log: FlightLog | None = None,
              **cfg) -> FlightSession:
-    m = load(path)
-    cfg.setdefault("wait_s", 60.0)
     cfg.setdefault("stale_limit_s", 0.4)  # a loaded test machine; the reboot's silence is seconds long
-    return FlightSession(m, LinkConfig(url=f"udpin:127.0.0.1:{port}"),
-                         SessionConfig(install_signal_handlers=False, **cfg),
-                         log=log if log is not None else FlightLog(tmp_path / "logs", m.name), on_event=rec)
+    return session(path, port, tmp_path, rec, log=log, **cfg)
 
 
 # ---- the autopilot reboots --------------------------------------------------------------------------
