@@ -32,6 +32,12 @@ gains:                      # tuned for PX4's rate loop, not Table I's (see offb
                             # EKF-like errors: 0.35x with A_x -1.3, A_v -2: 4.8 deg; 0.5x: 9 deg)
   d_omega: 56.0
   bias_compensation: true   # feed e^{-A_v Ts} sigma^ to the filter: no sampling sag (docs/paper-readings.md)
+estimator:                  # overrides the vehicle file's observer for this flight (offboard/vehicles/px4_sih_quadx.yaml)
+  velocity_bias_bandwidth_rad_s: 8.0   # rad/s. Holding still, EKF2's velocity bias is slow (its attitude error,
+                            # seconds) and its velocity and position agree at high frequency, so the law may take
+                            # the position's derivative up to 8 rad/s: PX4 SITL hover 5.8-6.5 cm RMS over five
+                            # flights (nominal, SIH_MASS 1.25, rate P 0.7x / 1.3x) against 11.7 at 1 rad/s and
+                            # 8.4 at the vehicle's 4. Not for manoeuvres: figure8 at 8 rad/s oscillated (tilt 35 deg)
 trajectory:
   type: hover               # hold `position` for `duration_s`
   position: [0.0, 0.0, 0.0] # m, mission frame

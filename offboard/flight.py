@@ -557,7 +557,7 @@ class FlightSession:
         s["pos_source_counts"] = dict(self._src_counts)  # closed-loop steps (take-off, mission, landing)
         s["wait_time_s"] = _r(self._waited_s) if self._waited_s is not None else None
         vc = self._vobs.config
-        s["velocity_observer_rad_s"] = vc.bandwidth_rad_s if vc.enabled else None
+        s["velocity_observer_rad_s"] = vc.bandwidths.tolist() if vc.enabled else None  # [N, E, D]
         s["velocity_bias_final_mps"] = self._vobs.bias.round(4).tolist() if vc.enabled else None
         s["velocity_bias_max_mps"] = _r(self._vbias_max) if vc.enabled else None
         rates = self.stream_rates

@@ -296,16 +296,23 @@ def parse_vehicle(data: Any, source: str | None = None) -> VehicleModel:
                         velocity_observer=vobs)
 
 
-def _parse_estimator(n: _Node) -> VelocityObserverConfig:
-    """The vehicle file's ``estimator`` block: what the companion does with the autopilot's estimate.
+def _parse_estimator(n: _Node, base: VelocityObserverConfig | None = None) -> VelocityObserverConfig:
+    """An ``estimator`` block: what the companion does with the autopilot's estimate. In a vehicle file it
+    describes the autopilot; in a mission it overrides the vehicle file's values for that flight (a key
+    left out keeps the vehicle's value, given as ``base``).
 
     velocity_bias_bandwidth_rad_s (rad/s, >= 0; 0 = off): the velocity observer's bandwidth;
+    velocity_bias_vertical_bandwidth_rad_s: the down axis's, if it differs (default: the same);
     velocity_bias_damping (default 0.7); velocity_bias_max_mps (default 0.5 m/s); source (text).
     """
-    cfg = VelocityObserverConfig(
-        bandwidth_rad_s=n.number("velocity_bias_bandwidth_rad_s", 0.0, min=0.0, max=10.0),
-        damping=n.number("velocity_bias_damping", 0.7, min=0.0, strict_min=True, max=5.0),
-        max_bias_mps=n.number("velocity_bias_max_mps", 0.5, min=0.0, max=5.0),
+    b = base or VelocityObserverConfig()
+    cfg = replace(
+        b,
+        bandwidth_rad_s=n.number("velocity_bias_bandwidth_rad_s", b.bandwidth_rad_s, min=0.0, max=10.0),
+        vertical_bandwidth_rad_s=(n.number("velocity_bias_vertical_bandwidth_rad_s", 0.0, min=0.0, max=10.0)
+                                  if n.has("velocity_bias_vertical_bandwidth_rad_s") else b.vertical_bandwidth_rad_s),
+        damping=n.number("velocity_bias_damping", b.damping, min=0.0, strict_min=True, max=5.0),
+        max_bias_mps=n.number("velocity_bias_max_mps", b.max_bias_mps, min=0.0, max=5.0),
     )
     n.string("source", "")
     n.done()
@@ -443,6 +450,8 @@ def parse_mission(data: Any, source: str | None = None, vehicle_override: str | 
     scenario = n.string("scenario", "paper_table1")
     veh_name = n.string("vehicle", "paper")
     vehicle = load_vehicle(vehicle_override if vehicle_override is not None else veh_name)
+    if n.has("estimator"):  # the mission's own observer settings for its manoeuvres (see _parse_estimator)
+        vehicle = replace(vehicle, velocity_observer=_parse_estimator(n.node("estimator"), vehicle.velocity_observer))
     gains = _parse_gains(n.node("gains"))
     trajectory = _parse_trajectory(n.node("trajectory", required=True))
     design = _parse_dataclass(n.node("design"), DesignInputs)

@@ -199,6 +199,10 @@ class SensorParams:
     ``dv' = R (dtheta x f) - dv / velocity_error_tau_s`` (GPS pulls it back) and its position
     ``dp' = dv - dp / position_error_tau_s``. Meanwhile the vehicle, flown on the wrong attitude, really
     drifts. These errors come on top of the position/velocity Gauss-Markov errors above.
+    integrate_velocity_error (SIH twin only): the Gauss-Markov velocity error also integrates into the
+    position, ``p_e' = v_e - p_e / position_error_tau_s``, as in one filter whose position and velocity
+    agree at high frequency (EKF2), rather than as two independent errors; ``position_std_m`` then adds an
+    independent part on top.
     """
 
     enabled: bool
@@ -215,6 +219,7 @@ class SensorParams:
     tilt_error_tau_s: float = 1.0
     velocity_error_tau_s: float = 1.0
     position_error_tau_s: float = 1.0
+    integrate_velocity_error: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -586,6 +591,7 @@ def _parse_sensors(f: _Fields) -> SensorParams:
         tilt_error_tau_s=s.num("tilt_error_tau_s", 1.0, lo=0.0, lo_open=True),
         velocity_error_tau_s=s.num("velocity_error_tau_s", 1.0, lo=0.0, lo_open=True),
         position_error_tau_s=s.num("position_error_tau_s", 1.0, lo=0.0, lo_open=True),
+        integrate_velocity_error=s.boolean("integrate_velocity_error", False),
     )
     s.finish()
     return res

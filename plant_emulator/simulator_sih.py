@@ -214,6 +214,7 @@ class SihVehicle:
         tstd = tuple(float(x) for x in sens.tilt_error_std_rad)
         self._tilt_f = (tstd, float(sens.tilt_error_tau_s), float(sens.velocity_error_tau_s),
                         float(sens.position_error_tau_s)) if any(x > 0.0 for x in tstd) else None
+        self._pint_tau = float(sens.position_error_tau_s) if sens.integrate_velocity_error else 0.0
         self._g = float(sc.gravity)
         self._mean_wind = tuple(float(x) for x in sc.wind.mean_mps)
         self._zv = SineSum(sc.zeta_v)
@@ -244,6 +245,7 @@ class SihVehicle:
         self._gm_t: float | None = None
         self._gm_pos = [0.0, 0.0, 0.0]
         self._gm_vel = [0.0, 0.0, 0.0]
+        self._gm_pint = [0.0, 0.0, 0.0]  # the velocity error integrated into the position (integrate_velocity_error)
         self._ekf_th = [0.0, 0.0, 0.0]  # tilt-error model: attitude error (body rotation vector), rad
         self._ekf_dv = [0.0, 0.0, 0.0]  # ... the velocity error it integrates into, m/s
         self._ekf_dp = [0.0, 0.0, 0.0]  # ... and the position error, m
@@ -540,9 +542,18 @@ class SihVehicle:
             n, i = self._meas_noise()
             dt = None if self._gm_t is None else self.t - self._gm_t
             self._gm_pos = _gauss_markov(self._gm_pos, pos_std, pos_tau, n, i, dt)
+            gv_prev = self._gm_vel
             self._gm_vel = _gauss_markov(self._gm_vel, vel_std, vel_tau, n, i + 3, dt)
             self._gm_t = self.t
             gp, gv = self._gm_pos, self._gm_vel
+            if self._pint_tau > 0.0:  # EKF2's position error: its velocity error integrated, pulled back by GPS
+                if dt is not None and dt > 0.0:
+                    ap = math.exp(-dt / self._pint_tau)
+                    bp = self._pint_tau * (1.0 - ap)
+                    pi = self._gm_pint  # over dt with the mean of the interval's velocity error
+                    self._gm_pint = [ap * pi[j] + bp * 0.5 * (gv_prev[j] + gv[j]) for j in range(3)]
+                pi = self._gm_pint
+                gp = [gp[0] + pi[0], gp[1] + pi[1], gp[2] + pi[2]]
             a0, a1, a2 = att_std[0] * n[i + 6], att_std[1] * n[i + 7], att_std[2] * n[i + 8]
             if self._tilt_f is not None:
                 th, dv, dp = self._ekf_errors(dt, (qw, qx, qy, qz))

@@ -34,6 +34,9 @@ __all__ = ["VelocityBiasObserver", "VelocityObserverConfig"]
 @dataclass(frozen=True)
 class VelocityObserverConfig:
     """bandwidth_rad_s: w above (0: off, the velocity passes unchanged). damping: zeta.
+    vertical_bandwidth_rad_s: w of the down axis, if it differs (None: bandwidth_rad_s). PX4's horizontal
+    and vertical estimates come from different sensors (GPS; barometer and GPS height), and their errors
+    differ: on SIH the horizontal velocity bias follows EKF2's attitude error, the vertical one does not.
     max_bias_mps: |b^| per axis is clamped to this (a larger disagreement is not a bias to trust).
     max_gap_s: a position sample further apart than this from the previous one restarts the observer
     from that sample with its bias kept (a gap is not information about the bias).
@@ -42,22 +45,32 @@ class VelocityObserverConfig:
     prediction by less than 2 mm per 125 Hz sample."""
 
     bandwidth_rad_s: float = 0.0
+    vertical_bandwidth_rad_s: float | None = None
     damping: float = 0.7
     max_bias_mps: float = 0.5
     max_gap_s: float = 0.5
     max_jump_m: float = 0.1
 
     def __post_init__(self) -> None:
-        for name in ("bandwidth_rad_s", "damping", "max_bias_mps", "max_gap_s", "max_jump_m"):
+        for name in ("bandwidth_rad_s", "vertical_bandwidth_rad_s", "damping", "max_bias_mps", "max_gap_s",
+                     "max_jump_m"):
             v = getattr(self, name)
+            if v is None and name == "vertical_bandwidth_rad_s":
+                continue
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"velocity observer: {name} must be a finite number >= 0, got {v!r}")
-        if self.bandwidth_rad_s > 0.0 and self.damping <= 0.0:
-            raise ValueError("velocity observer: damping must be > 0 when bandwidth_rad_s > 0")
+        if self.enabled and self.damping <= 0.0:
+            raise ValueError("velocity observer: damping must be > 0 when a bandwidth is > 0")
+
+    @property
+    def bandwidths(self) -> np.ndarray:
+        """w per axis (3,), rad/s: [N, E, D] (0 on an axis: its velocity passes unchanged)."""
+        wz = self.bandwidth_rad_s if self.vertical_bandwidth_rad_s is None else self.vertical_bandwidth_rad_s
+        return np.array([self.bandwidth_rad_s, self.bandwidth_rad_s, wz], dtype=float)
 
     @property
     def enabled(self) -> bool:
-        return self.bandwidth_rad_s > 0.0
+        return bool(np.any(self.bandwidths > 0.0))
 
 
 @dataclass
@@ -77,6 +90,9 @@ class VelocityBiasObserver:
     t: float | None = None
     v_last: np.ndarray | None = None
     restarts: int = 0  # jumps and gaps the observer restarted on
+
+    def __post_init__(self) -> None:
+        self._w = self.config.bandwidths
 
     def reset(self) -> None:
         self.x_hat, self.t, self.v_last = None, None, None
@@ -101,11 +117,12 @@ class VelocityBiasObserver:
         dt = t - self.t
         if dt <= 0.0:
             return v - self.bias
-        w, z = cfg.bandwidth_rad_s, cfg.damping
-        l1, l2 = 2.0 * z * w, w * w
+        w, z = self._w, cfg.damping
+        l1, l2 = 2.0 * z * w, w * w  # per axis; an axis with w = 0 keeps b^ = 0
         # the prediction integrates the velocity with the trapezoid rule (a curved path at 125 Hz would
         # otherwise look like a bias of a few mm/s), then the correction over the interval (dt << 1/w)
-        x_pred = self.x_hat + (0.5 * (v + self.v_last) - self.bias) * dt
+        on = w > 0.0
+        x_pred = np.where(on, self.x_hat + (0.5 * (v + self.v_last) - self.bias) * dt, p)  # an axis off: x^ = p
         r = p - x_pred
         if float(np.max(np.abs(r))) > cfg.max_jump_m:
             self.restarts += 1

@@ -50,18 +50,26 @@ rate_controller:
   tau_s: 0.02                 # first_order mode only
 
 sensors:                      # EKF2's errors against SIH's truth, measured on PX4 v1.15.2 SITL SIH hovers
-  enabled: true               # (LOCAL_POSITION_NED minus HIL_STATE_QUATERNION, four 10 s hovers): std 2-7 cm
-  position_std_m: [0.03, 0.03, 0.08]   # north/east, 6-13 cm down, drifting with a correlation time of 0.7-2.4 s;
-  position_tau_s: 1.3         # offsets of up to 20 cm (mostly down) over a flight are not modelled
-  velocity_std_mps: 0.04
+  enabled: true               # (LOCAL_POSITION_NED minus HIL_STATE_QUATERNION over the 10 s of seven hovers,
+                              # position detrended): velocity std 4-6 cm/s north, 5-8 cm/s down; position
+                              # std 2-4.5 cm north, 3-4 cm down. The position error is the velocity error
+                              # integrated: EKF2's position and velocity agree at high frequency (|p' - v|
+                              # above 2 Hz: 0.3-3 cm/s per axis), so they are not two independent noises.
+  integrate_velocity_error: true   # p_e' = v_e - p_e / position_error_tau_s (below)
+  velocity_std_mps: [0.07, 0.07, 0.1]   # 1.4x the measured std: with it the twin's closed-loop hover error
+                              # matches PX4 SITL's per axis, with the velocity observer at 1 and at 8 rad/s
+                              # (SITL 11.7 / 5.9 cm RMS, twin 11.7 / 6.2, seeds 1-3); with the measured
+                              # std the twin flew 2x better than PX4 (what else PX4 adds is not modelled)
   velocity_tau_s: 0.5
+  position_std_m: [0.002, 0.002, 0.002]   # an independent part on top; slow offsets of up to 20 cm (mostly
+  position_tau_s: 1.3                      # down) over a flight are not modelled
   # EKF2's attitude error and what it does (the SIH twin's tilt-error model, SensorParams). On PX4 SITL SIH
   # the estimated roll is off by 0.45-0.86 deg (std, ~1.3 s), pitch by 0.12-0.48 deg, over 13 flights; the
   # velocity, integrated with that attitude, runs 0.11-0.18 m/s off in y (roll) and 0.03-0.11 in x for
   # 1-2.5 s, and no longer integrates to the reported position (0.3-3 m apart after 10-25 s). The vehicle,
   # flown on that attitude, really drifts.
   tilt_error_std_rad: [0.014, 0.005, 0.0]
-  tilt_error_tau_s: 3.0
+  tilt_error_tau_s: 1.3
   velocity_error_tau_s: 1.5   # GPS velocity fusion pulling the integrated error back
   position_error_tau_s: 0.7   # GPS position fusion pulling the position back
   attitude_std_rad: 0.002

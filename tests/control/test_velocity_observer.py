@@ -57,6 +57,23 @@ def test_off_passes_the_velocity_through() -> None:
     assert np.all(obs.bias == 0.0)
 
 
+def test_the_down_axis_has_a_bandwidth_of_its_own() -> None:
+    """w 5 rad/s horizontally, 1 rad/s down: after 0.6 s the horizontal bias is learned, the vertical one
+    only partly; with the down axis off (0) its velocity passes unchanged and cannot restart the observer."""
+    bias = np.array([0.1, -0.1, 0.1])
+    fast = VelocityBiasObserver(VelocityObserverConfig(bandwidth_rad_s=5.0, vertical_bandwidth_rad_s=1.0))
+    assert fast.config.bandwidths.tolist() == [5.0, 5.0, 1.0]
+    for k in range(int(round(0.6 / DT)) + 1):
+        fast.update(k * DT, np.zeros(3), bias)
+    frac = fast.bias / bias
+    assert np.all(frac[:2] > 0.9) and 0.05 < frac[2] < 0.4, frac
+    off = VelocityBiasObserver(VelocityObserverConfig(bandwidth_rad_s=2.0, vertical_bandwidth_rad_s=0.0))
+    out = _run(off, lambda t: np.zeros(3), lambda t: bias, 20.0)  # down: 0.1 m/s against a fixed position
+    assert off.bias[2] == 0.0 and out[-1][2] == pytest.approx(0.1) and off.restarts == 0
+    assert off.bias[:2] == pytest.approx(bias[:2], abs=2e-3)
+    assert VelocityObserverConfig(vertical_bandwidth_rad_s=1.0).enabled  # the down axis alone
+
+
 def _at_rest_with(bias: np.ndarray, n: int) -> VelocityBiasObserver:
     """An observer that has seen n samples of a vehicle at rest whose velocity reads ``bias``."""
     obs = VelocityBiasObserver(VelocityObserverConfig(bandwidth_rad_s=1.0))
@@ -100,7 +117,8 @@ def test_the_bias_is_clamped() -> None:
 
 
 @pytest.mark.parametrize("kw", [{"bandwidth_rad_s": -1.0}, {"bandwidth_rad_s": math.nan},
-                                {"bandwidth_rad_s": 1.0, "damping": 0.0}, {"max_bias_mps": math.inf}])
+                                {"bandwidth_rad_s": 1.0, "damping": 0.0}, {"max_bias_mps": math.inf},
+                                {"vertical_bandwidth_rad_s": -1.0}])
 def test_bad_configuration_is_refused(kw) -> None:
     with pytest.raises(ValueError, match="velocity observer"):
         VelocityObserverConfig(**kw)

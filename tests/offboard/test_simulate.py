@@ -156,11 +156,16 @@ def _twin_available() -> bool:
 
 
 # Estimator errors of the test runs, fixed here so that the figures test the gains, not a noise model
-# that may change: LOW is the emulator's earlier EKF-like spec (position 1 cm drifting over 1 s, velocity
-# 2 cm/s over 0.2 s, attitude 2 mrad); None keeps the scenario's own (px4_sih_quadx today: position
-# 5/5/8 cm over 1.3 s and velocity 4 cm/s over 0.5 s, fitted to PX4 SITL's EKF2 against SIH's truth).
-LOW = {"enabled": True, "position_std_m": 0.01, "position_tau_s": 1.0, "velocity_std_mps": 0.02,
-       "velocity_tau_s": 0.2, "attitude_std_rad": 0.002, "tilt_error_std_rad": 0.0}
+# that may change: LOW is a smaller EKF-like spec (velocity 2 cm/s over 0.2 s, integrated into the
+# position as EKF2's is, with 1 s of pull-back, plus 3 mm of independent position noise; attitude 2 mrad;
+# no attitude error); None keeps the scenario's own (px4_sih_quadx today: velocity 4.5/4.5/7 cm/s over
+# 0.5 s integrated into the position, EKF2's attitude error and what it integrates into, fitted to PX4
+# SITL's EKF2 against SIH's truth). The SIH missions take the position's derivative for the velocity up
+# to 4-8 rad/s (the velocity observer), so an independent position noise of 1 cm, as an earlier spec had,
+# would be differentiated into the law, which EKF2's consistent errors are not.
+LOW = {"enabled": True, "position_std_m": 0.003, "position_tau_s": 1.0, "velocity_std_mps": 0.02,
+       "velocity_tau_s": 0.2, "attitude_std_rad": 0.002, "tilt_error_std_rad": 0.0,
+       "integrate_velocity_error": True, "position_error_tau_s": 1.0}
 
 
 def _sih_scenario(case: str, sensors: dict | None = LOW):
@@ -226,15 +231,15 @@ def test_sih_missions_meet_the_px4_targets(name, rate, every, inner, case):
 def test_sih_missions_on_the_twins_own_estimator_errors(name, rate, every):
     """With px4_sih_quadx's own (larger) estimator errors, EKF2's as measured on PX4 SITL (its attitude
     error, the velocity error that integrates from it, the position drift): the error against the estimate
-    is then set by what the vehicle has to chase (10-13 cm RMS in hover on the twin, as on PX4 SITL, for
-    gains that keep the tilt near 3-5 deg), so the PX4 targets are not asserted; what is: no limit cycle,
-    bounded tilt, and the figures stay near today's (regression pins, 25 % above the values simulated with
-    seed 0: hover 9.8 cm / 3.4 deg at 250 Hz, 13.5 cm / 5.2 deg at 50 Hz; figure8 10.2 cm)."""
+    is then set by what the vehicle has to chase (4-6 cm RMS in hover on the twin, 5.8-6.5 cm on PX4 SITL,
+    with the tilt at 3-5 deg on the twin and 7-8 deg on PX4), so the PX4 targets are not asserted; what is:
+    no limit cycle, bounded tilt, and the figures stay near today's (regression pins, 25 % above the values
+    simulated with seed 0: hover 4.5 cm / 2.8 deg at 250 Hz, 5.2 cm / 5.3 deg at 50 Hz; figure8 5.8 cm)."""
     m = mission.load(f"missions/{name}.yaml")
     r = simulate.run(m, scenario=_sih_scenario("nominal", sensors=None), rate_hz=rate, position_every=every,
                      warmup_s=5.0)
     s = r.summary
-    pins = {("hover", 250.0): (0.098, 3.4), ("hover", 50.0): (0.135, 5.2), ("figure8", 250.0): (0.102, None)}
+    pins = {("hover", 250.0): (0.045, 2.8), ("hover", 50.0): (0.052, 5.3), ("figure8", 250.0): (0.058, None)}
     rms, tilt = pins[(name, rate)]
     assert not s["diverged"] and s["max_body_rate_rad_s"] < 2.0
     assert s["rms_position_error_m"] <= 1.25 * rms

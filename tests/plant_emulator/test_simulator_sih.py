@@ -191,3 +191,53 @@ def test_rate_steps_match_px4_sitl(name, params):
         for k in ("p_std", "q_std", "r_std"):
             ratio = twin["hover"][k] / px4["hover"][k]
             assert 1 / 1.5 <= ratio <= 1.5, (k, px4["hover"][k], twin["hover"][k])
+
+
+def _hf_inconsistency(t: np.ndarray, p: np.ndarray, v: np.ndarray, lo_hz: float = 2.0, hi_hz: float = 20.0
+                      ) -> np.ndarray:
+    """Std per axis (3,) of dp/dt - v between lo_hz and hi_hz: how far an estimate's position and velocity
+    disagree at high frequency, where a filter such as EKF2 keeps them consistent (m/s)."""
+    dt = np.diff(t)
+    d = np.diff(p, axis=0) / dt[:, None] - 0.5 * (v[1:] + v[:-1])
+    out = []
+    for a in range(3):
+        x = d[:, a] - d[:, a].mean()
+        spec = np.fft.rfft(x)
+        fr = np.fft.rfftfreq(len(x), float(np.median(dt)))
+        spec[(fr < lo_hz) | (fr > hi_hz)] = 0.0
+        out.append(float(np.fft.irfft(spec, len(x)).std()))
+    return np.array(out)
+
+
+def _twin_estimate(sensors: dict | None = None, seed: int = 0, seconds: float = 10.0):
+    """The twin hovering (open loop, hover thrust, zero rates) for `seconds`, its estimate read at 125 Hz."""
+    over: dict = {"initial": {"landed": False, "position": [0.0, 0.0, -1.0]}}
+    if sensors:
+        over["sensors"] = sensors
+    sc = load_scenario("px4_sih_quadx", overrides=over)
+    veh = make_vehicle(sc, 1000.0, None, seed)
+    rows = []
+    for _ in range(int(round(seconds / 0.008))):
+        veh.command_rates(np.zeros(3), float(sc.hover_thrust_n))
+        veh.advance(0.008)
+        m = veh.measure()
+        rows.append((m.t, *m.position, *m.velocity))
+    a = np.array(rows)
+    return a[:, 0], a[:, 1:4], a[:, 4:7]
+
+
+def test_the_twins_estimate_is_consistent_like_ekf2s():
+    """EKF2's position is its velocity integrated (one filter), so the two agree at high frequency
+    (tests/data/px4_sitl/hover_estimate.csv.gz: 2.6 / 3.2 / 0.5 cm/s between 2 and 20 Hz); the twin's
+    estimate is within a factor of 4 of that per axis. With the position and velocity errors independent
+    (integrate_velocity_error off, the 3 cm position noise of the twin's earlier spec), it is 10-100x off:
+    the law's velocity observer would differentiate a noise that PX4 does not have."""
+    rec = np.loadtxt(DATA / "hover_estimate.csv.gz", delimiter=",", skiprows=1)
+    px4 = _hf_inconsistency(rec[:, 0], rec[:, 1:4], rec[:, 4:7])
+    assert np.all((px4 > 0.002) & (px4 < 0.05)), px4
+    for seed in (0, 1):
+        twin = _hf_inconsistency(*_twin_estimate(seed=seed))
+        assert np.all((twin < 4.0 * px4) & (twin > px4 / 4.0)), (twin, px4)
+    old = _hf_inconsistency(*_twin_estimate({"integrate_velocity_error": False, "position_std_m": [0.03, 0.03, 0.08],
+                                             "velocity_std_mps": 0.04}))
+    assert np.all(old > 4.0 * px4), (old, px4)
