@@ -32,6 +32,17 @@ gains:                      # tuned for PX4's rate loop, not Table I's (see offb
                             # EKF-like errors: 0.35x with A_x -1.3, A_v -2: 4.8 deg; 0.5x: 9 deg)
   d_omega: 56.0
   bias_compensation: true   # feed e^{-A_v Ts} sigma^ to the filter: no sampling sag (docs/paper-readings.md)
+  vertical:                 # the down axis's own gains: its loop closes through the collective thrust (SIH_T_TAU
+                            # 0.05 s), not through PX4's ~0.1 s rate loop, so it can be faster than x and y
+    A_x: -1.5               # (8), 1/s
+    A_v: -3.0               # (13), 1/s
+    A_t: -20.0              # (23), 1/s
+    dv_num: 18280.0         # (15)-(17): Table I's C^_v (poles 26-35 rad/s) on the down axis
+    dv_den: [96.0, 3069.0, 0.0]
+                            # `offboard design`: z stable with a gain margin x3.7-3.9 (11 dB) and a delay margin
+                            # of 78-83 ms at 50-250 Hz (A_x -2, A_v -4: 44 ms; A_x -3, A_v -4, A_t -20 with the
+                            # filter at half bandwidth: unstable, and the twin diverges). On the twin the height
+                            # error against the estimate drops from 4.3 to 2.0 cm RMS (seeds 1-3)
 estimator:                  # overrides the vehicle file's observer for this flight (offboard/vehicles/px4_sih_quadx.yaml)
   velocity_bias_bandwidth_rad_s: 8.0   # rad/s. Holding still, EKF2's velocity bias is slow (its attitude error,
                             # seconds) and its velocity and position agree at high frequency, so the law may take

@@ -58,6 +58,12 @@ from .control.params import ControllerConfig
 
 OFFBOARD_LAWS = ("l1", "l1-paper", "backstepping")
 INNER_LOOP_CHOICES = ("vehicle", "fopdt", "pid", "first_order")
+def _vertical_At(loop: dict) -> bool:
+    """True when the down axis flies an A_t of its own (gains.vertical)."""
+    axes = loop.get("A_t_axes") or {}
+    return "z" in axes and axes["z"] != loop["A_t"]
+
+
 A_T_BOUNDARY_WARN = 0.85  # warn when |A_t| > 85 % of the sampled-data stability boundary
 SAG_WARN_M = 0.05
 GAIN_MARGIN_WARN = 2.0  # warn below 6 dB: k_hi < 2 or k_lo > 1/2
@@ -253,7 +259,8 @@ def _verdict(report: dict[str, Any]) -> dict[str, Any]:
             reasons.append(
                 f"the sampled-data offboard loop is unstable at {loop['rate_hz']:g} Hz with a "
                 f"{loop['delay_steps']}-sample command delay (spectral radius {loop['spectral_radius']:.4f} on axis "
-                f"{loop['worst_axis']}, A_t = {loop['A_t']:g}){hint}"
+                f"{loop['worst_axis']}, A_t = {(loop.get('A_t_axes') or {}).get(loop['worst_axis'], loop['A_t']):g}"
+                f"{' of gains.vertical' if loop['worst_axis'] == 'z' and _vertical_At(loop) else ''}){hint}"
             )
         else:
             lo = loop["A_t_current_interval"][0] if loop["A_t_current_interval"] else None
@@ -474,7 +481,9 @@ def format_report(report: dict[str, Any]) -> str:
             return f"{hi:.2f} (search limit)" if abs(hi - edge) < 1e-12 else f"{hi:.2f}"
 
         iv = ", ".join(f"[{lo:.2f}, {_hi(hi)}]" for lo, hi in loop["A_t_stable_intervals"]) or "none"
-        L.append(f"  A_t = {loop['A_t']:g}: {'STABLE' if loop['stable'] else 'UNSTABLE'}; stable A_t intervals {iv}")
+        vz = f" (x, y; z flies A_t = {loop['A_t_axes']['z']:g} of gains.vertical)" if _vertical_At(loop) else ""
+        verdict = "STABLE" if loop["stable"] else "UNSTABLE"
+        L.append(f"  A_t = {loop['A_t']:g}: {verdict}; stable A_t intervals {iv}{vz}")
         if loop["A_t_most_negative_stable"] is not None:
             L.append(f"  most negative stable A_t: {loop['A_t_most_negative_stable']:.2f} "
                      f"(searched |A_t| in {loop['A_t_search_abs'][0]:g}..{loop['A_t_search_abs'][1]:g})")

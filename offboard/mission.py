@@ -20,7 +20,7 @@ import yaml
 from .control.backstepping import L1OffboardController, L1OnboardController
 from .control.baselines import PX4CascadedController
 from .control.design import DesignInputs, RateLoopModel
-from .control.params import ControllerConfig, L1Gains, NominalModel
+from .control.params import ControllerConfig, L1Gains, NominalModel, VerticalGains
 from .control.trajectory import CircleTrajectory, FigureEightTrajectory, SetpointTrajectory, Trajectory
 from .control.velocity_observer import VelocityObserverConfig
 
@@ -501,8 +501,27 @@ def _parse_gains(n: _Node) -> L1Gains:
     kw["d_omega"] = n.number("d_omega", d.d_omega, min=0.0, strict_min=True)
     kw["bias_compensation"] = n.boolean("bias_compensation", d.bias_compensation)
     kw["max_body_rate"] = n.number("max_body_rate", d.max_body_rate, min=0.0, strict_min=True)
+    if n.has("vertical"):
+        kw["vertical"] = _parse_vertical_gains(n.node("vertical"))
     n.done()
     return L1Gains(**kw)
+
+
+def _parse_vertical_gains(n: _Node) -> VerticalGains:
+    """``gains.vertical``: the down axis's own A_x, A_v, A_t, dv_num, dv_den (each optional)."""
+    kw: dict[str, Any] = {}
+    for k in ("A_x", "A_v", "A_t"):
+        if n.has(k):
+            kw[k] = n.number(k, negative=True)
+    if n.has("dv_num"):
+        kw["dv_num"] = n.number("dv_num", min=0.0, strict_min=True)
+    if n.has("dv_den"):
+        den = tuple(_vector(n.raw("dv_den"), 3, n._p("dv_den"), n.source).tolist())
+        if any(x < 0 for x in den):
+            raise n.err("dv_den", f"expected non-negative coefficients [a2, a1, a0], got {list(den)}")
+        kw["dv_den"] = den
+    n.done()
+    return VerticalGains(**kw)
 
 
 def _parse_dataclass(n: _Node, cls):

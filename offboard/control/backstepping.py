@@ -68,14 +68,16 @@ class _BacksteppingBase:
         c, g = self.config, self.config.gains
         self.Ts = c.Ts
         self.kv = c.nominal.kappa_v_hat
-        self.Ax, self.Av, self.At = g.A_x, g.A_v, g.A_t
+        # diag(a, a, a_z) as (3,) arrays: the down axis may have gains of its own (gains.vertical)
+        self.Ax, self.Av, self.At = g.per_axis("A_x"), g.per_axis("A_v"), g.per_axis("A_t")
         self.T_min, self.T_max = c.nominal.thrust_min_n, c.nominal.thrust_max_n
         self.drag_hat = np.asarray(c.nominal.drag_accel_per_mps, dtype=float)
         self.g = c.nominal.gravity
         self.adaptive = g.adaptive
         self.compensate = g.bias_compensation
         self.max_rate = g.max_body_rate
-        self.filter_v = ThrustFilter(self.kv, g.dv_num, g.dv_den, self.Ts)
+        gz = g.for_axis("z")
+        self.filter_v = ThrustFilter(self.kv, g.dv_num, g.dv_den, self.Ts, gz.dv_num, gz.dv_den)
         self.diagnostics = Diagnostics()
         self.T = c.nominal.hover_thrust_n
         self._initialised = False
@@ -155,7 +157,7 @@ class L1OffboardController(_BacksteppingBase):
 
     def __init__(self, config: ControllerConfig | None = None):
         super().__init__(config)
-        self.adapt = PiecewiseConstantAdaptation(np.full(3, self.Av), self.Ts)
+        self.adapt = PiecewiseConstantAdaptation(self.Av.copy(), self.Ts)
         self.sigma_hat = np.zeros(3)
 
     def reset(self, state: VehicleState, reference: Reference | None = None) -> None:
@@ -234,7 +236,7 @@ class L1OnboardController(_BacksteppingBase):
         self.kw = self.config.nominal.kappa_omega_hat  # kappa^_w = J^-1
         self.kw_inv = np.diag(self.J_hat)
         self.filter_w = TorqueFilter(self.kw, g.d_omega, self.Ts)
-        a_e = np.array([self.Av] * 3 + [self.Ar] * 2 + [self.awz])
+        a_e = np.array([*self.Av, self.Ar, self.Ar, self.awz])
         self.adapt = PiecewiseConstantAdaptation(a_e, self.Ts)
         self.T_dot = 0.0
         self.sigma_hat = np.zeros(6)

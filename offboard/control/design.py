@@ -133,13 +133,13 @@ def error_system(gains: L1Gains, kappa_v_hat: float, hover_thrust_n: float) -> E
     I3, kv = np.eye(3), float(kappa_v_hat)
     M_H = n_matrix(float(hover_thrust_n))
     A = np.zeros((13, 13))
-    A[0:3, 0:3] = gains.A_x * I3  # (9)
+    A[0:3, 0:3] = np.diag(gains.per_axis("A_x"))  # (9); diag(a, a, a_z) with gains.vertical
     A[0:3, 3:6] = I3
     A[3:6, 0:3] = -I3  # (19)
-    A[3:6, 3:6] = gains.A_v * I3
+    A[3:6, 3:6] = np.diag(gains.per_axis("A_v"))
     A[3:6, 6:9] = kv * I3
     A[6:9, 3:6] = -kv * I3  # (25)
-    A[6:9, 6:9] = gains.A_t * I3
+    A[6:9, 6:9] = np.diag(gains.per_axis("A_t"))
     A[6:9, 9:12] = M_H
     A[9:12, 6:9] = -M_H.T  # (39)
     A[9:12, 9:12] = gains.A_r * I3
@@ -161,12 +161,17 @@ def error_system(gains: L1Gains, kappa_v_hat: float, hover_thrust_n: float) -> E
 
 def thrust_filter(gains: L1Gains, kappa_v: float) -> StateSpace:
     """C_v(s) = kappa_v d_v (I + d_v kappa_v)^-1 (17)/(18) for a scalar kappa_v (1/kg): per axis the
-    3rd-order kappa_v n / (s^3 + a2 s^2 + a1 s + a0 + kappa_v n) in companion form; 9 states, 3 x 3."""
-    a2, a1, a0 = (float(x) for x in gains.dv_den)
-    b = float(kappa_v) * float(gains.dv_num)
-    Ac = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-(a0 + b), -a1, -a2]])
-    axis = StateSpace(Ac, np.array([[0.0], [0.0], [b]]), np.array([[1.0, 0.0, 0.0]]), np.zeros((1, 1)))
-    return ss_blockdiag(axis, axis, axis)
+    3rd-order kappa_v n / (s^3 + a2 s^2 + a1 s + a0 + kappa_v n) in companion form (the down axis with
+    its own d_v when gains.vertical sets one); 9 states, 3 x 3."""
+
+    def one(g: L1Gains) -> StateSpace:
+        a2, a1, a0 = (float(x) for x in g.dv_den)
+        b = float(kappa_v) * float(g.dv_num)
+        Ac = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-(a0 + b), -a1, -a2]])
+        return StateSpace(Ac, np.array([[0.0], [0.0], [b]]), np.array([[1.0, 0.0, 0.0]]), np.zeros((1, 1)))
+
+    h = one(gains.for_axis("x"))
+    return ss_blockdiag(h, h, one(gains.for_axis("z")))
 
 
 def torque_filter(gains: L1Gains, kappa_omega: np.ndarray) -> StateSpace:
@@ -852,13 +857,20 @@ class _AxisModel:
             raise ValueError("delay_steps must be >= 0")
         if position_every < 1:
             raise ValueError("position_every must be >= 1")
+        # the axis' own gains (the down axis may have a vertical block); its A_t is then fixed: the A_t
+        # of the scans and margins is the horizontal axes' (the one that closes through the rate loop)
+        self.At_fixed = config.gains.for_axis("z").A_t if axis == "z" and config.gains.vertical_differs else None
+        config = replace(config, gains=config.gains.for_axis(axis))
         self.config, self.plant, self.axis = config, plant, axis
         self.delay_steps, self.N = int(delay_steps), int(position_every)
         self.disc = hover_plant_discrete(plant, rate_loop, axis, config.Ts, extra_delay_s)
         self.filt = _filter_zoh(config)
 
     def periods(self, At: float, k: float = 1.0) -> tuple[list[str], list[np.ndarray]]:
-        """(names, [M_fresh] or [M_fresh, M_held]) at A_t = At, loop gain k."""
+        """(names, [M_fresh] or [M_fresh, M_held]) at A_t = At (the down axis' own when it has one), loop
+        gain k."""
+        if self.At_fixed is not None:
+            At = self.At_fixed
         hold = self.N > 1
         args = (self.config, self.plant, self.disc, self.axis, self.delay_steps, At, k, hold)
         names, Mf = _one_step(*args, False, self.filt)
@@ -959,6 +971,7 @@ class LoopStability:
     gain_margin_db: dict[str, float | None] = field(default_factory=dict)
     delay_margin_s: dict[str, float | None] = field(default_factory=dict)
     position_every: int = 1
+    A_t_axes: dict[str, float] = field(default_factory=dict)  # the A_t each axis flies (z: gains.vertical's)
 
 
 GAIN_SEARCH = 100.0
@@ -1078,7 +1091,9 @@ def loop_stability(
     margins: bool = True,
 ) -> LoopStability:
     """Eigenvalues of every axis at the configured A_t, the stable A_t intervals and (margins=True) the
-    gain and delay margins per axis. delay_steps None: the rate loop's default (1, or 0 for "fopdt")."""
+    gain and delay margins per axis. delay_steps None: the rate loop's default (1, or 0 for "fopdt").
+    With ``gains.vertical`` the z axis flies its own gains; A_t (and its intervals and margins) is then the
+    horizontal axes' and z keeps its own A_t throughout."""
     if delay_steps is None:
         delay_steps = rate_loop.default_delay_steps
     axes = {a: offboard_loop(config, plant, rate_loop, a, delay_steps, position_every=position_every) for a in AXES}
@@ -1115,6 +1130,7 @@ def loop_stability(
         gain_margin_db=gm_db,
         delay_margin_s=dm,
         position_every=position_every,
+        A_t_axes={a: config.gains.for_axis(a).A_t for a in AXES},
     )
 
 
@@ -1212,8 +1228,9 @@ def analyse(
             bnds[label] = performance_bounds(ns, inputs, cond[label])
     else:
         notes.append("A is not Hurwitz: the L1 norms and bounds are undefined")
-    samp = sampling_summary(es.A_e, gains.A_v, config.Ts)
-    sag = hover_sag(gains, kvh, kappa_v_true if kappa_v_true is not None else kvh, nom.gravity, config.Ts)
+    gz = gains.for_axis("z")  # the sag is vertical: the down axis' gains
+    samp = sampling_summary(es.A_e, gz.A_v, config.Ts)
+    sag = hover_sag(gz, kvh, kappa_v_true if kappa_v_true is not None else kvh, nom.gravity, config.Ts)
     ls = None
     if loop:
         plant = plant or HoverPlant.nominal(nom)
@@ -1336,6 +1353,7 @@ def analysis_to_dict(a: DesignAnalysis) -> dict[str, Any]:
             "rate_loop": ls.rate_loop,
             "plant": ls.plant,
             "A_t": ls.A_t,
+            "A_t_axes": ls.A_t_axes,
             "stable": ls.stable,
             "spectral_radius": ls.spectral_radius,
             "worst_axis": ls.worst_axis,

@@ -19,32 +19,52 @@ class ThrustFilter:
     kappa^_v n / (s^3 + a2 s^2 + a1 s + a0 + kappa^_v n). Its state is [y, y', y''] per axis with
     y = C^_v sigma^ (companion form), so T_d = -y / kappa^_v (16), T_d' = -y' / kappa^_v (24) and
     T_d'' = -y'' / kappa^_v (the s^2 C^_v term of (30)) are read off the state.
+    ``num_z``, ``den_z``: the down axis's own d_v (a diagonal C^_v), None: the same as N and E.
 
-    Attributes: Ad (3, 3), Bd (3, 1): the exact ZOH discretisation; state (3, 3): rows y, y', y'', columns
-    the axes N, E, D.
+    Attributes: Ad (3, 3), Bd (3, 1): the exact ZOH discretisation of the N/E filter (Ad_z, bd_z: the down
+    axis's); state (3, 3): rows y, y', y'', columns the axes N, E, D.
     """
 
-    def __init__(self, kappa_v_hat: float, num: float, den: tuple[float, float, float], Ts: float):
-        a2, a1, a0 = den
-        b = kappa_v_hat * num
-        self.A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-(a0 + b), -a1, -a2]])
-        self.B = np.array([[0.0], [0.0], [b]])
-        self.dc_gain = b / (a0 + b)
+    def __init__(self, kappa_v_hat: float, num: float, den: tuple[float, float, float], Ts: float,
+                 num_z: float | None = None, den_z: tuple[float, float, float] | None = None):
+        self.A, self.B, self.dc_gain = self._companion(kappa_v_hat, num, den)
         self.Ad, self.Bd = zoh(self.A, self.B, Ts)
         self._bd = self.Bd[:, 0].copy()
+        self._split = (num_z is not None and num_z != num) or (den_z is not None and tuple(den_z) != tuple(den))
+        if self._split:
+            self.A_z, B_z, dc_z = self._companion(kappa_v_hat, num if num_z is None else num_z,
+                                                  den if den_z is None else den_z)
+            self.Ad_z, Bd_z = zoh(self.A_z, B_z, Ts)
+            self.bd_z = Bd_z[:, 0].copy()
+        else:
+            self.A_z, self.Ad_z, self.bd_z, dc_z = self.A, self.Ad, self._bd, self.dc_gain
+        self.dc_gains = np.array([self.dc_gain, self.dc_gain, dc_z])
         self.state = np.zeros((3, 3))
+
+    @staticmethod
+    def _companion(kappa_v_hat: float, num: float, den) -> tuple[np.ndarray, np.ndarray, float]:
+        a2, a1, a0 = den
+        b = kappa_v_hat * num
+        A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-(a0 + b), -a1, -a2]])
+        return A, np.array([[0.0], [0.0], [b]]), b / (a0 + b)
 
     def set_steady(self, u: np.ndarray) -> None:
         """Put the filter at rest with constant input u (3,): y = DC gain * u, y' = y'' = 0."""
         self.state = np.zeros((3, 3))
-        self.state[0] = self.dc_gain * np.asarray(u, dtype=float)
+        self.state[0] = self.dc_gains * np.asarray(u, dtype=float)
 
     def step(self, u: np.ndarray) -> None:
         """Advance one period with the input u (3,) held."""
+        if not self._split:
+            self.state = self.Ad @ self.state + np.outer(self._bd, u)
+            return
+        z = self.Ad_z @ self.state[:, 2] + self.bd_z * u[2]
         self.state = self.Ad @ self.state + np.outer(self._bd, u)
+        self.state[:, 2] = z
 
     def poles(self) -> np.ndarray:
-        return np.linalg.eigvals(self.A)
+        p = np.linalg.eigvals(self.A)
+        return np.concatenate([p, np.linalg.eigvals(self.A_z)]) if self._split else p
 
 
 class TorqueFilter:

@@ -5,7 +5,7 @@ Defaults are Table I of the paper (SI units). ``A_*`` gains are scalars multiply
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -47,11 +47,43 @@ class NominalModel:
         return -np.asarray(self.drag_accel_per_mps) * v
 
 
+AXIS_NAMES = ("x", "y", "z")
+
+
+@dataclass(frozen=True)
+class VerticalGains:
+    """The down axis's own A_x, A_v, A_t (1/s) and d_v (dv_num, dv_den of (15)); None keeps the value of
+    the horizontal axes. A diagonal A_x, A_v, A_t and a diagonal C_v(s) keep the paper's structure: (8),
+    (13), (23) hold axis by axis, and the error system (43) stays Hurwitz when each axis' gains are.
+
+    Why: the horizontal loop closes through the autopilot's rate loop (on PX4 ~0.1 s to 63 %), the vertical
+    one through the collective thrust (a motor lag of ~0.05 s), so the vertical loop can be faster.
+    """
+
+    A_x: float | None = None
+    A_v: float | None = None
+    A_t: float | None = None
+    dv_num: float | None = None
+    dv_den: tuple[float, float, float] | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("A_x", "A_v", "A_t"):
+            v = getattr(self, name)
+            if v is not None and not (np.isfinite(v) and v < 0):
+                raise ValueError(f"vertical {name} must be negative (Hurwitz), got {v}")
+        if self.dv_num is not None and not (np.isfinite(self.dv_num) and self.dv_num > 0):
+            raise ValueError(f"vertical dv_num must be positive, got {self.dv_num}")
+        if self.dv_den is not None and (len(self.dv_den) != 3 or not all(np.isfinite(x) and x >= 0
+                                                                          for x in self.dv_den)):
+            raise ValueError(f"vertical dv_den must be 3 non-negative numbers, got {self.dv_den}")
+
+
 @dataclass(frozen=True)
 class L1Gains:
     """Gains and filters of the L1 backstepping law (Table I).
 
-    A_x, A_v, A_t, A_r, a_wz: Hurwitz gains of (8), (13), (23), (30), (31) (1/s), each times I.
+    A_x, A_v, A_t, A_r, a_wz: Hurwitz gains of (8), (13), (23), (30), (31) (1/s), each times I (A_x, A_v,
+        A_t: diag(a, a, a_z) with ``vertical``).
     dv_num, dv_den: d_v(s) = dv_num / (s^3 + dv_den[0] s^2 + dv_den[1] s + dv_den[2]) of (15).
     d_omega: d_w(s) = d_omega / s of (34).
     bias_compensation: feed e^{-A_v Ts} sigma^_v into the thrust filter, removing the steady-state
@@ -59,6 +91,7 @@ class L1Gains:
         docs/paper-readings.md). False gives the paper-literal law.
     adaptive: False turns the law into the nonadaptive baseline (sigma from the nominal model).
     max_body_rate: |omega_d| clamp per axis, rad/s.
+    vertical: the down axis's own A_x, A_v, A_t, d_v (:class:`VerticalGains`), or None (the same as x, y).
     """
 
     A_x: float = -1.0
@@ -72,6 +105,7 @@ class L1Gains:
     bias_compensation: bool = True
     adaptive: bool = True
     max_body_rate: float = 6.0
+    vertical: VerticalGains | None = None
 
     def __post_init__(self) -> None:
         for name in ("A_x", "A_v", "A_t", "A_r", "a_wz"):
@@ -80,6 +114,26 @@ class L1Gains:
                 raise ValueError(f"{name} must be negative (Hurwitz), got {v}")
         if not (self.dv_num > 0 and self.d_omega > 0 and self.max_body_rate > 0):
             raise ValueError("dv_num, d_omega and max_body_rate must be positive")
+
+    def for_axis(self, axis: str) -> L1Gains:
+        """The gains one axis ("x", "y" or "z") flies with, as scalars (no ``vertical`` block)."""
+        if axis not in AXIS_NAMES:
+            raise ValueError(f"axis must be one of {AXIS_NAMES}, got {axis!r}")
+        v = self.vertical
+        if axis != "z" or v is None:
+            return replace(self, vertical=None)
+        pick = lambda name: getattr(self, name) if getattr(v, name) is None else getattr(v, name)  # noqa: E731
+        return replace(self, A_x=pick("A_x"), A_v=pick("A_v"), A_t=pick("A_t"), dv_num=pick("dv_num"),
+                       dv_den=tuple(pick("dv_den")), vertical=None)
+
+    def per_axis(self, name: str) -> np.ndarray:
+        """A_x, A_v or A_t per NED axis, (3,) 1/s: the diagonal the law multiplies by."""
+        return np.array([getattr(self.for_axis(a), name) for a in AXIS_NAMES], dtype=float)
+
+    @property
+    def vertical_differs(self) -> bool:
+        """True when the down axis has gains of its own."""
+        return self.for_axis("z") != self.for_axis("x")
 
 
 @dataclass(frozen=True)

@@ -119,3 +119,42 @@ def test_thrust_saturation_has_no_windup():
     sp2 = c.update(VehicleState(1.6, [0, 0, -20.0], [0, 0, -5.0], [1, 0, 0, 0]), ref)
     sp3 = c.update(VehicleState(1.604, [0, 0, -20.0], [0, 0, -5.0], [1, 0, 0, 0]), ref)
     assert sp3.thrust_n < sp2.thrust_n <= cfg.nominal.thrust_max_n
+
+
+def test_vertical_gains_change_the_down_axis_only():
+    """gains.vertical: the same gains given as a vertical block change nothing; other vertical gains leave
+    the horizontal commands of a horizontal error untouched and change the thrust answer to a height error."""
+    from dataclasses import replace as _replace
+
+    from offboard.control.params import VerticalGains
+
+    base = L1Gains(A_x=-1.0, A_v=-1.5, A_t=-8.0, dv_num=507.8, dv_den=(24.0, 191.8, 0.0))
+    echo = _replace(base, vertical=VerticalGains(A_x=-1.0, A_v=-1.5, A_t=-8.0, dv_num=507.8, dv_den=(24.0, 191.8, 0.0)))
+    fast = _replace(base, vertical=VerticalGains(A_x=-2.0, A_v=-4.0, A_t=-30.0, dv_num=18280.0,
+                                                 dv_den=(96.0, 3069.0, 0.0)))
+    assert not echo.vertical_differs and fast.vertical_differs
+    assert fast.per_axis("A_t").tolist() == [-8.0, -8.0, -30.0] and fast.for_axis("x") == base
+    with pytest.raises(ValueError, match="vertical A_v"):
+        VerticalGains(A_v=1.0)
+
+    def fly(g: L1Gains, offset: np.ndarray) -> list:
+        c = L1OffboardController(ControllerConfig(gains=g))
+        s0 = VehicleState(t=0.0, position=np.zeros(3), velocity=np.zeros(3), attitude=np.array([1.0, 0, 0, 0]),
+                          body_rates=np.zeros(3))
+        c.reset(s0, Reference.hold(np.zeros(3)))
+        out = []
+        for k in range(50):
+            s = VehicleState(t=k * 0.004, position=offset, velocity=np.zeros(3),
+                             attitude=np.array([1.0, 0, 0, 0]), body_rates=np.zeros(3))
+            sp = c.update(s, Reference.hold(np.zeros(3)))
+            out.append((sp.body_rates.copy(), sp.thrust_n))
+        return out
+
+    north, down = np.array([0.1, 0.0, 0.0]), np.array([0.0, 0.0, 0.1])
+    a, b = fly(base, north), fly(echo, north)
+    assert all(np.array_equal(x[0], y[0]) and x[1] == y[1] for x, y in zip(a, b))
+    c = fly(fast, north)
+    assert np.allclose([x[0] for x in a], [x[0] for x in c], atol=1e-12)  # horizontal: untouched
+    t_base = [x[1] for x in fly(base, down)]
+    t_fast = [x[1] for x in fly(fast, down)]
+    assert abs(t_fast[-1] - t_fast[0]) > 2.0 * abs(t_base[-1] - t_base[0])  # 10 cm low: pushes up harder

@@ -94,3 +94,23 @@ def test_adaptation_steady_state(Ts):
     assert np.allclose(s_hat * ad.bias_correction, sigma, rtol=1e-9)
     # the bias the notes quote: about 3 Ts sigma
     assert np.allclose(sigma - s_hat, 3 * Ts * sigma, rtol=0.05)
+
+
+def test_thrust_filter_with_a_down_axis_of_its_own():
+    """A diagonal C^_v: N and E follow the first d_v, D the second; each column equals a filter built with
+    that d_v alone, and the same d_v twice is the plain filter."""
+    kv = NominalModel().kappa_v_hat
+    slow, fast = (507.8, (24.0, 191.8, 0.0)), (18280.0, (96.0, 3069.0, 0.0))
+    both = ThrustFilter(kv, *slow, 0.004, *fast)
+    ref_h, ref_z = ThrustFilter(kv, *slow, 0.004), ThrustFilter(kv, *fast, 0.004)
+    same = ThrustFilter(kv, *slow, 0.004, *slow)
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        u = rng.normal(size=3)
+        for f in (both, ref_h, ref_z, same):
+            f.step(u)
+    assert np.allclose(both.state[:, :2], ref_h.state[:, :2], atol=1e-12)
+    assert np.allclose(both.state[:, 2], ref_z.state[:, 2], atol=1e-12)
+    assert np.array_equal(same.state, ref_h.state) and len(same.poles()) == 3 and len(both.poles()) == 6
+    both.set_steady(np.array([1.0, 2.0, 3.0]))
+    assert np.allclose(both.state[0], [1.0, 2.0, 3.0])

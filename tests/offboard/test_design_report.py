@@ -255,3 +255,25 @@ def test_verdict_agrees_with_the_sih_twin(old):
         assert np.abs(res.body_rates[late, :2]).max() >= 3.99 and res.tilt_deg[late].max() > 20.0
     else:
         assert res.tilt_deg[late].max() < 3.0 and res.summary["max_position_error_m"] < 0.1
+
+
+def test_vertical_gains_are_checked_on_the_down_axis():
+    """gains.vertical: the z axis' loop flies its own A_x, A_v, A_t and C_v. A vertical set that the twin
+    flies (Table I's C_v, A_t -30) passes; one that diverged on the twin (A_x -3, A_v -4, A_t -20 with
+    Table I's C_v at half bandwidth) is refused, naming the down axis' A_t; the error system is diagonal."""
+    data = yaml.safe_load(HOVER.read_text())
+    data["gains"]["vertical"] = {"A_x": -2.0, "A_v": -4.0, "A_t": -30.0, "dv_num": 18280.0,
+                                 "dv_den": [96.0, 3069.0, 0.0]}
+    good = missions.parse_mission(data, source="test")
+    rep = design_report(good, "none", 250.0, position_every=2)
+    loop = rep["analysis"]["loop"]
+    assert rep["preflight"]["ok"] and loop["stable"] and loop["A_t_axes"] == {"x": -8.0, "y": -8.0, "z": -30.0}
+    assert loop["gain_margin"]["z"][1] > 2.4 and loop["delay_margin_s"]["z"] > 0.03
+    assert "z flies A_t = -30 of gains.vertical" in format_report(rep)
+    data["gains"]["vertical"] = {"A_x": -3.0, "A_v": -4.0, "A_t": -20.0, "dv_num": 2285.0,
+                                 "dv_den": [48.0, 767.25, 0.0]}
+    bad = preflight_check(missions.parse_mission(data, source="test"), "none", 250.0)
+    assert not bad.ok and "on axis z, A_t = -20 of gains.vertical" in bad.reasons[0]
+    r = simulate.run(missions.parse_mission(data, source="test"), seed=1, warmup_s=3.0, duration=15.0,
+                     position_every=2)
+    assert r.summary["diverged"] or r.summary["max_position_error_m"] > 0.5  # the twin agrees

@@ -77,6 +77,10 @@ def _broken(path, value):
         (("estimator", "velocity_bias_vertical_bandwidth_rad_s"), -1.0,
          "estimator.velocity_bias_vertical_bandwidth_rad_s", ">="),
         (("estimator", "bandwidth"), 1.0, "estimator.bandwidth", "unknown field"),
+        (("gains", "vertical", "A_t"), 5.0, "gains.vertical.A_t", "negative"),
+        (("gains", "vertical", "dv_den"), [1, 2], "gains.vertical.dv_den", "3 finite numbers"),
+        (("gains", "vertical", "dv_num"), 0.0, "gains.vertical.dv_num", "> 0"),
+        (("gains", "vertical", "A_z"), -1.0, "gains.vertical.A_z", "unknown field"),
     ],
 )
 def test_bad_missions_name_the_field(path, value, field, words):
