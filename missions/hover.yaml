@@ -42,13 +42,15 @@ gains:                      # tuned for PX4's rate loop, not Table I's (see offb
                             # `offboard design`: z stable with a gain margin x3.7-3.9 (11 dB) and a delay margin
                             # of 78-83 ms at 50-250 Hz (A_x -2, A_v -4: 44 ms; A_x -3, A_v -4, A_t -20 with the
                             # filter at half bandwidth: unstable, and the twin diverges). On the twin the height
-                            # error against the estimate drops from 4.3 to 2.0 cm RMS (seeds 1-3)
+                            # error against the estimate drops from 4.3 to 2.0 cm RMS (seeds 1-3); on PX4 SITL from
+                            # 3.5 to 1.0 cm (one flight each)
 estimator:                  # overrides the vehicle file's observer for this flight (offboard/vehicles/px4_sih_quadx.yaml)
   velocity_bias_bandwidth_rad_s: 8.0   # rad/s. Holding still, EKF2's velocity bias is slow (its attitude error,
                             # seconds) and its velocity and position agree at high frequency, so the law may take
                             # the position's derivative up to 8 rad/s: PX4 SITL hover 5.8-6.5 cm RMS over five
                             # flights (nominal, SIH_MASS 1.25, rate P 0.7x / 1.3x) against 11.7 at 1 rad/s and
-                            # 8.4 at the vehicle's 4. Not for manoeuvres: figure8 at 8 rad/s oscillated (tilt 35 deg)
+                            # 8.4 at 4 (the vehicle's default is 2). Not for manoeuvres: figure8 at 8 rad/s
+                            # oscillated (tilt 35 deg)
 trajectory:
   type: hover               # hold `position` for `duration_s`
   position: [0.0, 0.0, 0.0] # m, mission frame

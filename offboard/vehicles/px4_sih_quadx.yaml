@@ -30,9 +30,12 @@ estimator:                               # what the companion does with PX4's es
   # estimate-relative hover error followed it with a correlation of 0.8-0.9). The observer replaces the
   # velocity below this bandwidth by the derivative of the position; it is transparent when they agree.
   # Measured on PX4 SITL (RMS against the estimate, one flight each): hover 11.7 cm at 1 rad/s, 9.1 at 3,
-  # 8.4 at 4, 6.9-7.2 at 5, 5.9 at 8, 5.8 at 10; figure8 9.3-10.2 at 1, 8.0 at 3, 7.8 at 4, 9.2 at 6 (rates
-  # busier) and a growing 1 Hz roll oscillation at 8 (tilt failsafe): in a manoeuvre EKF2's velocity and
-  # position disagree by up to 0.4 m/s in step with the motion, and a fast observer closes a loop through
-  # that. 4 rad/s is the manoeuvring default; a hover mission raises it (missions/hover.yaml).
-  velocity_bias_bandwidth_rad_s: 4.0
+  # 8.4 at 4, 6.9-7.2 at 5, 5.9 at 8, 5.8 at 10; figure8 9.3-10.2 at 1, 7.4 at 2, 8.0 at 3, 7.7-7.8 at 4,
+  # 9.2 at 6 (rates busier) and a growing 1 Hz roll oscillation at 8 (tilt failsafe). Fig. 3's set points
+  # at 4 rad/s: 6.6 cm nominal, but with MC_ROLLRATE_P 0.7x the same oscillation (from the take-off) and with
+  # SIH_MASS 1.25 a geofence stop; at 2 rad/s 7.6 and 7.7 cm, calm. In a manoeuvre EKF2's velocity and the
+  # derivative of its position part by 0.1-0.25 m/s, and a fast observer feeds that to the law (it is
+  # outside the design check's loop). 2 rad/s is the manoeuvring default; a hover mission raises it
+  # (missions/hover.yaml).
+  velocity_bias_bandwidth_rad_s: 2.0
   source: PX4 v1.15.2 SITL SIH hovers and figure-8s, LOCAL_POSITION_NED against HIL_STATE_QUATERNION

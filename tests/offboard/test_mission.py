@@ -181,7 +181,7 @@ def test_vehicle_rate_loop_block():
 
 def test_vehicle_estimator_block():
     sih = mission.load_vehicle("px4_sih_quadx")
-    assert sih.velocity_observer.enabled and sih.velocity_observer.bandwidth_rad_s == 4.0
+    assert sih.velocity_observer.enabled and sih.velocity_observer.bandwidth_rad_s == 2.0
     assert not mission.load_vehicle("paper").velocity_observer.enabled  # no block: off
     base = yaml.safe_load(Path("offboard/vehicles/px4_sih_quadx.yaml").read_text())
     _refused_vehicle_fields(base, "estimator", [
@@ -197,13 +197,15 @@ def test_vehicle_estimator_block():
 
 def test_a_mission_overrides_the_vehicle_files_observer_for_its_flight():
     """hover.yaml raises the observer to 8 rad/s for a flight that holds still; the other SIH missions keep
-    the vehicle file's 4 rad/s; a key the mission leaves out keeps the vehicle's value."""
+    the vehicle file's 2 rad/s; a key the mission leaves out keeps the vehicle's value."""
     assert mission.load("missions/hover.yaml").vehicle.velocity_observer.bandwidths.tolist() == [8.0] * 3
-    assert mission.load("missions/figure8.yaml").vehicle.velocity_observer.bandwidths.tolist() == [4.0] * 3
+    assert mission.load("missions/figure8.yaml").vehicle.velocity_observer.bandwidths.tolist() == [2.0] * 3
     data = yaml.safe_load(Path("missions/figure8.yaml").read_text())
     data["estimator"] = {"velocity_bias_vertical_bandwidth_rad_s": 2.0}
     vo = mission.parse_mission(data).vehicle.velocity_observer
-    assert vo.bandwidths.tolist() == [4.0, 4.0, 2.0] and vo.damping == 0.7
+    assert vo.bandwidths.tolist() == [2.0, 2.0, 2.0] and vo.damping == 0.7
+    data["estimator"] = {"velocity_bias_vertical_bandwidth_rad_s": 1.0}
+    assert mission.parse_mission(data).vehicle.velocity_observer.bandwidths.tolist() == [2.0, 2.0, 1.0]
     data["estimator"] = {"velocity_bias_bandwidth_rad_s": 0.0}
     assert not mission.parse_mission(data).vehicle.velocity_observer.enabled
 
