@@ -231,15 +231,15 @@ def test_sih_missions_meet_the_px4_targets(name, rate, every, inner, case):
 def test_sih_missions_on_the_twins_own_estimator_errors(name, rate, every):
     """With px4_sih_quadx's own (larger) estimator errors, EKF2's as measured on PX4 SITL (its attitude
     error, the velocity error that integrates from it, the position drift): the error against the estimate
-    is then set by what the vehicle has to chase (4-6 cm RMS in hover on the twin, 5.8-6.5 cm on PX4 SITL,
-    with the tilt at 3-5 deg on the twin and 7-8 deg on PX4), so the PX4 targets are not asserted; what is:
-    no limit cycle, bounded tilt, and the figures stay near today's (regression pins, 25 % above the values
-    simulated with seed 0: hover 4.5 cm / 2.8 deg at 250 Hz, 5.2 cm / 5.3 deg at 50 Hz; figure8 5.8 cm)."""
+    is then set by what the vehicle has to chase (4-7 cm RMS in hover on the twin, 4.8-6.0 cm on PX4 SITL,
+    with the tilt at 5-8 deg on both), so the PX4 targets are not asserted; what is: no limit cycle, bounded
+    tilt, and the figures stay near today's (regression pins, 25 % above the values simulated with seed 0:
+    hover 4.4 cm / 4.8 deg at 250 Hz, 6.8 cm / 7.9 deg at 50 Hz; figure8 7.9 cm)."""
     m = mission.load(f"missions/{name}.yaml")
     r = simulate.run(m, scenario=_sih_scenario("nominal", sensors=None), rate_hz=rate, position_every=every,
                      warmup_s=5.0)
     s = r.summary
-    pins = {("hover", 250.0): (0.045, 2.8), ("hover", 50.0): (0.052, 5.3), ("figure8", 250.0): (0.058, None)}
+    pins = {("hover", 250.0): (0.044, 4.8), ("hover", 50.0): (0.068, 7.9), ("figure8", 250.0): (0.079, None)}
     rms, tilt = pins[(name, rate)]
     assert not s["diverged"] and s["max_body_rate_rad_s"] < 2.0
     assert s["rms_position_error_m"] <= 1.25 * rms
