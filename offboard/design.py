@@ -58,12 +58,6 @@ from .control.params import ControllerConfig
 
 OFFBOARD_LAWS = ("l1", "l1-paper", "backstepping")
 INNER_LOOP_CHOICES = ("vehicle", "fopdt", "pid", "first_order")
-def _vertical_At(loop: dict) -> bool:
-    """True when the down axis flies an A_t of its own (gains.vertical)."""
-    axes = loop.get("A_t_axes") or {}
-    return "z" in axes and axes["z"] != loop["A_t"]
-
-
 A_T_BOUNDARY_WARN = 0.85  # warn when |A_t| > 85 % of the sampled-data stability boundary
 SAG_WARN_M = 0.05
 GAIN_MARGIN_WARN = 2.0  # warn below 6 dB: k_hi < 2 or k_lo > 1/2
@@ -243,6 +237,12 @@ class PreflightVerdict:
     reasons: list[str]
     report: dict[str, Any]
     warnings: list[str] = field(default_factory=list)
+
+
+def _vertical_At(loop: dict) -> bool:
+    """True when the down axis flies an A_t of its own (gains.vertical)."""
+    axes = loop.get("A_t_axes") or {}
+    return "z" in axes and axes["z"] != loop["A_t"]
 
 
 def _verdict(report: dict[str, Any]) -> dict[str, Any]:

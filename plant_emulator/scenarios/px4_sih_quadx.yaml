@@ -54,7 +54,7 @@ sensors:                      # EKF2's errors against SIH's truth, measured on P
                               # position detrended): velocity std 4-6 cm/s north, 5-8 cm/s down; position
                               # std 2-4.5 cm north, 3-4 cm down. The position error is the velocity error
                               # integrated: EKF2's position and velocity agree at high frequency (|p' - v|
-                              # above 2 Hz: 0.3-3 cm/s per axis), so they are not two independent noises.
+                              # between 2 and 20 Hz: 0.5-3.2 cm/s per axis), so they are not two independent noises.
   integrate_velocity_error: true   # p_e' = v_e - p_e / position_error_tau_s (below)
   velocity_std_mps: [0.07, 0.07, 0.1]   # 1.4x the measured std: with it the twin's closed-loop hover error
                               # matches PX4 SITL's per axis, with the velocity observer at 1 and at 8 rad/s
