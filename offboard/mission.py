@@ -494,10 +494,7 @@ def _parse_gains(n: _Node) -> L1Gains:
     for k in ("A_x", "A_v", "A_t", "A_r", "a_wz"):
         kw[k] = n.number(k, getattr(d, k), negative=True)
     kw["dv_num"] = n.number("dv_num", d.dv_num, min=0.0, strict_min=True)
-    den = n.raw("dv_den", list(d.dv_den))
-    kw["dv_den"] = tuple(_vector(den, 3, n._p("dv_den"), n.source).tolist())
-    if any(x < 0 for x in kw["dv_den"]):
-        raise n.err("dv_den", f"expected non-negative coefficients [a2, a1, a0], got {list(kw['dv_den'])}")
+    kw["dv_den"] = _dv_den(n, d.dv_den)
     kw["d_omega"] = n.number("d_omega", d.d_omega, min=0.0, strict_min=True)
     kw["bias_compensation"] = n.boolean("bias_compensation", d.bias_compensation)
     kw["max_body_rate"] = n.number("max_body_rate", d.max_body_rate, min=0.0, strict_min=True)
@@ -516,12 +513,18 @@ def _parse_vertical_gains(n: _Node) -> VerticalGains:
     if n.has("dv_num"):
         kw["dv_num"] = n.number("dv_num", min=0.0, strict_min=True)
     if n.has("dv_den"):
-        den = tuple(_vector(n.raw("dv_den"), 3, n._p("dv_den"), n.source).tolist())
-        if any(x < 0 for x in den):
-            raise n.err("dv_den", f"expected non-negative coefficients [a2, a1, a0], got {list(den)}")
-        kw["dv_den"] = den
+        kw["dv_den"] = _dv_den(n)
     n.done()
     return VerticalGains(**kw)
+
+
+def _dv_den(n: _Node, default: Any = ...) -> tuple[float, float, float]:
+    """``dv_den`` of a gains block: d_v's denominator [a2, a1, a0] of (15), 3 non-negative numbers."""
+    den = tuple(_vector(n.raw("dv_den", list(default) if default is not ... else ...), 3, n._p("dv_den"),
+                        n.source).tolist())
+    if any(x < 0 for x in den):
+        raise n.err("dv_den", f"expected non-negative coefficients [a2, a1, a0], got {list(den)}")
+    return den
 
 
 def _parse_dataclass(n: _Node, cls):

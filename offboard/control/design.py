@@ -857,9 +857,10 @@ class _AxisModel:
             raise ValueError("delay_steps must be >= 0")
         if position_every < 1:
             raise ValueError("position_every must be >= 1")
-        # the axis' own gains (the down axis may have a vertical block); its A_t is then fixed: the A_t
+        # the axis' own gains (the down axis may have a vertical block); a vertical A_t stays fixed: the A_t
         # of the scans and margins is the horizontal axes' (the one that closes through the rate loop)
-        self.At_fixed = config.gains.for_axis("z").A_t if axis == "z" and config.gains.vertical_differs else None
+        v = config.gains.vertical
+        self.At_fixed = v.A_t if axis == "z" and v is not None and v.A_t is not None else None
         config = replace(config, gains=config.gains.for_axis(axis))
         self.config, self.plant, self.axis = config, plant, axis
         self.delay_steps, self.N = int(delay_steps), int(position_every)
@@ -1093,7 +1094,7 @@ def loop_stability(
     """Eigenvalues of every axis at the configured A_t, the stable A_t intervals and (margins=True) the
     gain and delay margins per axis. delay_steps None: the rate loop's default (1, or 0 for "fopdt").
     With ``gains.vertical`` the z axis flies its own gains; A_t (and its intervals and margins) is then the
-    horizontal axes' and z keeps its own A_t throughout."""
+    horizontal axes', and z keeps the block's own A_t throughout when it sets one."""
     if delay_steps is None:
         delay_steps = rate_loop.default_delay_steps
     axes = {a: offboard_loop(config, plant, rate_loop, a, delay_steps, position_every=position_every) for a in AXES}
