@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -5,7 +7,7 @@ from hypothesis import strategies as st
 
 from offboard.control.backstepping import L1OffboardController, L1OnboardController, m_inverse, m_matrix
 from offboard.control.baselines import PX4CascadedController
-from offboard.control.params import ControllerConfig, L1Gains
+from offboard.control.params import ControllerConfig, L1Gains, VerticalGains
 from offboard.control.types import Reference, VehicleState, quat_to_rotmat, skew
 
 finite = st.floats(-50, 50, allow_nan=False, allow_infinity=False)
@@ -124,13 +126,9 @@ def test_thrust_saturation_has_no_windup():
 def test_vertical_gains_change_the_down_axis_only():
     """gains.vertical: the same gains given as a vertical block change nothing; other vertical gains leave
     the horizontal commands of a horizontal error untouched and change the thrust answer to a height error."""
-    from dataclasses import replace as _replace
-
-    from offboard.control.params import VerticalGains
-
     base = L1Gains(A_x=-1.0, A_v=-1.5, A_t=-8.0, dv_num=507.8, dv_den=(24.0, 191.8, 0.0))
-    echo = _replace(base, vertical=VerticalGains(A_x=-1.0, A_v=-1.5, A_t=-8.0, dv_num=507.8, dv_den=(24.0, 191.8, 0.0)))
-    fast = _replace(base, vertical=VerticalGains(A_x=-2.0, A_v=-4.0, A_t=-30.0, dv_num=18280.0,
+    echo = replace(base, vertical=VerticalGains(A_x=-1.0, A_v=-1.5, A_t=-8.0, dv_num=507.8, dv_den=(24.0, 191.8, 0.0)))
+    fast = replace(base, vertical=VerticalGains(A_x=-2.0, A_v=-4.0, A_t=-30.0, dv_num=18280.0,
                                                  dv_den=(96.0, 3069.0, 0.0)))
     assert not echo.vertical_differs and fast.vertical_differs
     assert fast.per_axis("A_t").tolist() == [-8.0, -8.0, -30.0] and fast.for_axis("x") == base
