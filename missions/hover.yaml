@@ -19,17 +19,21 @@ gains:                      # tuned for PX4's rate loop, not Table I's (see offb
                             # 5-8 cm wander) but tilt more: A_x -1.3, A_v -2 with the 0.35x filter: 4.8 deg
   A_t: -8.0                 # (23) thrust-vector error pole, 1/s: this loop closes through PX4's rate loop. Its
                             # crossover (~8 rad/s) sits where the rate loop's ~0.1 s lag costs ~40 deg, and
-                            # `offboard design` (FOPDT rate loop) gives stability for -23.1 < A_t < 0 at
-                            # 250 Hz (-20.0 at 50 Hz), a gain margin >= 2.4 (7.8 dB) and a delay margin
-                            # >= 120 ms at 50-250 Hz. Table I's -30 is unstable on PX4 (the 2 Hz limit cycle).
+                            # `offboard design` (FOPDT rate loop) gives stability for -23.2 < A_t < 0 at
+                            # 250 Hz (-19.7 at 50 Hz), a gain margin >= 2.4 (7.8 dB) and a delay margin
+                            # >= 112 ms at 50-250 Hz. Table I's -30 is unstable on PX4 (the 2 Hz limit cycle).
   A_r: -60.0                # (30), a_wz (31), d_omega (34): used by the onboard law only (Table I)
   a_wz: -3.0
-  dv_num: 507.8             # (15)-(17) C^_v = 507.8 / (s^3 + 24 s^2 + 191.8 s + 507.8) with kappa^_v = 1/kg:
-  dv_den: [24.0, 191.8, 0.0]  # Table I's filter slowed 0.25x (poles 6.6, 8.7 +- 1.2j rad/s, -3 dB at 4.0 rad/s),
-                            # below the 8 rad/s A_t loop so that PX4 can follow the thrust vector it asks for.
-                            # The fast adaptation differentiates the EKF's velocity noise; this filter is what
-                            # keeps the resulting tilt near 3 deg in hover (simulated on the SIH twin with its
-                            # EKF-like errors: 0.35x with A_x -1.3, A_v -2: 4.8 deg; 0.5x: 9 deg)
+  dv_num: 3150.0            # (15)-(17) C^_v = 3150 / (s^3 + 63.5 s^2 + 1110 s + 3150) with kappa^_v = 1/kg:
+  dv_den: [63.5, 1110.0, 0.0]  # one slow pole at 3.5 rad/s and two fast ones at 30 rad/s (-3 dB at 3.4 rad/s,
+                            # a first-order low-pass up to ~15 rad/s), below the 8 rad/s A_t loop so that PX4
+                            # can follow the thrust vector it asks for. The filter's bandwidth trades the error
+                            # against the tilt: the adaptation follows the EKF's wander, which the vehicle must
+                            # chase. PX4 SITL hovers (one to four flights each, RMS / max cm, max tilt):
+                            # Table I's shape slowed 0.25x (-3 dB at 4.0 rad/s): 5.0-5.5 / 9.8-13.1, 5.1-8.1 deg;
+                            # 0.6x of that: 7.3 / 17.7, 6.0 deg; 1.3x: 4.3 / 10.6, 9.5 deg. This shape: 2 rad/s:
+                            # 6.1 / 12.3, 4.2 deg; 3: 4.2-4.4 / 9.3-10.6, 5.6-7.4 deg; 3.5 (flown): 4.4-4.5 / 8.3-8.7, 5.8 deg;
+                            # 4: 4.5-4.6 / 9.0-10.6, 5.9-8.2 deg
   d_omega: 56.0
   bias_compensation: true   # feed e^{-A_v Ts} sigma^ to the filter: no sampling sag (docs/paper-readings.md)
   vertical:                 # the down axis's own gains: its loop closes through the collective thrust (SIH_T_TAU

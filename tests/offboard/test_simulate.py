@@ -234,12 +234,12 @@ def test_sih_missions_on_the_twins_own_estimator_errors(name, rate, every):
     is then set by what the vehicle has to chase (4-7 cm RMS in hover on the twin, 4.8-6.0 cm on PX4 SITL,
     with the tilt at 5-8 deg on both), so the PX4 targets are not asserted; what is: no limit cycle, bounded
     tilt, and the figures stay near today's (regression pins, 25 % above the values simulated with seed 0:
-    hover 4.4 cm / 4.8 deg at 250 Hz, 6.8 cm / 7.9 deg at 50 Hz; figure8 7.9 cm)."""
+    hover 3.8 cm / 4.9 deg at 250 Hz, 5.9 cm / 7.1 deg at 50 Hz; figure8 7.9 cm)."""
     m = mission.load(f"missions/{name}.yaml")
     r = simulate.run(m, scenario=_sih_scenario("nominal", sensors=None), rate_hz=rate, position_every=every,
                      warmup_s=5.0)
     s = r.summary
-    pins = {("hover", 250.0): (0.044, 4.8), ("hover", 50.0): (0.068, 7.9), ("figure8", 250.0): (0.079, None)}
+    pins = {("hover", 250.0): (0.038, 4.9), ("hover", 50.0): (0.059, 7.1), ("figure8", 250.0): (0.079, None)}
     rms, tilt = pins[(name, rate)]
     assert not s["diverged"] and s["max_body_rate_rad_s"] < 2.0
     assert s["rms_position_error_m"] <= 1.25 * rms
