@@ -241,7 +241,9 @@ def test_verdict_agrees_with_the_sih_twin(old):
     SIH motors at 250 Hz) does at 250 Hz with the position at 125 Hz: Table I's gains limit-cycle with the
     rate commands at the +-4 rad/s clamp and ~30 deg of tilt (PX4: 32 deg, failsafe), the new ones hover.
     The estimator errors are fixed to a small EKF-like spec (position 1 cm, velocity 2 cm/s) so that the
-    figures test the loop, not the twin's noise model."""
+    figures test the loop, not the twin's noise model; the twin's EKF2-sized attitude error (0.8 deg in
+    roll) stays, and with it the hover tilts 3.0-3.6 deg (seeds 0-3) with its rate commands below
+    0.5 rad/s."""
     m = sih_hover() if old else missions.load(HOVER)
     v = preflight_check(m, "none", 250.0, position_every=2)
     assert v.ok is (not old)
@@ -254,7 +256,8 @@ def test_verdict_agrees_with_the_sih_twin(old):
     if old:
         assert np.abs(res.body_rates[late, :2]).max() >= 3.99 and res.tilt_deg[late].max() > 20.0
     else:
-        assert res.tilt_deg[late].max() < 3.0 and res.summary["max_position_error_m"] < 0.1
+        assert res.tilt_deg[late].max() < 5.0 and res.summary["max_position_error_m"] < 0.1
+        assert np.abs(res.body_rates[late, :2]).max() < 1.0  # far from the clamp
 
 
 def test_vertical_gains_are_checked_on_the_down_axis():
