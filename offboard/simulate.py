@@ -260,7 +260,7 @@ def run(
             meas = replace(meas, position=held[0], velocity=held[1])
         state = _state_of(meas, offset, use_acceleration)
         state.t = t
-        if vobs.config.enabled:
+        if vobs.enabled:
             state.velocity = vobs.update(t, state.position, state.velocity) if fresh else vobs.correct(state.velocity)
         r = mission.trajectory.sample(t) if k >= 0 else r0
         if k == -n_warm:

@@ -7,7 +7,7 @@ mission origin), with ``duration`` in seconds. Past ``duration`` a trajectory ho
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from math import comb, exp
+from math import comb, cos, exp, pi, sin
 from typing import Protocol
 
 import numpy as np
@@ -153,13 +153,17 @@ class _PhaseProfile:
 
 
 def _chain(p: list[np.ndarray], th: np.ndarray) -> list[np.ndarray]:
-    """Faa di Bruno up to order 4: derivatives of p(theta(t)) from d^k p / d theta^k and theta^(k)."""
-    t1, t2, t3, t4 = th[1], th[2], th[3], th[4]
-    d1 = p[1] * t1
-    d2 = p[2] * t1**2 + p[1] * t2
-    d3 = p[3] * t1**3 + 3 * p[2] * t1 * t2 + p[1] * t3
-    d4 = p[4] * t1**4 + 6 * p[3] * t1**2 * t2 + p[2] * (3 * t2**2 + 4 * t1 * t3) + p[1] * t4
-    return [p[0], d1, d2, d3, d4]
+    """Faa di Bruno up to order 4: derivatives of p(theta(t)) from d^k p / d theta^k and theta^(k).
+
+    d1 = p1 t1, d2 = p2 t1^2 + p1 t2, d3 = p3 t1^3 + 3 p2 t1 t2 + p1 t3,
+    d4 = p4 t1^4 + 6 p3 t1^2 t2 + p2 (3 t2^2 + 4 t1 t3) + p1 t4: one (5, 5) @ (5, 3) product."""
+    t1, t2, t3, t4 = float(th[1]), float(th[2]), float(th[3]), float(th[4])
+    C = np.array([[1.0, 0.0, 0.0, 0.0, 0.0],
+                  [0.0, t1, 0.0, 0.0, 0.0],
+                  [0.0, t2, t1 * t1, 0.0, 0.0],
+                  [0.0, t3, 3.0 * t1 * t2, t1**3, 0.0],
+                  [0.0, t4, 3.0 * t2 * t2 + 4.0 * t1 * t3, 6.0 * t1 * t1 * t2, t1**4]])
+    return list(C @ np.array(p))
 
 
 class _RampedPath:
@@ -213,7 +217,7 @@ class CircleTrajectory(_RampedPath):
 
     def _path(self, theta: float) -> list[np.ndarray]:
         r = self.radius
-        p = [np.array([r * np.cos(theta + k * np.pi / 2), r * np.sin(theta + k * np.pi / 2), 0.0]) for k in range(5)]
+        p = [np.array([r * cos(theta + k * pi / 2), r * sin(theta + k * pi / 2), 0.0]) for k in range(5)]
         p[0] = p[0] + np.array([-r, 0.0, self.z])
         return p
 
@@ -242,7 +246,7 @@ class FigureEightTrajectory(_RampedPath):
 
     def _path(self, theta: float) -> list[np.ndarray]:
         a, b = self.length, self.width
-        p = [np.array([a * np.sin(theta + k * np.pi / 2), 0.5 * b * 2**k * np.sin(2 * theta + k * np.pi / 2), 0.0])
+        p = [np.array([a * sin(theta + k * pi / 2), 0.5 * b * 2**k * sin(2 * theta + k * pi / 2), 0.0])
              for k in range(5)]
         p[0] = p[0] + np.array([0.0, 0.0, self.z])
         return p

@@ -92,7 +92,15 @@ class VelocityBiasObserver:
     restarts: int = 0  # jumps and gaps the observer restarted on
 
     def __post_init__(self) -> None:
-        self._w = self.config.bandwidths
+        w, z = self.config.bandwidths, self.config.damping
+        self._on = w > 0.0  # per axis; an axis with w = 0 keeps b^ = 0
+        self._enabled = bool(np.any(self._on))
+        self._l1, self._l2 = 2.0 * z * w, w * w
+
+    @property
+    def enabled(self) -> bool:
+        """Whether any axis has a bandwidth (the config's ``enabled``, fixed at construction)."""
+        return self._enabled
 
     def reset(self) -> None:
         self.x_hat, self.t, self.v_last = None, None, None
@@ -105,9 +113,9 @@ class VelocityBiasObserver:
         p = np.asarray(position, dtype=float)
         v = np.asarray(velocity, dtype=float)
         cfg = self.config
-        if not cfg.enabled:
+        if not self._enabled:
             return v
-        if not (math.isfinite(t) and np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
+        if not (math.isfinite(t) and math.isfinite(float(p.sum())) and math.isfinite(float(v.sum()))):
             return v - self.bias
         if self.x_hat is None or self.t is None or self.v_last is None or t - self.t > cfg.max_gap_s:
             if self.x_hat is not None:
@@ -117,11 +125,9 @@ class VelocityBiasObserver:
         dt = t - self.t
         if dt <= 0.0:
             return v - self.bias
-        w, z = self._w, cfg.damping
-        l1, l2 = 2.0 * z * w, w * w  # per axis; an axis with w = 0 keeps b^ = 0
+        l1, l2, on = self._l1, self._l2, self._on
         # the prediction integrates the velocity with the trapezoid rule (a curved path at 125 Hz would
         # otherwise look like a bias of a few mm/s), then the correction over the interval (dt << 1/w)
-        on = w > 0.0
         x_pred = np.where(on, self.x_hat + (0.5 * (v + self.v_last) - self.bias) * dt, p)  # an axis off: x^ = p
         r = p - x_pred
         if float(np.max(np.abs(r))) > cfg.max_jump_m:
@@ -129,11 +135,12 @@ class VelocityBiasObserver:
             self.x_hat, self.t, self.v_last = p.copy(), t, v.copy()
             return v - self.bias
         self.x_hat = x_pred + l1 * dt * r
-        self.bias = np.clip(self.bias - l2 * dt * r, -cfg.max_bias_mps, cfg.max_bias_mps)
+        m = cfg.max_bias_mps
+        self.bias = np.minimum(np.maximum(self.bias - l2 * dt * r, -m), m)  # clamp |b^| <= m per axis
         self.t, self.v_last = t, v.copy()
         return v - self.bias
 
     def correct(self, velocity: np.ndarray) -> np.ndarray:
         """``velocity - bias`` (unchanged when the observer is off)."""
         v = np.asarray(velocity, dtype=float)
-        return v - self.bias if self.config.enabled else v
+        return v - self.bias if self._enabled else v
