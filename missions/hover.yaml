@@ -34,7 +34,8 @@ gains:                      # tuned for PX4's rate loop, not Table I's (see offb
                             # 0.6x of that: 7.3 / 17.7, 6.0 deg; 1.3x: 4.3 / 10.6, 9.5 deg. This shape: 2 rad/s:
                             # 6.1 / 12.3, 4.2 deg; 3: 4.2-4.4 / 9.3-10.6, 5.6-7.4 deg; 3.5 (this one): 4.4-4.5 /
                             # 8.3-8.7, 5.8 deg; 4: 4.5-4.6 / 9.0-10.6, 5.9-8.2 deg. With this one the PX4 SITL suite's
-                            # seven hovers (rates, boot, mass, rate gains) gave 4.1-5.1 / 9.9-11.7, 4.6-7.7 deg
+                            # seven hovers (rates, boot, mass, rate gains) gave 3.9-4.7 / 9.0-10.9, 6.0-8.8 deg
+                            # (an earlier run: 4.1-5.1 / 9.9-11.7, 4.6-7.7 deg)
   d_omega: 56.0
   bias_compensation: true   # feed e^{-A_v Ts} sigma^ to the filter: no sampling sag (docs/paper-readings.md)
   vertical:                 # the down axis's own gains: its loop closes through the collective thrust (SIH_T_TAU

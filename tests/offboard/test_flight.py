@@ -56,7 +56,7 @@ MISSIONS = sorted((ROOT / "missions").glob("*.yaml"))
 # missions fly PX4's twin, whose estimate carries EKF2-sized errors (measured on PX4 SITL, docs/px4-twin.md):
 # these bounds are regression pins, ~30 % above the seed-0 figures of this revision (hover 3.2 / 5.8 cm,
 # square 5.6 / 11.1, figure8 6.4 / 13.3, paper_fig3_sih 5.6 / 11.8, gust_payload 5.5 / 11.7); PX4 SITL flew
-# hover 4.1-5.1, figure8 7.9 and paper_fig3_sih 6.5-7.6 cm RMS on it (b0c53ae).
+# hover 3.9-4.7, figure8 7.4 and paper_fig3_sih 6.3-7.6 cm RMS on it (a3cba5a).
 BOUNDS = {
     "paper_fig3": (0.030, 0.070),  # the issue: <= 3 cm RMS, <= 7 cm max (seed 0: 2.7 / 6.1 cm)
     "hover": (0.042, 0.076),

@@ -231,7 +231,7 @@ def test_sih_missions_meet_the_px4_targets(name, rate, every, inner, case):
 def test_sih_missions_on_the_twins_own_estimator_errors(name, rate, every):
     """With px4_sih_quadx's own (larger) estimator errors, EKF2's as measured on PX4 SITL (its attitude
     error, the velocity error that integrates from it, the position drift): the error against the estimate
-    is then set by what the vehicle has to chase (3-6 cm RMS in hover on the twin, 4.1-5.1 cm on PX4 SITL,
+    is then set by what the vehicle has to chase (3-6 cm RMS in hover on the twin, 3.9-5.1 cm on PX4 SITL,
     with the tilt at 5-8 deg on both), so the PX4 targets are not asserted; what is: no limit cycle, bounded
     tilt, and the figures stay near today's (regression pins, 25 % above the values simulated with seed 0:
     hover 3.8 cm / 4.9 deg at 250 Hz, 5.9 cm / 7.1 deg at 50 Hz; figure8 7.9 cm)."""
