@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm
 
+from .l1 import thrust_filter_companion
 from .lti import L1NormResult, StateSpace, bandwidth_3db, l1_norm, phi, ss_blockdiag, zoh
 from .params import ControllerConfig, L1Gains, NominalModel
 
@@ -165,10 +166,8 @@ def thrust_filter(gains: L1Gains, kappa_v: float) -> StateSpace:
     its own d_v when gains.vertical sets one); 9 states, 3 x 3."""
 
     def one(g: L1Gains) -> StateSpace:
-        a2, a1, a0 = (float(x) for x in g.dv_den)
-        b = float(kappa_v) * float(g.dv_num)
-        Ac = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-(a0 + b), -a1, -a2]])
-        return StateSpace(Ac, np.array([[0.0], [0.0], [b]]), np.array([[1.0, 0.0, 0.0]]), np.zeros((1, 1)))
+        Ac, Bc, _ = thrust_filter_companion(kappa_v, g.dv_num, g.dv_den)
+        return StateSpace(Ac, Bc, np.array([[1.0, 0.0, 0.0]]), np.zeros((1, 1)))
 
     h = one(gains.for_axis("x"))
     return ss_blockdiag(h, h, one(gains.for_axis("z")))
@@ -750,10 +749,8 @@ def hover_plant_discrete(
 def _filter_zoh(config: ControllerConfig) -> tuple[np.ndarray, np.ndarray]:
     """C^_v (17) in companion form, ZOH over Ts (exact: sigma^ is held over the period (61))."""
     g = config.gains
-    a2, a1, a0 = (float(c) for c in g.dv_den)
-    b = config.nominal.kappa_v_hat * g.dv_num
-    Af = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-(a0 + b), -a1, -a2]])
-    return zoh(Af, np.array([[0.0], [0.0], [b]]), config.Ts)
+    Af, Bf, _ = thrust_filter_companion(config.nominal.kappa_v_hat, g.dv_num, g.dv_den)
+    return zoh(Af, Bf, config.Ts)
 
 
 def _one_step(

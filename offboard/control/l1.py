@@ -12,6 +12,16 @@ import numpy as np
 from .lti import zoh
 
 
+def thrust_filter_companion(kappa_v_hat: float, num: float, den) -> tuple[np.ndarray, np.ndarray, float]:
+    """One axis of C^_v (17): kappa^_v n / (s^3 + a2 s^2 + a1 s + a0 + kappa^_v n) with d_v = n / (s^3 + a2 s^2
+    + a1 s + a0) of (15), den = (a2, a1, a0). Returns the companion form A (3, 3), B (3, 1) (state
+    [y, y', y'']) and the DC gain."""
+    a2, a1, a0 = (float(x) for x in den)
+    b = float(kappa_v_hat) * float(num)
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-(a0 + b), -a1, -a2]])
+    return A, np.array([[0.0], [0.0], [b]]), b / (a0 + b)
+
+
 class ThrustFilter:
     """C^_v(s) = kappa^_v d_v(s) (1 + d_v(s) kappa^_v)^-1 of (17), one copy per NED axis.
 
@@ -27,26 +37,19 @@ class ThrustFilter:
 
     def __init__(self, kappa_v_hat: float, num: float, den: tuple[float, float, float], Ts: float,
                  num_z: float | None = None, den_z: tuple[float, float, float] | None = None):
-        self.A, self.B, self.dc_gain = self._companion(kappa_v_hat, num, den)
+        self.A, self.B, self.dc_gain = thrust_filter_companion(kappa_v_hat, num, den)
         self.Ad, self.Bd = zoh(self.A, self.B, Ts)
         self._bd = self.Bd[:, 0].copy()
         self._split = (num_z is not None and num_z != num) or (den_z is not None and tuple(den_z) != tuple(den))
         if self._split:
-            self.A_z, B_z, dc_z = self._companion(kappa_v_hat, num if num_z is None else num_z,
-                                                  den if den_z is None else den_z)
+            self.A_z, B_z, dc_z = thrust_filter_companion(kappa_v_hat, num if num_z is None else num_z,
+                                                          den if den_z is None else den_z)
             self.Ad_z, Bd_z = zoh(self.A_z, B_z, Ts)
             self.bd_z = Bd_z[:, 0].copy()
         else:
             self.A_z, self.Ad_z, self.bd_z, dc_z = self.A, self.Ad, self._bd, self.dc_gain
         self.dc_gains = np.array([self.dc_gain, self.dc_gain, dc_z])
         self.state = np.zeros((3, 3))
-
-    @staticmethod
-    def _companion(kappa_v_hat: float, num: float, den) -> tuple[np.ndarray, np.ndarray, float]:
-        a2, a1, a0 = den
-        b = kappa_v_hat * num
-        A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-(a0 + b), -a1, -a2]])
-        return A, np.array([[0.0], [0.0], [b]]), b / (a0 + b)
 
     def set_steady(self, u: np.ndarray) -> None:
         """Put the filter at rest with constant input u (3,): y = DC gain * u, y' = y'' = 0."""
