@@ -23,7 +23,6 @@ flight.csv and truth.csv). Small-angle and yaw ~ 0 assumed (true of the shipped 
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 from pathlib import Path
 
@@ -31,26 +30,11 @@ import numpy as np
 from scipy import sparse
 from scipy.optimize import linprog
 
+from offboard.flight import euler_deg
+from offboard.plotlog import read_log
+
 G = 9.81
 FS = 50.0  # Hz: HIL_STATE_QUATERNION's rate, the truth's
-
-
-def _read(path: Path) -> dict[str, np.ndarray]:
-    with path.open() as f:
-        rows = list(csv.DictReader(f))
-    out: dict[str, np.ndarray] = {}
-    for k in rows[0]:
-        try:
-            out[k] = np.array([float(r[k]) if r[k] != "" else math.nan for r in rows])
-        except ValueError:
-            out[k] = np.array([r[k] for r in rows])
-    return out
-
-
-def _roll_pitch(qw, qx, qy, qz) -> tuple[np.ndarray, np.ndarray]:
-    roll = np.arctan2(2 * (qw * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
-    pitch = np.arcsin(np.clip(2 * (qw * qy - qz * qx), -1.0, 1.0))
-    return roll, pitch
 
 
 def tilt_bound(e: np.ndarray, delta: np.ndarray, sign: float, e_max: float, fs: float = FS) -> float:
@@ -73,14 +57,15 @@ def tilt_bound(e: np.ndarray, delta: np.ndarray, sign: float, e_max: float, fs: 
 
 
 def analyse(logdir: Path, errors: list[float]) -> None:
-    fl = _read(logdir / "flight.csv")
-    tr = _read(logdir / "truth.csv")
+    fl = read_log(logdir / "flight.csv")
+    tr = read_log(logdir / "truth.csv")
     m = (fl["phase"] == "mission") & (fl["t_mission"] >= 0.5)
     t = fl["t"][m]
     tt = tr["t"]
     k = (tt >= t.min()) & (tt <= t.max())
     ti = tt[k]
-    roll, pitch = _roll_pitch(fl["qw"][m], fl["qx"][m], fl["qy"][m], fl["qz"][m])
+    eul = np.radians([euler_deg(q) for q in zip(fl["qw"][m], fl["qx"][m], fl["qy"][m], fl["qz"][m])])
+    roll, pitch = eul[:, 0], eul[:, 1]
     tilt = np.degrees(np.arccos(np.clip(1 - 2 * (fl["qx"][m] ** 2 + fl["qy"][m] ** 2), -1.0, 1.0)))
     print(f"{logdir}: {len(ti)} truth samples over {t.max() - t.min():.1f} s; flown max estimated tilt "
           f"{tilt.max():.2f} deg")
