@@ -90,11 +90,13 @@ def _meta(c: Campaign, tasks) -> dict[str, Any]:
 
 def run_campaign(c: Campaign, out_dir: str | Path, *, workers: int | None = None, scheduler: str | None = None,
                  client: Any = None, resume: bool = False, progress: bool = True, report: bool = True,
-                 limit: int | None = None, stream=None, processes: bool | None = None) -> CampaignResult:
+                 limit: int | None = None, stream=None, processes: bool | None = None,
+                 connect_timeout_s: float = 20.0) -> CampaignResult:
     """Fly every run of ``c`` not yet stored in ``out_dir`` and write the report.
 
     workers: local processes (default: the machine's cores; 0 or 1 runs in this process).
     scheduler: a Dask scheduler address (tcp://HOST:PORT); client: an existing distributed.Client.
+    connect_timeout_s: how long to keep trying to reach ``scheduler`` before giving up, s.
     resume: continue the campaign stored in out_dir (it must be the same campaign).
     limit: fly at most this many runs now (the rest on a later --resume).
     processes: force a process pool (True, even of one worker) or this process (False); None: a pool when
@@ -121,7 +123,7 @@ def run_campaign(c: Campaign, out_dir: str | Path, *, workers: int | None = None
         meta = None
     own_client = None
     if scheduler is not None and client is None:
-        client = own_client = connect(scheduler)  # before anything is written
+        client = own_client = connect(scheduler, connect_timeout_s)  # before anything is written
     if meta is None:
         d.mkdir(parents=True, exist_ok=True)
         meta = _meta(c, tasks)

@@ -16,6 +16,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="local worker processes (default: the machine's cores; 1: in this process)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask distributed cluster (tcp://HOST:PORT)")
+    p.add_argument("--connect-timeout", type=float, default=20.0, metavar="S",
+                   help="how long to keep trying to reach the --scheduler, s (default 20)")
     p.add_argument("--out", metavar="DIR", help="output folder (default: campaign-out/NAME)")
     p.add_argument("--resume", action="store_true", help="continue the campaign stored in --out")
     p.add_argument("--limit", type=int, metavar="N", help="fly at most N runs now (continue later with --resume)")
@@ -45,6 +47,9 @@ def campaign_main(args: argparse.Namespace) -> int:
             return EXIT_BAD_INPUT
         print(f"report written to {write_report(out)}", file=sys.stderr)
         return 0
+    if not args.connect_timeout > 0:  # also NaN
+        print("offboard campaign: --connect-timeout: expected a number of seconds > 0", file=sys.stderr)
+        return EXIT_BAD_INPUT
     if args.workers is not None and args.workers < 0:
         print("offboard campaign: --workers: expected a number >= 0", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -52,7 +57,8 @@ def campaign_main(args: argparse.Namespace) -> int:
           f"{len(c.missions)} missions), mode {c.mode}, out {out}", file=sys.stderr)
     try:
         res = run_campaign(c, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                           progress=not args.no_progress, limit=args.limit)
+                           progress=not args.no_progress, limit=args.limit,
+                           connect_timeout_s=args.connect_timeout)
     except (CampaignError, CampaignStateError) as e:
         print(f"offboard campaign: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -87,14 +87,14 @@ def run_dask(tasks: list[RunTask], client: Any) -> Iterator[dict[str, Any]]:
             f.cancel()
 
 
-def connect(address: str) -> Any:
-    """A distributed.Client for a scheduler address (tcp://HOST:PORT)."""
+def connect(address: str, timeout_s: float = 20.0) -> Any:
+    """A distributed.Client for a scheduler address (tcp://HOST:PORT), tried for up to ``timeout_s`` s."""
     try:
         from distributed import Client
     except ImportError as e:  # pragma: no cover - the campaign extra is not installed
         raise RuntimeError("--scheduler needs Dask's distributed (pip install 'l1-offboard[campaign]')") from e
     try:
-        return Client(address, timeout="20s")
+        return Client(address, timeout=f"{float(timeout_s):g}s")
     except (OSError, TimeoutError) as e:
         raise RuntimeError(f"cannot reach the Dask scheduler at {address}: {e}") from e
 

@@ -126,8 +126,15 @@ def test_a_changed_mission_is_not_resumed_into_old_results(tmp_path, tiny_file):
 def test_an_unreachable_scheduler_exits_3(tmp_path, capsys):
     pytest.importorskip("distributed")
     code = cli.main(["campaign", "tiny", "--scheduler", "tcp://127.0.0.1:9", "--out", str(tmp_path / "o"),
-                     "--no-progress"])
+                     "--no-progress", "--connect-timeout", "2"])
     assert code == 3 and "Dask scheduler" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()  # nothing written before the cluster answered
+
+
+def test_a_bad_connect_timeout_is_refused(tmp_path, capsys):
+    code = cli.main(["campaign", "tiny", "--scheduler", "tcp://127.0.0.1:9", "--out", str(tmp_path / "o"),
+                     "--connect-timeout", "nan"])
+    assert code == 2 and "--connect-timeout" in capsys.readouterr().err
 
 
 def test_report_draws_the_stability_region_against_offboard_design(tmp_path, tiny_file):
