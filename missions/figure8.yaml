@@ -22,12 +22,19 @@ gains:                      # tuned for PX4's rate loop, not Table I's (see offb
   a_wz: -3.0
   dv_num: 2961.4            # (15)-(17) C^_v = 2961.4 / (s^3 + 43.2 s^2 + 621.5 s + 2961.4) with kappa^_v = 1/kg:
   dv_den: [43.2, 621.5, 0.0]  # Table I's filter slowed 0.45x (poles 11.8, 15.7 +- 2.1j rad/s, -3 dB at 7.3 rad/s),
-                            # still below the 8 rad/s A_t loop. The reference acceleration reaches the thrust only
-                            # through sigma^ and this filter, so its lag sets the tracking error: 0.35x (hover's,
-                            # quieter) tracks this figure eight at 8-9 cm RMS, 0.45x at 5-6 cm, 0.5x at 4-5 cm
-                            # but with a 55 ms delay margin and twice the rate noise when PX4's P is 0.7x
+                            # still below the 8 rad/s A_t loop. Without reference_feedforward (below) the reference
+                            # acceleration reached the thrust only through sigma^ and this filter, so its lag set the
+                            # tracking error: 0.35x (hover's, quieter) tracked this figure eight at 8-9 cm RMS, 0.45x
+                            # at 5-6 cm, 0.5x at 4-5 cm but with a 55 ms delay margin and twice the rate noise when
+                            # PX4's P is 0.7x. With it the filter only has the unknown part of sigma to follow
   d_omega: 56.0
   bias_compensation: true   # feed e^{-A_v Ts} sigma^ to the filter: no sampling sag (docs/paper-readings.md)
+  reference_feedforward: true  # filter only the unknown part of sigma: the reference's acceleration and nominal
+                            # drag (-D^ v_r - a_r) go around C^_v, unfiltered (README, departures from the paper).
+                            # The loop around the reference is the same, so are `offboard design`'s margins.
+                            # On the twin (in-process, seeds 0-3, position every
+                            # 2nd period) 7.6 -> 6.1 cm RMS, and with its sensor errors off 4.6 -> 0.34 cm.
+                            # On PX4 SITL (two flights each) 8.4-8.7 -> 7.4-8.1 cm RMS, 18.7-19.2 -> 14.6-16.1 max
 trajectory:
   type: figure8
   length_m: 2.0             # a: half-extent along x (north), m

@@ -77,7 +77,7 @@ def _controller_config(mission: Any, controller: str, rate_hz: float | None) -> 
     if controller == "l1":
         g = replace(g, adaptive=True)
     elif controller == "l1-paper":
-        g = replace(g, adaptive=True, bias_compensation=False)
+        g = replace(g, adaptive=True, bias_compensation=False, reference_feedforward=False)
     elif controller == "backstepping":
         g = replace(g, adaptive=False)
     return replace(cfg, gains=g)

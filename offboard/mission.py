@@ -410,7 +410,7 @@ def build_controller(name: str, config: ControllerConfig):
     if name == "l1":
         return L1OffboardController(replace(config, gains=replace(config.gains, adaptive=True)))
     if name == "l1-paper":
-        g = replace(config.gains, adaptive=True, bias_compensation=False)
+        g = replace(config.gains, adaptive=True, bias_compensation=False, reference_feedforward=False)
         c = L1OffboardController(replace(config, gains=g))
         c.name = "l1-paper"
         return c
@@ -497,6 +497,7 @@ def _parse_gains(n: _Node) -> L1Gains:
     kw["dv_den"] = _dv_den(n, d.dv_den)
     kw["d_omega"] = n.number("d_omega", d.d_omega, min=0.0, strict_min=True)
     kw["bias_compensation"] = n.boolean("bias_compensation", d.bias_compensation)
+    kw["reference_feedforward"] = n.boolean("reference_feedforward", d.reference_feedforward)
     kw["max_body_rate"] = n.number("max_body_rate", d.max_body_rate, min=0.0, strict_min=True)
     if n.has("vertical"):
         kw["vertical"] = _parse_vertical_gains(n.node("vertical"))

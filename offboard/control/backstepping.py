@@ -75,6 +75,7 @@ class _BacksteppingBase:
         self.g = c.nominal.gravity
         self.adaptive = g.adaptive
         self.compensate = g.bias_compensation
+        self.feedforward = g.reference_feedforward
         self.max_rate = g.max_body_rate
         gz = g.for_axis("z")
         self.filter_v = ThrustFilter(self.kv, g.dv_num, g.dv_den, self.Ts, gz.dv_num, gz.dv_den)
@@ -96,10 +97,32 @@ class _BacksteppingBase:
         z_v' = A_v z_v - z_x + kappa^ T_vec + sigma, so sigma_nom = f^(v) + g e_z - v_d' - A_v z_v + z_x."""
         return -self.drag_hat * s.velocity + self.g * E_Z - vd_dot - self.Av * z_v + z_x
 
-    def _filter_outputs(self):
+    def _known_sigma(self, r: Reference) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The part of sigma_v the reference alone gives, and its two derivatives:
+        sigma_r = f^(v_r) - a_r = -D^ v_r - a_r (sigma contains f(v) - v_d' with v_d' = a_r + A_x (v - v_r))."""
+        d = self.drag_hat
+        return -d * r.velocity - r.acceleration, -d * r.acceleration - r.jerk, -d * r.jerk - r.snap
+
+    def _filter_input(self, sigma_in: np.ndarray, r: Reference) -> np.ndarray:
+        """What C^_v filters: sigma^ (15); with gains.reference_feedforward, sigma^ less its known part."""
+        return sigma_in - self._known_sigma(r)[0] if self.feedforward else sigma_in
+
+    def _filter_outputs(self, r: Reference):
+        """T_d (16), T_d' (24), T_d''. With gains.reference_feedforward the filter holds
+        C^_v (sigma^ - sigma_r) and the known part sigma_r is added back unfiltered,
+        T_d = -(C^_v (sigma^ - sigma_r) + sigma_r) / kappa^: a manoeuvre's acceleration and nominal drag
+        reach the thrust without the filter's lag, and only the unknown rest is filtered."""
         y = self.filter_v.state
         kv = self.kv
-        return -y[0] / kv, -y[1] / kv, -y[2] / kv  # T_d (16), T_d' (24), T_d''
+        if self.feedforward:
+            k0, k1, k2 = self._known_sigma(r)
+            return -(y[0] + k0) / kv, -(y[1] + k1) / kv, -(y[2] + k2) / kv
+        return -y[0] / kv, -y[1] / kv, -y[2] / kv
+
+    def _set_filter_steady(self, sigma0: np.ndarray, r: Reference) -> np.ndarray:
+        """The filter at rest with sigma0; returns the T_d it then gives (16)."""
+        self.filter_v.set_steady(self._filter_input(sigma0, r))
+        return self._filter_outputs(r)[0]
 
     def _integrate_thrust(self, T_dot: float) -> tuple[float, bool]:
         """T <- T + Ts T', clamped to [T_min, T_max] (Remark 1) without wind-up: at a limit the
@@ -167,9 +190,8 @@ class L1OffboardController(_BacksteppingBase):
         z_x, z_v, vd_dot = self._errors(state, ref)
         sigma0 = self._sigma_v_nominal(state, z_x, z_v, vd_dot)
         sigma0 = _finite_or(sigma0, self.g * E_Z)
-        self.filter_v.set_steady(sigma0)
+        T_d = self._set_filter_steady(sigma0, ref)
         R = quat_to_rotmat(state.attitude) if state.is_finite() else np.eye(3)
-        T_d = -self.filter_v.state[0] / self.kv
         # thrust magnitude whose vector best matches T_d along the current body z
         self.T = float(np.clip(-T_d @ R[:, 2], self.T_min, self.T_max))
         z_v = z_v if np.all(np.isfinite(z_v)) else np.zeros(3)
@@ -193,7 +215,7 @@ class L1OffboardController(_BacksteppingBase):
             z_tilde = np.zeros(3)
             sigma_in = sigma_hat
 
-        T_d, T_d_dot, _ = self._filter_outputs()
+        T_d, T_d_dot, _ = self._filter_outputs(reference)
         T_vec = -self.T * R[:, 2]
         z_t = T_vec - T_d
         xi = T_d_dot + self.At * z_t - self.kv * z_v
@@ -202,7 +224,7 @@ class L1OffboardController(_BacksteppingBase):
         T_cmd, sat = self._integrate_thrust(float(cmd[2]))
 
         # advance the filter (15) and the predictor (58) over [iTs, (i+1)Ts)
-        self.filter_v.step(sigma_in)
+        self.filter_v.step(self._filter_input(sigma_in, reference))
         self.adapt.propagate(-z_x + self.kv * T_vec + sigma_hat)
         self.sigma_hat = sigma_hat
 
@@ -248,7 +270,7 @@ class L1OnboardController(_BacksteppingBase):
 
     def _common(self, s: VehicleState, r: Reference, R: np.ndarray):
         z_x, z_v, vd_dot = self._errors(s, r)
-        T_d, T_d_dot, T_d_ddot = self._filter_outputs()
+        T_d, T_d_dot, T_d_ddot = self._filter_outputs(r)
         T_vec = -self.T * R[:, 2]
         z_t = T_vec - T_d
         xi = T_d_dot + self.At * z_t - self.kv * z_v
@@ -260,9 +282,8 @@ class L1OnboardController(_BacksteppingBase):
         ref = reference or Reference.hold(state.position)
         z_x, z_v, vd_dot = self._errors(state, ref)
         sigma0 = _finite_or(self._sigma_v_nominal(state, z_x, z_v, vd_dot), self.g * E_Z)
-        self.filter_v.set_steady(sigma0)
+        T_d = self._set_filter_steady(sigma0, ref)
         R = quat_to_rotmat(state.attitude) if state.is_finite() else np.eye(3)
-        T_d = -self.filter_v.state[0] / self.kv
         self.T = float(np.clip(-T_d @ R[:, 2], self.T_min, self.T_max))
         self.T_dot = 0.0
         self.filter_w.state = np.zeros(3)
@@ -328,7 +349,7 @@ class L1OnboardController(_BacksteppingBase):
                 kw_tau[2],
             ]
         )
-        self.filter_v.step(sigma_in[:3])
+        self.filter_v.step(self._filter_input(sigma_in[:3], reference))
         self.filter_w.step(sigma_in[3:])
         self.adapt.propagate(w_pred + sigma_hat)
         self.sigma_hat = sigma_hat

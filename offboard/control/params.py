@@ -89,6 +89,10 @@ class L1Gains:
     bias_compensation: feed e^{-A_v Ts} sigma^_v into the thrust filter, removing the steady-state
         adaptation bias (1 - e^{A_v Ts}) sigma_v of the piecewise-constant law at MAVLink rates (see
         docs/paper-readings.md). False gives the paper-literal law.
+    reference_feedforward: filter sigma^_v + a_r instead of sigma^_v and take the reference's acceleration
+        (jerk, snap) back out after the filter, T_d = -(C^_v (sigma^ + a_r) - a_r) / kappa^: the known part
+        of a manoeuvre reaches the thrust without C^_v's lag. Not in the paper (whose sigma carries -v_d',
+        reference acceleration included, through the filter); False gives the paper's law.
     adaptive: False turns the law into the nonadaptive baseline (sigma from the nominal model).
     max_body_rate: |omega_d| clamp per axis, rad/s.
     vertical: the down axis's own A_x, A_v, A_t, d_v (:class:`VerticalGains`), or None (the same as x, y).
@@ -103,6 +107,7 @@ class L1Gains:
     dv_den: tuple[float, float, float] = (96.0, 3069.0, 0.0)
     d_omega: float = 56.0
     bias_compensation: bool = True
+    reference_feedforward: bool = False
     adaptive: bool = True
     max_body_rate: float = 6.0
     vertical: VerticalGains | None = None

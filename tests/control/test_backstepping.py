@@ -156,3 +156,44 @@ def test_vertical_gains_change_the_down_axis_only():
     t_base = [x[1] for x in fly(base, down)]
     t_fast = [x[1] for x in fly(fast, down)]
     assert abs(t_fast[-1] - t_fast[0]) > 2.0 * abs(t_base[-1] - t_base[0])  # 10 cm low: pushes up harder
+
+
+def test_reference_feedforward_puts_the_known_acceleration_into_the_thrust_at_once():
+    """gains.reference_feedforward: a step of the reference's acceleration reaches T_d (and so the thrust
+    vector the law asks for) in the same update, where the paper's law passes it through C^_v; with no
+    reference acceleration the two laws are the same law."""
+    g = L1Gains(A_x=-1.5, A_v=-2.5, A_t=-8.0, dv_num=2961.4, dv_den=(43.2, 621.5, 0.0))
+    s0 = VehicleState(t=0.0, position=np.zeros(3), velocity=np.zeros(3), attitude=np.array([1.0, 0, 0, 0]),
+                      body_rates=np.zeros(3))
+
+    def fly(ff: bool, accel: np.ndarray) -> tuple[list, L1OffboardController]:
+        c = L1OffboardController(ControllerConfig(gains=replace(g, reference_feedforward=ff)))
+        c.reset(s0, Reference.hold(np.zeros(3)))
+        out = []
+        for k in range(5):
+            s = replace(s0, t=k * 0.004)
+            r = Reference(position=np.zeros(3), velocity=np.zeros(3), acceleration=accel if k >= 2 else np.zeros(3))
+            out.append(c.update(s, r))
+        return out, c
+
+    still_on, _ = fly(True, np.zeros(3))
+    still_off, _ = fly(False, np.zeros(3))
+    assert all(np.array_equal(a.body_rates, b.body_rates) and a.thrust_n == b.thrust_n
+               for a, b in zip(still_on, still_off))
+    step = np.array([0.5, 0.0, 0.0])  # 0.5 m/s^2 north from the third update on
+    on, c_on = fly(True, step)
+    off, c_off = fly(False, step)
+    kv = c_on.kv
+    # T_d = -(C (sigma^ - sigma_r) + sigma_r) / kappa^: the north component moves by a / kappa^ = +0.5 N at once
+    td_on, td_off = c_on.diagnostics.thrust_vector_d, c_off.diagnostics.thrust_vector_d
+    assert td_on[0] == pytest.approx(0.5 / kv, rel=0.05)
+    assert abs(td_off[0]) < 0.05 * 0.5 / kv  # the paper's law: not yet through the filter
+    assert on[2].body_rates[1] < -0.1 and abs(off[2].body_rates[1]) < 0.05  # it pitches forward now
+
+
+def test_paper_law_has_no_reference_feedforward():
+    from offboard.mission import build_controller
+
+    cfg = ControllerConfig(gains=L1Gains(reference_feedforward=True))
+    assert build_controller("l1", cfg).feedforward is True
+    assert build_controller("l1-paper", cfg).feedforward is False

@@ -55,13 +55,14 @@ MISSIONS = sorted((ROOT / "missions").glob("*.yaml"))
 # RMS / max position error against the estimate. paper_fig3 (Table I's plant): the paper's figure. The SIH
 # missions fly PX4's twin, whose estimate carries EKF2-sized errors (measured on PX4 SITL, docs/px4-twin.md):
 # these bounds are regression pins, ~30 % above the seed-0 figures of this revision (hover 3.2 / 5.8 cm,
-# square 5.6 / 11.1, figure8 6.4 / 13.3, paper_fig3_sih 5.6 / 11.8, gust_payload 5.5 / 11.7); PX4 SITL flew
-# hover 3.9-4.7, figure8 7.4 and paper_fig3_sih 6.3-7.6 cm RMS on it (a3cba5a).
+# square 5.6 / 11.1, figure8 5.3 / 10.2 (6.4 / 13.3 before gains.reference_feedforward), paper_fig3_sih
+# 5.6 / 11.8, gust_payload 5.5 / 11.7); PX4 SITL flew hover 3.9-4.7 and paper_fig3_sih 6.3-7.6 cm RMS on
+# it (a3cba5a), figure8 7.4-8.1 with the feedforward.
 BOUNDS = {
     "paper_fig3": (0.030, 0.070),  # the issue: <= 3 cm RMS, <= 7 cm max (seed 0: 2.7 / 6.1 cm)
     "hover": (0.042, 0.076),
     "square": (0.073, 0.145),
-    "figure8": (0.083, 0.173),
+    "figure8": (0.070, 0.135),
     "paper_fig3_sih": (0.073, 0.154),
     "gust_payload": (0.072, 0.152),
 }

@@ -234,14 +234,32 @@ def test_sih_missions_on_the_twins_own_estimator_errors(name, rate, every):
     is then set by what the vehicle has to chase (3-6 cm RMS in hover on the twin, 3.9-5.1 cm on PX4 SITL,
     with the tilt at 5-8 deg on both), so the PX4 targets are not asserted; what is: no limit cycle, bounded
     tilt, and the figures stay near today's (regression pins, 25 % above the values simulated with seed 0:
-    hover 3.8 cm / 4.9 deg at 250 Hz, 5.9 cm / 7.1 deg at 50 Hz; figure8 7.9 cm)."""
+    hover 3.8 cm / 4.9 deg at 250 Hz, 5.9 cm / 7.1 deg at 50 Hz; figure8 6.5 cm, 7.9 before it had
+    gains.reference_feedforward)."""
     m = mission.load(f"missions/{name}.yaml")
     r = simulate.run(m, scenario=_sih_scenario("nominal", sensors=None), rate_hz=rate, position_every=every,
                      warmup_s=5.0)
     s = r.summary
-    pins = {("hover", 250.0): (0.038, 4.9), ("hover", 50.0): (0.059, 7.1), ("figure8", 250.0): (0.079, None)}
+    pins = {("hover", 250.0): (0.038, 4.9), ("hover", 50.0): (0.059, 7.1), ("figure8", 250.0): (0.065, None)}
     rms, tilt = pins[(name, rate)]
     assert not s["diverged"] and s["max_body_rate_rad_s"] < 2.0
     assert s["rms_position_error_m"] <= 1.25 * rms
     if tilt is not None:
         assert s["max_tilt_deg"] <= 1.25 * tilt
+
+
+@pytest.mark.skipif(not _twin_available(), reason="plant_emulator has no SIH twin")
+def test_reference_feedforward_removes_the_figure_eights_tracking_lag():
+    """figure8 sets gains.reference_feedforward. On the twin with its estimator errors off (what is left is
+    tracking, not chasing the estimate), the law without it lags the path by the C^_v filter (4.6 cm RMS
+    at seed 0) and the law with it follows to a few millimetres (0.34 cm)."""
+    from dataclasses import replace
+
+    m = mission.load("missions/figure8.yaml")
+    assert m.gains.reference_feedforward
+    quiet = _sih_scenario("nominal", sensors={"enabled": False})
+    on = simulate.run(m, scenario=quiet, position_every=2, warmup_s=2.0).summary
+    off = simulate.run(replace(m, gains=replace(m.gains, reference_feedforward=False)), scenario=quiet,
+                       position_every=2, warmup_s=2.0).summary
+    assert on["rms_position_error_m"] < 0.01 and off["rms_position_error_m"] > 0.03
+    assert on["max_position_error_m"] < 0.25 * off["max_position_error_m"]
