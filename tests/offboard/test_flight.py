@@ -677,7 +677,9 @@ def test_heartbeat_loss_at_its_default_limit(tmp_path, emulator, silent_s, trips
     srv, port = emulator(lockstep=False, estimator_startup_s=1.0)
     rec = Recorder()
     _mission_then(rec, 0.3, lambda: srv.drop_stream("HEARTBEAT", srv.sim_time, silent_s))
-    res = session(short_mission(tmp_path, duration=7.0), port, tmp_path, rec, stale_limit_s=0.4).run()
+    # the 1 s drop ends 1.3 s into the mission; 3.5 s after the last heartbeat before it has passed by 4.3 s
+    res = session(short_mission(tmp_path, duration=7.0 if trips else 4.5), port, tmp_path, rec,
+                  stale_limit_s=0.4).run()
     if trips:
         assert res.exit_code == ExitCode.FAILSAFE
         assert re.fullmatch(r"no heartbeat for 3\.[5-9] s", res.summary["failsafe"]), res.summary["failsafe"]
