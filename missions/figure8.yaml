@@ -34,7 +34,8 @@ gains:                      # tuned for PX4's rate loop, not Table I's (see offb
                             # The loop around the reference is the same, so are `offboard design`'s margins.
                             # On the twin (in-process, seeds 0-3, position every
                             # 2nd period) 7.6 -> 6.1 cm RMS, and with its sensor errors off 4.6 -> 0.34 cm.
-                            # On PX4 SITL (two flights each) 8.4-8.7 -> 7.4-8.1 cm RMS, 18.7-19.2 -> 14.6-16.1 max
+                            # On PX4 SITL (two flights without, three with) 8.4-8.7 -> 7.3-8.1 cm RMS,
+                            # 18.7-19.2 -> 14.5-16.1 cm max
 trajectory:
   type: figure8
   length_m: 2.0             # a: half-extent along x (north), m

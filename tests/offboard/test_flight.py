@@ -57,7 +57,7 @@ MISSIONS = sorted((ROOT / "missions").glob("*.yaml"))
 # these bounds are regression pins, ~30 % above the seed-0 figures of this revision (hover 3.2 / 5.8 cm,
 # square 5.6 / 11.1, figure8 5.3 / 10.2 (6.4 / 13.3 before gains.reference_feedforward), paper_fig3_sih
 # 5.6 / 11.8, gust_payload 5.5 / 11.7); PX4 SITL flew hover 3.9-4.7 and paper_fig3_sih 6.3-7.6 cm RMS on
-# it (a3cba5a), figure8 7.4-8.1 with the feedforward.
+# it (a3cba5a), figure8 7.3-8.1 with the feedforward (1fc5009).
 BOUNDS = {
     "paper_fig3": (0.030, 0.070),  # the issue: <= 3 cm RMS, <= 7 cm max (seed 0: 2.7 / 6.1 cm)
     "hover": (0.042, 0.076),
