@@ -89,9 +89,10 @@ class L1Gains:
     bias_compensation: feed e^{-A_v Ts} sigma^_v into the thrust filter, removing the steady-state
         adaptation bias (1 - e^{A_v Ts}) sigma_v of the piecewise-constant law at MAVLink rates (see
         docs/paper-readings.md). False gives the paper-literal law.
-    reference_feedforward: filter sigma^_v + a_r instead of sigma^_v and take the reference's acceleration
-        (jerk, snap) back out after the filter, T_d = -(C^_v (sigma^ + a_r) - a_r) / kappa^: the known part
-        of a manoeuvre reaches the thrust without C^_v's lag. Not in the paper (whose sigma carries -v_d',
+    reference_feedforward: filter sigma^_v - sigma_r instead of sigma^_v and add sigma_r back after the
+        filter, T_d = -(C^_v (sigma^ - sigma_r) + sigma_r) / kappa^, with sigma_r = -D^ v_r - a_r the part of
+        sigma_v the reference and the nominal drag give (its derivatives from the reference's jerk and snap):
+        a manoeuvre reaches the thrust without C^_v's lag. Not in the paper (whose sigma carries -v_d',
         reference acceleration included, through the filter); False gives the paper's law.
     adaptive: False turns the law into the nonadaptive baseline (sigma from the nominal model).
     max_body_rate: |omega_d| clamp per axis, rad/s.
