@@ -36,6 +36,10 @@ gains:                      # tuned for PX4's rate loop, not Table I's (see offb
                             # 2nd period) 7.6 -> 6.1 cm RMS, and with its sensor errors off 4.6 -> 0.34 cm.
                             # On PX4 SITL (two flights without, three with) 8.4-8.7 -> 7.3-8.1 cm RMS,
                             # 18.7-19.2 -> 14.5-16.1 cm max
+                            # Off-nominal on PX4 SITL with it: rate P 0.7x 8.8 / 19.1 cm (8.9 / 18.8 without it),
+                            # SIH_MASS 1.25 9.1 / 18.6. With it the vehicle file's velocity observer at 3 rad/s
+                            # instead of 2 flew 6.6-6.9 cm nominal but 14.5 cm and 33.5 deg of tilt with rate P
+                            # 0.7x (4 rad/s: 7.2 cm, 20 deg nominal), so the observer stays at 2 rad/s
 trajectory:
   type: figure8
   length_m: 2.0             # a: half-extent along x (north), m
