@@ -97,32 +97,37 @@ class _BacksteppingBase:
         z_v' = A_v z_v - z_x + kappa^ T_vec + sigma, so sigma_nom = f^(v) + g e_z - v_d' - A_v z_v + z_x."""
         return -self.drag_hat * s.velocity + self.g * E_Z - vd_dot - self.Av * z_v + z_x
 
-    def _known_sigma(self, r: Reference) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The part of sigma_v the reference alone gives, and its two derivatives:
+    def _known_sigma(self, r: Reference) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The part of sigma_v the reference alone gives, and its two derivatives, with
+        gains.reference_feedforward (None without it):
         sigma_r = f^(v_r) - a_r = -D^ v_r - a_r (sigma contains f(v) - v_d' with v_d' = a_r + A_x (v - v_r))."""
+        if not self.feedforward:
+            return None
         d = self.drag_hat
         return -d * r.velocity - r.acceleration, -d * r.acceleration - r.jerk, -d * r.jerk - r.snap
 
-    def _filter_input(self, sigma_in: np.ndarray, r: Reference) -> np.ndarray:
-        """What C^_v filters: sigma^ (15); with gains.reference_feedforward, sigma^ less its known part."""
-        return sigma_in - self._known_sigma(r)[0] if self.feedforward else sigma_in
+    @staticmethod
+    def _filter_input(sigma_in: np.ndarray, known) -> np.ndarray:
+        """What C^_v filters: sigma^ (15), less its known part ``known`` (:meth:`_known_sigma`) if any."""
+        return sigma_in if known is None else sigma_in - known[0]
 
-    def _filter_outputs(self, r: Reference):
-        """T_d (16), T_d' (24), T_d''. With gains.reference_feedforward the filter holds
-        C^_v (sigma^ - sigma_r) and the known part sigma_r is added back unfiltered,
+    def _filter_outputs(self, known):
+        """T_d (16), T_d' (24), T_d''. With the known part ``known`` (:meth:`_known_sigma`) the filter holds
+        C^_v (sigma^ - sigma_r) and sigma_r is added back unfiltered,
         T_d = -(C^_v (sigma^ - sigma_r) + sigma_r) / kappa^: a manoeuvre's acceleration and nominal drag
         reach the thrust without the filter's lag, and only the unknown rest is filtered."""
         y = self.filter_v.state
         kv = self.kv
-        if self.feedforward:
-            k0, k1, k2 = self._known_sigma(r)
+        if known is not None:
+            k0, k1, k2 = known
             return -(y[0] + k0) / kv, -(y[1] + k1) / kv, -(y[2] + k2) / kv
         return -y[0] / kv, -y[1] / kv, -y[2] / kv
 
     def _set_filter_steady(self, sigma0: np.ndarray, r: Reference) -> np.ndarray:
         """The filter at rest with sigma0; returns the T_d it then gives (16)."""
-        self.filter_v.set_steady(self._filter_input(sigma0, r))
-        return self._filter_outputs(r)[0]
+        known = self._known_sigma(r)
+        self.filter_v.set_steady(self._filter_input(sigma0, known))
+        return self._filter_outputs(known)[0]
 
     def _integrate_thrust(self, T_dot: float) -> tuple[float, bool]:
         """T <- T + Ts T', clamped to [T_min, T_max] (Remark 1) without wind-up: at a limit the
@@ -205,6 +210,7 @@ class L1OffboardController(_BacksteppingBase):
             self.reset(state, reference)
         R = quat_to_rotmat(state.attitude)
         z_x, z_v, vd_dot = self._errors(state, reference)
+        known = self._known_sigma(reference)
 
         # adaptation at this sample (62)-(64), or the nominal model for the nonadaptive baseline
         if self.adaptive:
@@ -215,7 +221,7 @@ class L1OffboardController(_BacksteppingBase):
             z_tilde = np.zeros(3)
             sigma_in = sigma_hat
 
-        T_d, T_d_dot, _ = self._filter_outputs(reference)
+        T_d, T_d_dot, _ = self._filter_outputs(known)
         T_vec = -self.T * R[:, 2]
         z_t = T_vec - T_d
         xi = T_d_dot + self.At * z_t - self.kv * z_v
@@ -224,7 +230,7 @@ class L1OffboardController(_BacksteppingBase):
         T_cmd, sat = self._integrate_thrust(float(cmd[2]))
 
         # advance the filter (15) and the predictor (58) over [iTs, (i+1)Ts)
-        self.filter_v.step(self._filter_input(sigma_in, reference))
+        self.filter_v.step(self._filter_input(sigma_in, known))
         self.adapt.propagate(-z_x + self.kv * T_vec + sigma_hat)
         self.sigma_hat = sigma_hat
 
@@ -268,9 +274,9 @@ class L1OnboardController(_BacksteppingBase):
         Jw = self.J_hat * w
         return np.cross(Jw, w) / self.J_hat - tau_bar
 
-    def _common(self, s: VehicleState, r: Reference, R: np.ndarray):
+    def _common(self, s: VehicleState, r: Reference, R: np.ndarray, known):
         z_x, z_v, vd_dot = self._errors(s, r)
-        T_d, T_d_dot, T_d_ddot = self._filter_outputs(r)
+        T_d, T_d_dot, T_d_ddot = self._filter_outputs(known)
         T_vec = -self.T * R[:, 2]
         z_t = T_vec - T_d
         xi = T_d_dot + self.At * z_t - self.kv * z_v
@@ -287,7 +293,7 @@ class L1OnboardController(_BacksteppingBase):
         self.T = float(np.clip(-T_d @ R[:, 2], self.T_min, self.T_max))
         self.T_dot = 0.0
         self.filter_w.state = np.zeros(3)
-        *_, cmd = self._common(state, ref, R)
+        *_, cmd = self._common(state, ref, R, self._known_sigma(ref))
         z_r = np.array([state.body_rates[0] - cmd[0], state.body_rates[1] - cmd[1], self.T_dot - cmd[2]])
         z_wz = state.body_rates[2] - ref.yaw_rate
         z_p = np.concatenate([z_v, z_r[:2], [z_wz]])
@@ -303,7 +309,8 @@ class L1OnboardController(_BacksteppingBase):
             self.reset(state, reference)
         R = quat_to_rotmat(state.attitude)
         w = state.body_rates
-        z_x, z_v, vd_dot, T_d, T_d_dot, T_d_ddot, T_vec, z_t, xi, Minv, cmd = self._common(state, reference, R)
+        known = self._known_sigma(reference)
+        z_x, z_v, vd_dot, T_d, T_d_dot, T_d_ddot, T_vec, z_t, xi, Minv, cmd = self._common(state, reference, R, known)
         z_r = np.array([w[0] - cmd[0], w[1] - cmd[1], self.T_dot - cmd[2]])
         z_wz = w[2] - reference.yaw_rate
         z_p = np.array([z_v[0], z_v[1], z_v[2], z_r[0], z_r[1], z_wz])
@@ -349,7 +356,7 @@ class L1OnboardController(_BacksteppingBase):
                 kw_tau[2],
             ]
         )
-        self.filter_v.step(self._filter_input(sigma_in[:3], reference))
+        self.filter_v.step(self._filter_input(sigma_in[:3], known))
         self.filter_w.step(sigma_in[3:])
         self.adapt.propagate(w_pred + sigma_hat)
         self.sigma_hat = sigma_hat
