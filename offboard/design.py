@@ -55,6 +55,7 @@ from .control.design import (
     analysis_to_dict,
 )
 from .control.params import ControllerConfig
+from .mission import law_gains
 
 OFFBOARD_LAWS = ("l1", "l1-paper", "backstepping")
 INNER_LOOP_CHOICES = ("vehicle", "fopdt", "pid", "first_order")
@@ -71,16 +72,9 @@ DELAY_MARGIN_WARN_S = 0.020  # warn when 20 ms more dead time would destabilise 
 
 def _controller_config(mission: Any, controller: str, rate_hz: float | None) -> ControllerConfig:
     """The mission's ControllerConfig with the gains the named law actually flies with
-    (the same switches as offboard.mission.build_controller)."""
+    (offboard.mission.law_gains, as offboard.mission.build_controller builds it)."""
     cfg = mission.controller_config(rate_hz)
-    g = cfg.gains
-    if controller == "l1":
-        g = replace(g, adaptive=True)
-    elif controller == "l1-paper":
-        g = replace(g, adaptive=True, bias_compensation=False, reference_feedforward=False)
-    elif controller == "backstepping":
-        g = replace(g, adaptive=False)
-    return replace(cfg, gains=g)
+    return replace(cfg, gains=law_gains(controller, cfg.gains))
 
 
 def _load_scenario(mission: Any, scenario: Any):

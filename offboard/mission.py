@@ -405,21 +405,26 @@ class Mission:
         return replace(self, vehicle=vehicle)
 
 
+def law_gains(name: str, gains: L1Gains) -> L1Gains:
+    """The gains the named law flies with: l1 adapts; l1-paper adapts without the two departures from the
+    paper (bias compensation, reference feedforward); backstepping does not adapt; the others as given."""
+    if name == "l1":
+        return replace(gains, adaptive=True)
+    if name == "l1-paper":
+        return replace(gains, adaptive=True, bias_compensation=False, reference_feedforward=False)
+    if name == "backstepping":
+        return replace(gains, adaptive=False)
+    return gains
+
+
 def build_controller(name: str, config: ControllerConfig):
     """A controller by name: l1 | l1-paper | l1-onboard | backstepping | pid."""
-    if name == "l1":
-        return L1OffboardController(replace(config, gains=replace(config.gains, adaptive=True)))
-    if name == "l1-paper":
-        g = replace(config.gains, adaptive=True, bias_compensation=False, reference_feedforward=False)
-        c = L1OffboardController(replace(config, gains=g))
-        c.name = "l1-paper"
+    if name in ("l1", "l1-paper", "backstepping"):
+        c = L1OffboardController(replace(config, gains=law_gains(name, config.gains)))
+        c.name = name
         return c
     if name == "l1-onboard":
         return L1OnboardController(config)
-    if name == "backstepping":
-        c = L1OffboardController(replace(config, gains=replace(config.gains, adaptive=False)))
-        c.name = "backstepping"
-        return c
     if name == "pid":
         return PX4CascadedController(config)
     raise MissionError("controller", f"expected one of {', '.join(CONTROLLERS)}, got {name!r}")
