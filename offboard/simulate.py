@@ -70,14 +70,16 @@ class SimResult:
 
 
 def _state_of(meas, offset: np.ndarray, with_acceleration: bool) -> VehicleState:
-    return VehicleState(
-        t=meas.t,
-        position=np.asarray(meas.position) - offset,
-        velocity=meas.velocity,
-        attitude=meas.quaternion,
-        body_rates=meas.body_rates,
-        acceleration=np.asarray(meas.acceleration_ned) if with_acceleration else None,
-    )
+    """The controller's state from a plant measurement (its fields are float arrays of the right shapes,
+    so VehicleState's checks are skipped: this runs on every control step)."""
+    st = VehicleState.__new__(VehicleState)
+    st.t = float(meas.t)
+    st.position = np.asarray(meas.position, dtype=float) - offset
+    st.velocity = np.asarray(meas.velocity, dtype=float)
+    st.attitude = np.asarray(meas.quaternion, dtype=float)
+    st.body_rates = np.asarray(meas.body_rates, dtype=float)
+    st.acceleration = np.asarray(meas.acceleration_ned, dtype=float) if with_acceleration else None
+    return st
 
 
 class FopdtRateLoop:
@@ -137,9 +139,9 @@ class FopdtRateLoop:
         return self.y.copy(), self._thrust[self._at(3, t - self.Lt)]
 
 
-def _tilt_deg(q: np.ndarray) -> float:
-    w, x, y, z = (float(v) for v in q)
-    c = 1.0 - 2.0 * (x * x + y * y)  # R_33: body z . NED z
+def _tilt_deg(q) -> float:
+    w, x, y, z = q
+    c = 1.0 - 2.0 * (x * x + y * y)  # R_33: body z . NED z (q of unit norm)
     return math.degrees(math.acos(min(1.0, max(-1.0, c))))
 
 
@@ -224,15 +226,16 @@ def run(
     n = int(round(T_end * rate)) + 1
     offset = np.asarray(veh.measure().position, dtype=float)
 
-    t_log = np.zeros(n)
-    pos = np.zeros((n, 3))
-    ref = np.zeros((n, 3))
-    thr = np.zeros(n)
-    rates = np.zeros((n, 3))
-    sig = np.zeros((n, 3))
-    zt = np.zeros(n)
-    tilt = np.zeros(n)
-    wmeas = np.zeros((n, 3))
+    # the histories, one entry per logged step (lists on the hot path; arrays at the end)
+    t_log: list[float] = []
+    pos: list[np.ndarray] = []
+    ref: list[np.ndarray] = []
+    thr: list[float] = []
+    rates: list[np.ndarray] = []
+    sig: list[np.ndarray] = []
+    zt: list[float] = []
+    tilt: list[float] = []
+    wmeas: list[np.ndarray] = []
     hover = sc.hover_thrust_n
     queue: list[RateThrustSetpoint] = [RateThrustSetpoint(np.zeros(3), hover)] * delay_steps
     last_good = queue[0] if queue else RateThrustSetpoint(np.zeros(3), hover)
@@ -272,12 +275,17 @@ def run(
         last_good = sp
         if k >= 0:  # the warm-up is not logged
             d = ctrl.diagnostics
-            t_log[k], pos[k], ref[k] = t, state.position, r.position
-            thr[k], rates[k], sig[k] = sp.thrust_n, sp.body_rates, d.sigma_hat
-            zt[k] = float(np.max(np.abs(d.z_tilde))) if d.z_tilde is not None else 0.0
-            tilt[k] = _tilt_deg(veh.state.quaternion)
-            wmeas[k] = meas.body_rates
-            if np.linalg.norm(state.position - r.position) > diverge_m or not state.is_finite():
+            t_log.append(t)
+            pos.append(state.position)
+            ref.append(r.position)
+            thr.append(float(sp.thrust_n))
+            rates.append(sp.body_rates)
+            sig.append(d.sigma_hat)
+            zt.append(max(abs(x) for x in d.z_tilde.tolist()) if d.z_tilde is not None else 0.0)
+            tilt.append(_tilt_deg(veh.true_quaternion))
+            wmeas.append(meas.body_rates)
+            e = (state.position - r.position).tolist()
+            if not e[0] * e[0] + e[1] * e[1] + e[2] * e[2] <= diverge_m * diverge_m or not state.is_finite():
                 diverged, k_last = True, k
                 break
         queue.append(sp)
@@ -296,9 +304,16 @@ def run(
         except FloatingPointError:  # the plant's state blew up: the loop diverged
             diverged, k_last = True, max(k, 0)
             break
-    sl = slice(0, k_last + 1)
-    res = SimResult(name, rate, t_log[sl], pos[sl], ref[sl], thr[sl], rates[sl], sig[sl], zt[sl],
-                    tilt_deg=tilt[sl], measured_rates=wmeas[sl])
+    rows = k_last + 1  # a plant that blew up in the warm-up leaves one row of zeros
+
+    def hist(entries: list, width: int = 0) -> np.ndarray:
+        a = np.zeros((rows, width) if width else rows)
+        if entries:
+            a[:len(entries)] = np.array(entries[:rows], dtype=float)
+        return a
+
+    res = SimResult(name, rate, hist(t_log), hist(pos, 3), hist(ref, 3), hist(thr), hist(rates, 3), hist(sig, 3),
+                    hist(zt), tilt_deg=hist(tilt), measured_rates=hist(wmeas, 3))
     res.summary = summarize(res, mission, sc, inner_loop or "scenario", delay_steps)
     res.summary["diverged"] = diverged
     res.summary["nonfinite_setpoints"] = nonfinite

@@ -480,6 +480,12 @@ class SihVehicle:
         return np.array([mw[0] + gv[0], mw[1] + gv[1], mw[2] + gv[2]])
 
     @property
+    def true_quaternion(self) -> tuple[float, float, float, float]:
+        """The true attitude (w, x, y, z), body FRD -> NED, as floats (a cheap read of ``state.quaternion``)."""
+        q = self._q
+        return (q[0], q[1], q[2], q[3])
+
+    @property
     def state(self) -> RigidBodyState:
         return RigidBodyState(t=self.t, position=np.array(self._p), velocity=np.array(self._v),
                               quaternion=np.array(self._q), body_rates=np.array(self._w))
@@ -586,6 +592,8 @@ _NONNEG_PARAMS = frozenset({"SIH_T_MAX", "SIH_Q_MAX", "SIH_L_ROLL", "SIH_L_PITCH
 
 def _floats(v) -> list[float]:
     """A flat list of floats from a sequence or array (fast path for lists and tuples of 3)."""
+    if isinstance(v, np.ndarray) and v.dtype == np.float64 and v.shape == (3,):
+        return v.tolist()
     if isinstance(v, list | tuple) and len(v) == 3:
         try:
             return [float(v[0]), float(v[1]), float(v[2])]

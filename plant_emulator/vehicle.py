@@ -337,6 +337,12 @@ class Vehicle:
         return np.array([mw[0] + gv[0], mw[1] + gv[1], mw[2] + gv[2]])
 
     @property
+    def true_quaternion(self) -> tuple[float, float, float, float]:
+        """The true attitude (w, x, y, z), body FRD -> NED, as floats (a cheap read of ``state.quaternion``)."""
+        s = self._s
+        return (s[6], s[7], s[8], s[9])
+
+    @property
     def state(self) -> RigidBodyState:
         """True state (copies)."""
         s = self._s

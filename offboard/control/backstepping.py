@@ -31,8 +31,9 @@ from .types import (
     RateThrustSetpoint,
     Reference,
     VehicleState,
-    all_finite,
+    finite_floats,
     quat_to_rotmat,
+    rotmat_rows,
     skew,
 )
 
@@ -156,7 +157,7 @@ class _BacksteppingBase:
 
     def _bad_input(self, state: VehicleState, reference: Reference) -> bool:
         r = reference
-        ok = state.is_finite() and all_finite(r.position, r.velocity, r.acceleration, r.jerk, r.snap)
+        ok = state.is_finite() and finite_floats(r.position, r.velocity, r.acceleration, r.jerk, r.snap)
         return not (ok and math.isfinite(r.yaw_rate))
 
     def _hold(self) -> RateThrustSetpoint:
@@ -187,6 +188,12 @@ class L1OffboardController(_BacksteppingBase):
         super().__init__(config)
         self.adapt = PiecewiseConstantAdaptation(self.Av.copy(), self.Ts)
         self.sigma_hat = np.zeros(3)
+        # the gains as Python floats for update()
+        a = self.adapt
+        self._Ax, self._Av, self._At = self.Ax.tolist(), self.Av.tolist(), self.At.tolist()
+        self._drag = np.broadcast_to(self.drag_hat, (3,)).tolist()
+        self._gain, self._bias = a.gain.tolist(), a.bias_correction.tolist()
+        self._expA, self._phi = a.expA.tolist(), a.phi.tolist()
 
     def reset(self, state: VehicleState, reference: Reference | None = None) -> None:
         """Start at rest in the nominal hover equilibrium at ``state`` (filters at steady state with the
@@ -204,42 +211,79 @@ class L1OffboardController(_BacksteppingBase):
         self._initialised = True
 
     def update(self, state: VehicleState, reference: Reference) -> RateThrustSetpoint:
-        if self._bad_input(state, reference):
+        """One period of the law. On Python floats, per NED axis i (the hot path of the daemon and of every
+        simulation; numpy's per-call cost on 3-vectors was most of the time); the arithmetic is the
+        matrix form's, term for term."""
+        r = reference
+        p, v, q = state.position.tolist(), state.velocity.tolist(), state.attitude.tolist()
+        rp, rv, ra, rj = r.position.tolist(), r.velocity.tolist(), r.acceleration.tolist(), r.jerk.tolist()
+        a = state.acceleration
+        # _bad_input on the lists: every input finite, a usable quaternion
+        ok = math.isfinite(sum(p) + sum(v) + sum(q) + sum(state.body_rates.tolist()) + state.t + sum(rp) + sum(rv)
+                           + sum(ra) + sum(rj) + sum(r.snap.tolist()) + r.yaw_rate
+                           + (0.0 if a is None else sum(a.tolist())))
+        if not (ok and q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] > 1e-12):
             return self._hold()
         if not self._initialised:
             self.reset(state, reference)
-        R = quat_to_rotmat(state.attitude)
-        z_x, z_v, vd_dot = self._errors(state, reference)
-        known = self._known_sigma(reference)
+        R = rotmat_rows(q)
+        Ax, Av, At, kv = self._Ax, self._Av, self._At, self.kv
+        z_x = [p[i] - rp[i] for i in range(3)]
+        z_v = [v[i] - (rv[i] + Ax[i] * z_x[i]) for i in range(3)]  # (8), (9)
 
         # adaptation at this sample (62)-(64), or the nominal model for the nonadaptive baseline
+        zh = self.adapt.z_hat.tolist()
         if self.adaptive:
-            sigma_hat, z_tilde = self.adapt.estimate(z_v)
-            sigma_in = sigma_hat * self.adapt.bias_correction if self.compensate else sigma_hat
+            gain = self._gain
+            z_tilde = [zh[i] - z_v[i] for i in range(3)]
+            sigma = [gain[i] * z_tilde[i] for i in range(3)]
+            sigma_in = [sigma[i] * self._bias[i] for i in range(3)] if self.compensate else sigma
         else:
-            sigma_hat = self._sigma_v_nominal(state, z_x, z_v, vd_dot)
-            z_tilde = np.zeros(3)
-            sigma_in = sigma_hat
+            vd_dot = [ra[i] + Ax[i] * (v[i] - rv[i]) for i in range(3)]  # v_d' below (12)
+            d, g = self._drag, self.g
+            sigma = [-d[i] * v[i] + (g if i == 2 else 0.0) - vd_dot[i] - Av[i] * z_v[i] + z_x[i]
+                     for i in range(3)]  # _sigma_v_nominal
+            z_tilde = [0.0, 0.0, 0.0]
+            sigma_in = sigma
 
-        T_d, T_d_dot, _ = self._filter_outputs(known)
-        T_vec = -self.T * R[:, 2]
-        z_t = T_vec - T_d
-        xi = T_d_dot + self.At * z_t - self.kv * z_v
-        cmd = n_inverse(self.T) @ (R.T @ xi)  # (23): [w_xd, w_yd, T']
-        rates = self._clamp_rates(np.array([cmd[0], cmd[1], reference.yaw_rate]))
-        T_cmd, sat = self._integrate_thrust(float(cmd[2]))
+        # T_d (16), T_d' (24) from the filter; with the reference feedforward its known part sigma_r is added
+        y0, y1, _ = self.filter_v.outputs()
+        if self.feedforward:
+            d = self._drag
+            k0 = [-d[i] * rv[i] - ra[i] for i in range(3)]  # sigma_r (_known_sigma)
+            k1 = [-d[i] * ra[i] - rj[i] for i in range(3)]
+            T_d = [-(y0[i] + k0[i]) / kv for i in range(3)]
+            T_d_dot = [-(y1[i] + k1[i]) / kv for i in range(3)]
+            f_in = [sigma_in[i] - k0[i] for i in range(3)]  # _filter_input
+        else:
+            T_d = [-y0[i] / kv for i in range(3)]
+            T_d_dot = [-y1[i] / kv for i in range(3)]
+            f_in = sigma_in
+        T = self.T
+        T_vec = [-T * R[0][2], -T * R[1][2], -T * R[2][2]]  # -T R e_z
+        xi = [T_d_dot[i] + At[i] * (T_vec[i] - T_d[i]) - kv * z_v[i] for i in range(3)]
+        # (23): [w_xd, w_yd, T'] = N(T)^-1 R' xi
+        u0 = R[0][0] * xi[0] + R[1][0] * xi[1] + R[2][0] * xi[2]
+        u1 = R[0][1] * xi[0] + R[1][1] * xi[1] + R[2][1] * xi[2]
+        u2 = R[0][2] * xi[0] + R[1][2] * xi[1] + R[2][2] * xi[2]
+        m = self.max_rate
+        rates = np.array([min(max(u1 / T, -m), m), min(max(-u0 / T, -m), m),
+                          min(max(float(r.yaw_rate), -m), m)])
+        T_cmd, sat = self._integrate_thrust(-u2)
 
         # advance the filter (15) and the predictor (58) over [iTs, (i+1)Ts)
-        self.filter_v.step(self._filter_input(sigma_in, known))
-        self.adapt.propagate(-z_x + self.kv * T_vec + sigma_hat)
+        self.filter_v.step(f_in)
+        ex, ph = self._expA, self._phi  # z^ <- e^{A_e Ts} z^ + Phi w (58), (63)
+        self.adapt.z_hat = np.array([ex[i] * zh[i] + ph[i] * (-z_x[i] + kv * T_vec[i] + sigma[i]) for i in range(3)])
+        sigma_hat = np.array(sigma)
         self.sigma_hat = sigma_hat
 
         d = self.diagnostics
         d.sigma_hat, d.z_tilde, d.thrust_vector_d, d.position_error, d.saturated = (
             sigma_hat,
-            z_tilde,
-            T_d,
-            z_x,
+            np.array(z_tilde),
+            np.array(T_d),
+            np.array(z_x),
             sat,
         )
         return RateThrustSetpoint(body_rates=rates, thrust_n=T_cmd)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .params import ControllerConfig
-from .types import E_Z, Diagnostics, RateThrustSetpoint, Reference, VehicleState, all_finite, quat_to_rotmat, yaw_of
+from .types import E_Z, Diagnostics, RateThrustSetpoint, Reference, VehicleState, finite_floats, quat_to_rotmat, yaw_of
 
 
 @dataclass(frozen=True)
@@ -69,7 +69,7 @@ class PX4CascadedController:
 
     def update(self, state: VehicleState, reference: Reference) -> RateThrustSetpoint:
         r = reference
-        if not (state.is_finite() and all_finite(r.position, r.velocity, r.acceleration) and np.isfinite(r.yaw_rate)):
+        if not (state.is_finite() and finite_floats(r.position, r.velocity, r.acceleration) and np.isfinite(r.yaw_rate)):
             self.diagnostics.saturated = True
             return RateThrustSetpoint(body_rates=np.zeros(3), thrust_n=self.m_hat * self.g)
         if not self._initialised:

@@ -49,21 +49,45 @@ class ThrustFilter:
         else:
             self.A_z, self.Ad_z, self.bd_z, dc_z = self.A, self.Ad, self._bd, self.dc_gain
         self.dc_gains = np.array([self.dc_gain, self.dc_gain, dc_z])
-        self.state = np.zeros((3, 3))
+        # the step on Python floats (a hot path: 3 x 3 numpy products cost more than the arithmetic):
+        # per axis (N, E, D) the discrete matrix's rows and input column
+        ad_h, ad_z = tuple(map(tuple, self.Ad.tolist())), tuple(map(tuple, self.Ad_z.tolist()))
+        bd_h, bd_z = tuple(self._bd.tolist()), tuple(self.bd_z.tolist())
+        self._axes = ((ad_h, bd_h), (ad_h, bd_h), (ad_z, bd_z))
+        self._y = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]  # rows y, y', y''; columns N, E, D
+
+    @property
+    def state(self) -> np.ndarray:
+        """(3, 3): rows y, y', y'', columns the axes N, E, D (a copy)."""
+        return np.array(self._y)
+
+    @state.setter
+    def state(self, value) -> None:
+        a = np.asarray(value, dtype=float)
+        if a.shape != (3, 3):
+            raise ValueError(f"filter state must be (3, 3), got {a.shape}")
+        self._y = a.tolist()
+
+    def outputs(self) -> tuple[list[float], list[float], list[float]]:
+        """(y, y', y'') per axis, as lists of floats (not copies: do not modify)."""
+        y = self._y
+        return y[0], y[1], y[2]
 
     def set_steady(self, u: np.ndarray) -> None:
         """Put the filter at rest with constant input u (3,): y = DC gain * u, y' = y'' = 0."""
-        self.state = np.zeros((3, 3))
-        self.state[0] = self.dc_gains * np.asarray(u, dtype=float)
+        self._y = [(self.dc_gains * np.asarray(u, dtype=float)).tolist(), [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
 
-    def step(self, u: np.ndarray) -> None:
-        """Advance one period with the input u (3,) held."""
-        if not self._split:
-            self.state = self.Ad @ self.state + np.outer(self._bd, u)
-            return
-        z = self.Ad_z @ self.state[:, 2] + self.bd_z * u[2]
-        self.state = self.Ad @ self.state + np.outer(self._bd, u)
-        self.state[:, 2] = z
+    def step(self, u) -> None:
+        """Advance one period with the input u (3,) held: x <- Ad x + Bd u per axis."""
+        y0, y1, y2 = self._y
+        n0, n1, n2 = [0.0] * 3, [0.0] * 3, [0.0] * 3
+        for j in range(3):
+            (a0, a1, a2), b = self._axes[j]
+            x0, x1, x2, uj = y0[j], y1[j], y2[j], float(u[j])
+            n0[j] = a0[0] * x0 + a0[1] * x1 + a0[2] * x2 + b[0] * uj
+            n1[j] = a1[0] * x0 + a1[1] * x1 + a1[2] * x2 + b[1] * uj
+            n2[j] = a2[0] * x0 + a2[1] * x1 + a2[2] * x2 + b[2] * uj
+        self._y = [n0, n1, n2]
 
     def poles(self) -> np.ndarray:
         p = np.linalg.eigvals(self.A)

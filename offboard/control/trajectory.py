@@ -104,7 +104,7 @@ class SetpointTrajectory:
         t = max(0.0, float(t))
         k = int(np.searchsorted(self._times, t, side="right") - 1)
         s = self._propagate(self._starts[k], self._targets[k], t - self._times[k])
-        return Reference(s[0], s[1], s[2], s[3], s[4], yaw_rate=self.yaw_rate)
+        return Reference.trusted(s[0], s[1], s[2], s[3], s[4], float(self.yaw_rate))
 
 
 def _smoothstep_c3(u: float) -> tuple[float, float, float, float, float]:
@@ -134,36 +134,39 @@ class _PhaseProfile:
         if not (self.ramp_s > 0 and self.duration >= 2 * self.ramp_s):
             raise ValueError("duration must be at least twice the ramp time, and the ramp positive")
 
-    def derivatives(self, t: float) -> np.ndarray:
-        """[theta, theta', theta'', theta''', theta''''] at t (rad, rad/s, ...)."""
+    def derivatives(self, t: float) -> tuple[float, float, float, float, float]:
+        """(theta, theta', theta'', theta''', theta'''') at t (rad, rad/s, ...)."""
         w, Tr, Tf = self.omega, self.ramp_s, self.duration
         t = min(max(t, 0.0), Tf)
         cruise = Tf - 2 * Tr
         if t < Tr:
             H, h, h1, h2, h3 = _smoothstep_c3(t / Tr)
-            return np.array([w * Tr * H, w * h, w * h1 / Tr, w * h2 / Tr**2, w * h3 / Tr**3])
+            return (w * Tr * H, w * h, w * h1 / Tr, w * h2 / Tr**2, w * h3 / Tr**3)
         theta_up = w * Tr * 0.5  # int_0^1 h = 1/2
         if t <= Tr + cruise:
-            return np.array([theta_up + w * (t - Tr), w, 0.0, 0.0, 0.0])
+            return (theta_up + w * (t - Tr), w, 0.0, 0.0, 0.0)
         # ramp down: mirror image of the ramp up
         r = Tf - t
         H, h, h1, h2, h3 = _smoothstep_c3(r / Tr)
         total = 2 * theta_up + w * cruise
-        return np.array([total - w * Tr * H, w * h, -w * h1 / Tr, w * h2 / Tr**2, -w * h3 / Tr**3])
+        return (total - w * Tr * H, w * h, -w * h1 / Tr, w * h2 / Tr**2, -w * h3 / Tr**3)
 
 
-def _chain(p: list[np.ndarray], th: np.ndarray) -> list[np.ndarray]:
-    """Faa di Bruno up to order 4: derivatives of p(theta(t)) from d^k p / d theta^k and theta^(k).
+def _chain(p, th) -> list[np.ndarray]:
+    """Faa di Bruno up to order 4: derivatives of p(theta(t)) from d^k p / d theta^k (p: 5 triples of
+    floats) and theta^(k) (th: 5 floats), each returned as a (3,) array:
 
     d1 = p1 t1, d2 = p2 t1^2 + p1 t2, d3 = p3 t1^3 + 3 p2 t1 t2 + p1 t3,
-    d4 = p4 t1^4 + 6 p3 t1^2 t2 + p2 (3 t2^2 + 4 t1 t3) + p1 t4: one (5, 5) @ (5, 3) product."""
+    d4 = p4 t1^4 + 6 p3 t1^2 t2 + p2 (3 t2^2 + 4 t1 t3) + p1 t4 (on floats: a hot path)."""
     t1, t2, t3, t4 = float(th[1]), float(th[2]), float(th[3]), float(th[4])
-    C = np.array([[1.0, 0.0, 0.0, 0.0, 0.0],
-                  [0.0, t1, 0.0, 0.0, 0.0],
-                  [0.0, t2, t1 * t1, 0.0, 0.0],
-                  [0.0, t3, 3.0 * t1 * t2, t1**3, 0.0],
-                  [0.0, t4, 3.0 * t2 * t2 + 4.0 * t1 * t3, 6.0 * t1 * t1 * t2, t1**4]])
-    return list(C @ np.array(p))
+    t11, c32, c33 = t1 * t1, 3.0 * t1 * t2, t1**3
+    c42, c43, c44 = 3.0 * t2 * t2 + 4.0 * t1 * t3, 6.0 * t1 * t1 * t2, t1**4
+    p0, p1, p2, p3, p4 = p
+    return [np.array(p0, dtype=float),
+            np.array([t1 * p1[i] for i in range(3)]),
+            np.array([t2 * p1[i] + t11 * p2[i] for i in range(3)]),
+            np.array([t3 * p1[i] + c32 * p2[i] + c33 * p3[i] for i in range(3)]),
+            np.array([t4 * p1[i] + c42 * p2[i] + c43 * p3[i] + c44 * p4[i] for i in range(3)])]
 
 
 class _RampedPath:
@@ -184,14 +187,14 @@ class _RampedPath:
         self.duration = 2 * np.pi * self.laps / omega + self.ramp_s
         self._phase = _PhaseProfile(omega, self.duration, self.ramp_s)
 
-    def _path(self, theta: float) -> list[np.ndarray]:
-        """[p, dp/dtheta, ..., d^4p/dtheta^4] at theta, each (3,)."""
+    def _path(self, theta: float) -> list[tuple[float, float, float]]:
+        """[p, dp/dtheta, ..., d^4p/dtheta^4] at theta, each a triple of floats."""
         raise NotImplementedError
 
     def sample(self, t: float) -> Reference:
         th = self._phase.derivatives(t)
         d = _chain(self._path(th[0]), th)
-        return Reference(d[0], d[1], d[2], d[3], d[4], yaw_rate=self.yaw_rate)
+        return Reference.trusted(d[0], d[1], d[2], d[3], d[4], float(self.yaw_rate))
 
 
 @dataclass
@@ -215,10 +218,10 @@ class CircleTrajectory(_RampedPath):
             raise ValueError("radius must be positive")
         self._setup()
 
-    def _path(self, theta: float) -> list[np.ndarray]:
+    def _path(self, theta: float) -> list[tuple[float, float, float]]:
         r = self.radius
-        p = [np.array([r * cos(theta + k * pi / 2), r * sin(theta + k * pi / 2), 0.0]) for k in range(5)]
-        p[0] = p[0] + np.array([-r, 0.0, self.z])
+        p = [(r * cos(theta + k * pi / 2), r * sin(theta + k * pi / 2), 0.0) for k in range(5)]
+        p[0] = (p[0][0] + -r, p[0][1] + 0.0, 0.0 + self.z)
         return p
 
 
@@ -244,11 +247,10 @@ class FigureEightTrajectory(_RampedPath):
             raise ValueError("length and width must be positive")
         self._setup()
 
-    def _path(self, theta: float) -> list[np.ndarray]:
+    def _path(self, theta: float) -> list[tuple[float, float, float]]:
         a, b = self.length, self.width
-        p = [np.array([a * sin(theta + k * pi / 2), 0.5 * b * 2**k * sin(2 * theta + k * pi / 2), 0.0])
-             for k in range(5)]
-        p[0] = p[0] + np.array([0.0, 0.0, self.z])
+        p = [(a * sin(theta + k * pi / 2), 0.5 * b * 2**k * sin(2 * theta + k * pi / 2), 0.0) for k in range(5)]
+        p[0] = (p[0][0] + 0.0, p[0][1] + 0.0, 0.0 + self.z)
         return p
 
 

@@ -22,21 +22,32 @@ def _vec3(v, name: str) -> np.ndarray:
     return a
 
 
-def all_finite(*arrays: np.ndarray) -> bool:
-    """True when no entry of the arrays is NaN or inf (one reduction: a hot-path check)."""
-    return math.isfinite(float(np.concatenate(arrays).sum()))
+def finite_floats(*vectors) -> bool:
+    """True when no entry of the vectors (arrays or sequences of floats) is NaN or inf: one Python sum
+    over the entries (inf - inf is NaN), the hot-path check. A sum that overflows counts as not finite."""
+    total = 0.0
+    for a in vectors:
+        total += sum(a.tolist() if isinstance(a, np.ndarray) else a)
+    return math.isfinite(total)
+
+
+def rotmat_rows(q) -> tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]:
+    """The rows of R (body FRD -> NED) of a quaternion (w, x, y, z), normalised, as Python floats."""
+    w, x, y, z = q.tolist() if isinstance(q, np.ndarray) else (float(c) for c in q)
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not n > 0.0:  # a zero quaternion has no rotation: NaN rows, as a division by its zero norm gives
+        n = math.nan
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return (
+        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
+    )
 
 
 def quat_to_rotmat(q) -> np.ndarray:
     """Rotation matrix R (body FRD -> NED) of a quaternion (w, x, y, z); normalises q."""
-    w, x, y, z = np.asarray(q, dtype=float) / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return np.array(rotmat_rows(q))
 
 
 def rotmat_to_quat(R) -> np.ndarray:
@@ -109,11 +120,11 @@ class VehicleState:
 
     def is_finite(self) -> bool:
         """All fields finite and a usable (non-zero) quaternion."""
-        parts = [self.position, self.velocity, self.attitude, self.body_rates]
-        if self.acceleration is not None:
-            parts.append(self.acceleration)
-        q = self.attitude
-        return all_finite(*parts) and math.isfinite(self.t) and float(q @ q) > 1e-12
+        q = self.attitude.tolist()
+        ok = finite_floats(self.position, self.velocity, q, self.body_rates, (self.t,))
+        if ok and self.acceleration is not None:
+            ok = finite_floats(self.acceleration)
+        return ok and q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] > 1e-12
 
 
 @dataclass
@@ -143,6 +154,16 @@ class Reference:
     def hold(position) -> Reference:
         return Reference(position=position)
 
+    @classmethod
+    def trusted(cls, position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray, jerk: np.ndarray,
+                snap: np.ndarray, yaw_rate: float) -> Reference:
+        """A Reference from float arrays of shape (3,) and a float, without the checks (the trajectories'
+        hot path: they build those arrays themselves)."""
+        r = cls.__new__(cls)
+        r.position, r.velocity, r.acceleration, r.jerk, r.snap, r.yaw_rate = (
+            position, velocity, acceleration, jerk, snap, yaw_rate)
+        return r
+
 
 @dataclass
 class RateThrustSetpoint:
@@ -159,9 +180,9 @@ class RateThrustSetpoint:
     torque_nm: np.ndarray | None = None
 
     def is_finite(self) -> bool:
-        ok = bool(np.all(np.isfinite(self.body_rates)) and np.isfinite(self.thrust_n))
+        ok = finite_floats(self.body_rates, (float(self.thrust_n),))
         if self.torque_nm is not None:
-            ok = ok and bool(np.all(np.isfinite(self.torque_nm)))
+            ok = ok and finite_floats(self.torque_nm)
         return ok
 
 

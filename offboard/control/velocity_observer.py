@@ -96,6 +96,7 @@ class VelocityBiasObserver:
         self._on = w > 0.0  # per axis; an axis with w = 0 keeps b^ = 0
         self._enabled = bool(np.any(self._on))
         self._l1, self._l2 = 2.0 * z * w, w * w
+        self._l1f, self._l2f, self._onf = self._l1.tolist(), self._l2.tolist(), self._on.tolist()
 
     @property
     def enabled(self) -> bool:
@@ -109,13 +110,14 @@ class VelocityBiasObserver:
     def update(self, t: float, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         """Take a position sample and the velocity sample of the same instant (s, m, m/s); returns the
         corrected velocity ``velocity - bias``. A sample that is not finite, or not newer than the last
-        one, changes nothing."""
-        p = np.asarray(position, dtype=float)
+        one, changes nothing. (On Python floats per axis: it runs on every control tick.)"""
         v = np.asarray(velocity, dtype=float)
-        cfg = self.config
         if not self._enabled:
             return v
-        if not (math.isfinite(t) and math.isfinite(float(p.sum())) and math.isfinite(float(v.sum()))):
+        cfg = self.config
+        p = np.asarray(position, dtype=float)
+        pl, vl = p.tolist(), v.tolist()
+        if not math.isfinite(t + sum(pl) + sum(vl)):
             return v - self.bias
         if self.x_hat is None or self.t is None or self.v_last is None or t - self.t > cfg.max_gap_s:
             if self.x_hat is not None:
@@ -125,20 +127,22 @@ class VelocityBiasObserver:
         dt = t - self.t
         if dt <= 0.0:
             return v - self.bias
-        l1, l2, on = self._l1, self._l2, self._on
+        l1, l2, on = self._l1f, self._l2f, self._onf
+        xh, b, v0 = self.x_hat.tolist(), self.bias.tolist(), self.v_last.tolist()
         # the prediction integrates the velocity with the trapezoid rule (a curved path at 125 Hz would
         # otherwise look like a bias of a few mm/s), then the correction over the interval (dt << 1/w)
-        x_pred = np.where(on, self.x_hat + (0.5 * (v + self.v_last) - self.bias) * dt, p)  # an axis off: x^ = p
-        r = p - x_pred
-        if float(np.max(np.abs(r))) > cfg.max_jump_m:
+        x_pred = [xh[i] + (0.5 * (vl[i] + v0[i]) - b[i]) * dt if on[i] else pl[i] for i in range(3)]  # off: x^ = p
+        r = [pl[i] - x_pred[i] for i in range(3)]
+        if max(abs(r[0]), abs(r[1]), abs(r[2])) > cfg.max_jump_m:
             self.restarts += 1
             self.x_hat, self.t, self.v_last = p.copy(), t, v.copy()
             return v - self.bias
-        self.x_hat = x_pred + l1 * dt * r
+        self.x_hat = np.array([x_pred[i] + l1[i] * dt * r[i] for i in range(3)])
         m = cfg.max_bias_mps
-        self.bias = np.minimum(np.maximum(self.bias - l2 * dt * r, -m), m)  # clamp |b^| <= m per axis
+        b = [min(max(b[i] - l2[i] * dt * r[i], -m), m) for i in range(3)]  # clamp |b^| <= m per axis
+        self.bias = np.array(b)
         self.t, self.v_last = t, v.copy()
-        return v - self.bias
+        return np.array([vl[0] - b[0], vl[1] - b[1], vl[2] - b[2]])
 
     def correct(self, velocity: np.ndarray) -> np.ndarray:
         """``velocity - bias`` (unchanged when the observer is off)."""
