@@ -107,6 +107,37 @@ def test_nan_input_gives_safe_output_and_keeps_state(cls):
     assert sp.thrust_n == pytest.approx(T0, rel=1e-6)
 
 
+_BAD_FIELDS = [("state", f, v) for f in ("position", "velocity", "attitude", "body_rates", "acceleration")
+               for v in (np.nan, np.inf)] + [("state", "t", np.nan), ("state", "attitude", 0.0)] + [
+    ("reference", f, v) for f in ("position", "velocity", "acceleration", "jerk", "snap") for v in (np.nan, -np.inf)
+] + [("reference", "yaw_rate", np.nan)]
+
+
+@pytest.mark.parametrize("cls", [L1OffboardController, L1OnboardController])
+@pytest.mark.parametrize("where,name,value", _BAD_FIELDS)
+def test_each_bad_input_field_holds(cls, where, name, value):
+    """A NaN or inf in any field of the state or the reference (or a zero quaternion) gives the hold
+    output, leaves the thrust where it was, and the next good sample continues as if it had not come."""
+    c = cls(ControllerConfig())
+    ref = Reference.hold([0, 0, 0])
+    c.reset(_hover_state(), ref)
+    T0 = c.update(_hover_state(), ref).thrust_n
+    s, r = _hover_state(0.004), Reference.hold([0, 0, 0])
+    s.acceleration = np.zeros(3)
+    obj = s if where == "state" else r
+    if name in ("t", "yaw_rate"):
+        setattr(obj, name, value)
+    elif name == "attitude" and value == 0.0:
+        s.attitude = np.zeros(4)
+    else:
+        getattr(obj, name)[1] = value
+    sp = c.update(s, r)
+    assert sp.is_finite() and np.array_equal(sp.body_rates, np.zeros(3)) and sp.thrust_n == T0
+    assert c.diagnostics.saturated
+    sp = c.update(_hover_state(0.008), ref)
+    assert sp.is_finite() and sp.thrust_n == pytest.approx(T0, rel=1e-6)
+
+
 def test_thrust_saturation_has_no_windup():
     """Asked for far more thrust than T_max for a while, the law sits at T_max and comes off it at once
     when the demand reverses (no integrator wind-up)."""
