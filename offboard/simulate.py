@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from plant_emulator import jit as plant_jit
 from plant_emulator.scenario import Scenario, load_scenario
 from plant_emulator.vehicle import Vehicle
 
@@ -163,6 +164,7 @@ def run(
     position_every: int = 1,
     rate_noise_std: tuple[float, float, float] | None = None,
     rate_noise_tau_s: float = 0.008,
+    jit: bool = True,
 ) -> SimResult:
     """Fly ``mission`` in simulation and return the histories and summary.
 
@@ -183,7 +185,11 @@ def run(
     position_every: the position and velocity are refreshed every N control periods and held between.
     rate_noise_std: (3,) body-rate noise std, rad/s (roll, pitch, yaw); rate_noise_tau_s its correlation
         time with "fopdt". Not applied to the SIH twin, which has SIH's gyro noise and PX4's filters.
+    jit: compile the SIH twin's tick with numba when it is installed (``plant_emulator.jit``; the results are
+        the same either way, and the switch stays on for the rest of the process).
     """
+    if jit:
+        plant_jit.enable()  # the SIH twin's tick compiled (numba, when installed): the same arithmetic, faster
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario or mission.scenario)
     started_airborne = bool(sc.initial.landed)
     if started_airborne:  # a scenario that starts on the ground: start hovering above it, as after take-off

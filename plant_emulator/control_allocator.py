@@ -24,7 +24,9 @@ from collections.abc import Mapping
 
 import numpy as np
 
-__all__ = ["CA_PARAMS", "ControlAllocator", "rotor_effectiveness", "normalized_mix"]
+from .jit import kernel
+
+__all__ = ["CA_PARAMS", "ControlAllocator", "allocate_into", "rotor_effectiveness", "normalized_mix"]
 
 # PX4 v1.15 airframe 10040_sihsim_quadx: CA_ROTOR_COUNT 4, rotor positions and yaw moment ratios.
 CA_PARAMS: dict[str, float] = {
@@ -104,52 +106,37 @@ class ControlAllocator:
         self.mix = normalized_mix(self.effectiveness)
         self.n = self.mix.shape[0]
         m = self.mix
-        self._roll = m[:, 0].tolist()
-        self._pitch = m[:, 1].tolist()
-        self._yaw = m[:, 2].tolist()
-        self._tz = m[:, 5].tolist()
-        # normalized torque the allocation produces per unit command (for the unallocated-torque report)
-        self._eff_n = (self.effectiveness[:3] @ self.mix[:, :3]).diagonal().tolist()
-        self._eff_rows = [self.effectiveness[k].tolist() for k in range(3)]
-        # entries that take part in the desaturation gains (|v| >= 0.2, as PX4)
-        self._active = tuple([(i, v) for i, v in enumerate(vec) if not abs(v) < 0.2]
-                             for vec in (self._roll, self._pitch, self._yaw, self._tz))
+        # the kernel's arrays: mix rows roll, pitch, yaw, thrust z; which entries take part in the
+        # desaturation gains (|v| >= 0.2, as PX4); the effectiveness rows and the normalized torque the
+        # allocation produces per unit command (for the unallocated-torque report)
+        self.mix_rows = np.ascontiguousarray(np.array([m[:, 0], m[:, 1], m[:, 2], m[:, 5]], dtype=float))
+        self.active = np.where(np.abs(self.mix_rows) < 0.2, 0.0, 1.0)
+        self.eff_rows = np.ascontiguousarray(self.effectiveness[:3], dtype=float)
+        self.eff_n = np.ascontiguousarray((self.effectiveness[:3] @ self.mix[:, :3]).diagonal(), dtype=float)
+        self._u = np.zeros(self.n)
+        self._un = np.zeros(3)
 
     def allocate(self, torque: tuple[float, float, float], thrust: float) -> list[float]:
         """Motor commands 0..1 for a normalized torque (3,) and collective thrust 0..1 (thrust_body z = -thrust).
 
         Also sets :attr:`unallocated` (normalized torque asked minus produced, per axis).
         """
-        r, p, y = torque
-        tz = -thrust
-        roll, pitch, yaw, tzv = self._roll, self._pitch, self._yaw, self._tz
-        sp = [roll[i] * r + pitch[i] * p + tzv[i] * tz for i in range(self.n)]
-        a_roll, a_pitch, a_yaw, a_tz = self._active
-        _desaturate(sp, tzv, a_tz, 1.0, True)
-        _desaturate(sp, roll, a_roll, 1.0, False)
-        _desaturate(sp, pitch, a_pitch, 1.0, False)
-        sp = [a + b * y for a, b in zip(sp, yaw)]
-        _desaturate(sp, yaw, a_yaw, 1.15, False)
-        _desaturate(sp, tzv, a_tz, 1.0, True)
-        u = [min(max(v, 0.0), 1.0) for v in sp]
-        un = self.unallocated
-        for k, asked in enumerate((r, p, y)):
-            e = self._eff_n[k]
-            if e:
-                got = 0.0
-                for a, b in zip(self._eff_rows[k], u):
-                    got += a * b
-                un[k] = asked - got / e
-            else:
-                un[k] = asked - 0.0
-        return u
+        allocate_into(self.mix_rows, self.active, self.eff_rows, self.eff_n, float(torque[0]), float(torque[1]),
+                      float(torque[2]), float(thrust), self._u, self._un)
+        self.unallocated = self._un.tolist()
+        return self._u.tolist()
 
 
-def _gain(active: list[tuple[int, float]], sp: list[float], hi: float) -> float:
-    """PX4's desaturation gain (ControlAllocationSequentialDesaturation::computeDesaturationGain) along a
-    vector given by its entries with |v| >= 0.2 (``active``: (index, v)), for outputs sp in [0, hi]."""
-    k_min = k_max = 0.0
-    for i, v in active:
+@kernel
+def _gain(vec, act, sp, hi):
+    """PX4's desaturation gain (ControlAllocationSequentialDesaturation::computeDesaturationGain) along vec,
+    over its entries with act != 0 (|v| >= 0.2), for outputs sp in [0, hi]."""
+    k_min = 0.0
+    k_max = 0.0
+    for i in range(sp.shape[0]):
+        if act[i] == 0.0:
+            continue
+        v = vec[i]
         s = sp[i]
         if s < 0.0:
             k = (0.0 - s) / v
@@ -166,16 +153,47 @@ def _gain(active: list[tuple[int, float]], sp: list[float], hi: float) -> float:
     return k_min + k_max
 
 
-def _desaturate(sp: list[float], vec: list[float], active: list[tuple[int, float]], hi: float,
-                increase_only: bool) -> None:
+@kernel
+def _desaturate(sp, vec, act, hi, increase_only):
     """Shift sp (in place) along vec by PX4's two-pass gain (desaturateActuators)."""
-    g = _gain(active, sp, hi)
+    g = _gain(vec, act, sp, hi)
     if increase_only and g < 0.0:
         return
     if g != 0.0:
-        for i, v in enumerate(vec):
-            sp[i] += g * v
-    g = 0.5 * _gain(active, sp, hi)
+        for i in range(sp.shape[0]):
+            sp[i] += g * vec[i]
+    g = 0.5 * _gain(vec, act, sp, hi)
     if g != 0.0:
-        for i, v in enumerate(vec):
-            sp[i] += g * v
+        for i in range(sp.shape[0]):
+            sp[i] += g * vec[i]
+
+
+@kernel
+def allocate_into(mix, act, eff_rows, eff_n, r, p, y, thrust, u, un):
+    """ControlAllocationSequentialDesaturation with MC_AIRMODE 0 (module docstring): motor commands into u (n,)
+    and the unallocated normalized torque into un (3,), for the normalized torque (r, p, y) and thrust 0..1.
+    mix, act: (4, n) rows roll, pitch, yaw, thrust z; eff_rows (3, n); eff_n (3,)."""
+    n = u.shape[0]
+    tz = -thrust
+    sp = np.empty(n)
+    for i in range(n):
+        sp[i] = mix[0, i] * r + mix[1, i] * p + mix[3, i] * tz
+    _desaturate(sp, mix[3], act[3], 1.0, True)
+    _desaturate(sp, mix[0], act[0], 1.0, False)
+    _desaturate(sp, mix[1], act[1], 1.0, False)
+    for i in range(n):
+        sp[i] = sp[i] + mix[2, i] * y
+    _desaturate(sp, mix[2], act[2], 1.15, False)
+    _desaturate(sp, mix[3], act[3], 1.0, True)
+    for i in range(n):
+        u[i] = min(max(sp[i], 0.0), 1.0)
+    for k in range(3):
+        asked = r if k == 0 else (p if k == 1 else y)
+        e = eff_n[k]
+        if e != 0.0:
+            got = 0.0
+            for i in range(n):
+                got += eff_rows[k, i] * u[i]
+            un[k] = asked - got / e
+        else:
+            un[k] = asked - 0.0

@@ -24,6 +24,7 @@ import math
 
 import numpy as np
 
+from .jit import kernel
 from .scenario import Disturbance, Scenario, WindParams, quat_from_euler
 
 __all__ = [
@@ -136,11 +137,17 @@ def level_quaternion(qw: float, qx: float, qy: float, qz: float) -> tuple[float,
 
 
 class SineSum:
-    """Fast evaluator of a :class:`~plant_emulator.scenario.Disturbance` on Python floats."""
+    """Fast evaluator of a :class:`~plant_emulator.scenario.Disturbance` on Python floats.
+
+    ``const_array`` (3,) and ``terms_array`` (m, 4: axis, amplitude, omega, phase) are the same terms for the
+    SIH tick's kernel (:func:`sine_sum_into`)."""
 
     def __init__(self, d: Disturbance) -> None:
         self.const = (float(d.constant[0]), float(d.constant[1]), float(d.constant[2]))
         self.terms = tuple((s.axis, float(s.amplitude), float(s.omega), float(s.phase)) for s in d.sines)
+        self.const_array = np.array(self.const, dtype=float)
+        self.terms_array = np.array([[float(a), amp, om, ph] for a, amp, om, ph in self.terms],
+                                    dtype=float).reshape(-1, 4)
 
     def __call__(self, t: float) -> tuple[float, float, float]:
         """(3,) value at t (s)."""
@@ -151,6 +158,17 @@ class SineSum:
         for axis, amp, om, ph in self.terms:
             out[axis] += amp * sin(om * t + ph)
         return out[0], out[1], out[2]
+
+
+@kernel
+def sine_sum_into(const, terms, t, out):
+    """SineSum's value at t (s) into out (3,): const (3,) plus the terms (m, 4: axis, amplitude, omega, phase)."""
+    out[0] = const[0]
+    out[1] = const[1]
+    out[2] = const[2]
+    for j in range(terms.shape[0]):
+        a = int(terms[j, 0])
+        out[a] += terms[j, 1] * math.sin(terms[j, 2] * t + terms[j, 3])
 
 
 class GustProcess:
@@ -174,28 +192,45 @@ class GustProcess:
         self.a = [math.exp(-h / t) for t in tau]
         self.b = [s * math.sqrt(max(0.0, 1.0 - a * a)) for s, a in zip(self.sigma, self.a)]
         self.rng = rng
-        self._buf: list[float] = []
-        self._i = 0
-        self.value = [0.0, 0.0, 0.0]
+        # the kernel's arrays (gust_step): factors, the value, the block of normals and the next index
+        self.a_array, self.b_array = np.array(self.a), np.array(self.b)
+        self.buf = np.zeros(0)
+        self.i = 0
+        self.v = np.zeros(3)
         if self.enabled:
             n = self.rng.standard_normal(3)
-            self.value = [self.sigma[k] * float(n[k]) for k in range(3)]
+            self.v = np.array([self.sigma[k] * float(n[k]) for k in range(3)])
+
+    @property
+    def value(self) -> list[float]:
+        """The gust, (3,) m/s NED."""
+        return self.v.tolist()
+
+    def steps_available(self) -> int:
+        """Steps the block of normals still covers, drawing the next block when it is used up (the normals are
+        drawn 3 x 4096 at a time: the same sequence as 3 per step)."""
+        if not self.enabled:
+            return 1 << 30
+        if self.i + 3 > self.buf.shape[0]:
+            self.buf = self.rng.standard_normal(3 * self._BLOCK)
+            self.i = 0
+        return (self.buf.shape[0] - self.i) // 3
 
     def step(self) -> None:
         """Advance one physics step."""
         if not self.enabled:
             return
-        i = self._i
-        if i + 3 > len(self._buf):
-            self._buf = self.rng.standard_normal(3 * self._BLOCK).tolist()
-            i = 0
-        buf = self._buf
-        v = self.value
-        a, b = self.a, self.b
-        v[0] = a[0] * v[0] + b[0] * buf[i]
-        v[1] = a[1] * v[1] + b[1] * buf[i + 1]
-        v[2] = a[2] * v[2] + b[2] * buf[i + 2]
-        self._i = i + 3
+        self.steps_available()
+        gust_step(self.a_array, self.b_array, self.v, self.buf, self.i)
+        self.i += 3
+
+
+@kernel
+def gust_step(a, b, value, buf, i):
+    """One GustProcess step on arrays: value (3,) <- a value + b n with the normals buf[i:i + 3]."""
+    value[0] = a[0] * value[0] + b[0] * buf[i]
+    value[1] = a[1] * value[1] + b[1] * buf[i + 1]
+    value[2] = a[2] * value[2] + b[2] * buf[i + 2]
 
 
 # --------------------------------------------------------------------------------------------------

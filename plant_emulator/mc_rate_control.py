@@ -19,7 +19,11 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
-__all__ = ["MC_RATE_PARAMS", "RateControl"]
+import numpy as np
+
+from .jit import kernel
+
+__all__ = ["MC_RATE_PARAMS", "RateControl", "rate_control_update"]
 
 # name -> PX4 v1.15 default (all REAL32)
 MC_RATE_PARAMS: dict[str, float] = {
@@ -38,16 +42,19 @@ _I_FACTOR_RATE = math.radians(400.0)
 class RateControl:
     """The rate PID of mc_rate_control.
 
+    Its gains (:attr:`gains`, (15,): K P, K I, K D, FF and the integrator limit per axis) and its state
+    (:attr:`state`, (9,): integrators, then the allocator's positive and negative saturation flags) are
+    float arrays, so that the SIH tick runs the same kernel, :func:`rate_control_update`.
+
     Args:
         params: PX4 parameter values by name (missing names take PX4's defaults).
     """
 
     def __init__(self, params: Mapping[str, float] | None = None) -> None:
         self.params = dict(MC_RATE_PARAMS)
+        self.gains = np.zeros(15)
+        self.state = np.zeros(9)
         self.set_params(params or {})
-        self.integral = [0.0, 0.0, 0.0]
-        self.saturation_positive = [False, False, False]
-        self.saturation_negative = [False, False, False]
 
     def set_params(self, params: Mapping[str, float]) -> None:
         """Apply parameter values (like PX4's parameters_updated()); unknown names raise KeyError."""
@@ -56,18 +63,34 @@ class RateControl:
                 raise KeyError(name)
             self.params[name] = float(value)
         p = self.params
-        self._p, self._i, self._d, self._ff, self._lim = [], [], [], [], []
-        for prefix, lim in _AXES:
-            k = p[prefix + "_K"]
-            self._p.append(k * p[prefix + "_P"])
-            self._i.append(k * p[prefix + "_I"])
-            self._d.append(k * p[prefix + "_D"])
-            self._ff.append(p[prefix + "_FF"])
-            self._lim.append(p[lim])
+        for k, (prefix, lim) in enumerate(_AXES):
+            kk = p[prefix + "_K"]
+            self.gains[k] = kk * p[prefix + "_P"]
+            self.gains[3 + k] = kk * p[prefix + "_I"]
+            self.gains[6 + k] = kk * p[prefix + "_D"]
+            self.gains[9 + k] = p[prefix + "_FF"]
+            self.gains[12 + k] = p[lim]
+
+    @property
+    def integral(self) -> list[float]:
+        return self.state[0:3].tolist()
+
+    @property
+    def saturation_positive(self) -> list[bool]:
+        return [bool(x) for x in self.state[3:6]]
+
+    @property
+    def saturation_negative(self) -> list[bool]:
+        return [bool(x) for x in self.state[6:9]]
+
+    def set_saturation(self, positive: list[bool], negative: list[bool]) -> None:
+        """The allocator's report of the last output (control_allocator_status)."""
+        self.state[3:6] = [float(bool(x)) for x in positive]
+        self.state[6:9] = [float(bool(x)) for x in negative]
 
     def reset_integral(self) -> None:
         """Zero the integrators (PX4 does it while disarmed)."""
-        self.integral = [0.0, 0.0, 0.0]
+        self.state[0:3] = 0.0
 
     def update(self, rate: list[float], rate_sp: tuple[float, float, float], angular_accel: list[float],
                dt: float, landed: bool) -> tuple[float, float, float]:
@@ -76,22 +99,29 @@ class RateControl:
         Returns:
             (3,) normalized torque setpoint (the allocator clips what it cannot produce).
         """
-        dt = min(max(dt, 0.000125), 0.02)  # PX4 guards dt the same way
-        out = [0.0, 0.0, 0.0]
-        integ = self.integral
-        for k in range(3):
-            e = rate_sp[k] - rate[k]
-            out[k] = self._p[k] * e + integ[k] - self._d[k] * angular_accel[k] + self._ff[k] * rate_sp[k]
-            if not landed:
-                ei = e
-                if self.saturation_positive[k]:
-                    ei = min(ei, 0.0)
-                if self.saturation_negative[k]:
-                    ei = max(ei, 0.0)
-                f = ei / _I_FACTOR_RATE
-                f = max(0.0, 1.0 - f * f)
-                v = integ[k] + f * self._i[k] * ei * dt
-                if math.isfinite(v):
-                    lim = self._lim[k]
-                    integ[k] = min(max(v, -lim), lim)
-        return out[0], out[1], out[2]
+        out = np.zeros(3)
+        rate_control_update(self.gains, self.state, np.asarray(rate, dtype=float), np.asarray(rate_sp, dtype=float),
+                            np.asarray(angular_accel, dtype=float), float(dt), bool(landed), out)
+        return float(out[0]), float(out[1]), float(out[2])
+
+
+@kernel
+def rate_control_update(gains, st, rate, rate_sp, accel, dt, landed, out):
+    """RateControl::update per axis (module docstring) into out (3,): gains (15,), state st (9,) updated
+    in place (the integrators; the saturation flags are read), rate / rate_sp / accel (3,)."""
+    dt = min(max(dt, 0.000125), 0.02)  # PX4 guards dt the same way
+    for k in range(3):
+        e = rate_sp[k] - rate[k]
+        out[k] = gains[k] * e + st[k] - gains[6 + k] * accel[k] + gains[9 + k] * rate_sp[k]
+        if not landed:
+            ei = e
+            if st[3 + k] != 0.0:
+                ei = min(ei, 0.0)
+            if st[6 + k] != 0.0:
+                ei = max(ei, 0.0)
+            f = ei / _I_FACTOR_RATE
+            f = max(0.0, 1.0 - f * f)
+            v = st[k] + f * gains[3 + k] * ei * dt
+            if math.isfinite(v):
+                lim = gains[12 + k]
+                st[k] = min(max(v, -lim), lim)

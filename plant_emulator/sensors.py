@@ -10,14 +10,19 @@ PX4 publishes ``vehicle_angular_velocity`` once per gyro sample:
   IMU_DGYRO_CUTOFF (default 30 Hz, ``AlphaFilter``). It feeds the rate controller's D term.
 
 The notch filters (IMU_GYRO_NF0/NF1, off by default) and the dynamic notches are not modelled.
-Plain Python floats: this runs once per simulation step.
+The per-sample update is a kernel (:mod:`plant_emulator.jit`): it runs once per SIH tick.
 """
 
 from __future__ import annotations
 
 import math
 
-__all__ = ["AlphaFilter", "AngularVelocityFilter", "LowPassFilter2p"]
+import numpy as np
+
+from .jit import kernel
+
+__all__ = ["AlphaFilter", "AngularVelocityFilter", "LowPassFilter2p", "angular_velocity_update", "filter_coefficients",
+           "filter_reset"]
 
 
 class LowPassFilter2p:
@@ -82,6 +87,9 @@ class AlphaFilter:
 class AngularVelocityFilter:
     """``vehicle_angular_velocity`` from raw gyro samples, per axis (FRD).
 
+    The filter's coefficients and state live in two float arrays (``coef``, ``st``) so that the SIH
+    tick (:func:`plant_emulator.simulator_sih.sih_ticks`) runs the same kernel, :func:`angular_velocity_update`.
+
     Args:
         sample_hz: gyro rate, Hz (the SIH loop rate).
         gyro_cutoff_hz: IMU_GYRO_CUTOFF.
@@ -90,41 +98,85 @@ class AngularVelocityFilter:
 
     def __init__(self, sample_hz: float, gyro_cutoff_hz: float = 40.0, dgyro_cutoff_hz: float = 30.0) -> None:
         self.sample_hz = float(sample_hz)
-        self._lp = [LowPassFilter2p(sample_hz, gyro_cutoff_hz) for _ in range(3)]
-        self._dlp = [AlphaFilter(sample_hz, dgyro_cutoff_hz) for _ in range(3)]
-        self._prev: list[float] | None = None
-        self.rates = [0.0, 0.0, 0.0]
-        self.derivative = [0.0, 0.0, 0.0]
+        self.coef = filter_coefficients(sample_hz, gyro_cutoff_hz, dgyro_cutoff_hz)
+        self.st = np.zeros(FILTER_STATE_SIZE)
+        self._started = False
+
+    @property
+    def rates(self) -> list[float]:
+        """Filtered body rates, rad/s (``xyz``)."""
+        return self.st[12:15].tolist()
+
+    @property
+    def derivative(self) -> list[float]:
+        """Filtered angular acceleration, rad/s^2 (``xyz_derivative``)."""
+        return self.st[15:18].tolist()
 
     def reset(self, rates: list[float] | tuple[float, ...] = (0.0, 0.0, 0.0)) -> None:
         """Settle every filter at constant rates (zero angular acceleration)."""
-        for k in range(3):
-            self._lp[k].reset(float(rates[k]))
-            self._dlp[k].reset(0.0)
-        self._prev = [float(rates[0]), float(rates[1]), float(rates[2])]
-        self.rates = list(self._prev)
-        self.derivative = [0.0, 0.0, 0.0]
+        filter_reset(self.coef, self.st, float(rates[0]), float(rates[1]), float(rates[2]))
+        self._started = True
 
     def update(self, gyro: tuple[float, float, float]) -> None:
         """One raw gyro sample (rad/s): updates :attr:`rates` (rad/s) and :attr:`derivative` (rad/s^2)."""
-        if self._prev is None:
+        if not self._started:
             self.reset(gyro)
             return
-        inv_dt = self.sample_hz
-        prev = self._prev
-        rates, der = self.rates, self.derivative
-        for k in range(3):
-            x = gyro[k]
-            lp = self._lp[k]
-            if lp.enabled:  # LowPassFilter2p.apply, inlined
-                d1, d2 = lp._d1, lp._d2
-                d0 = x - d1 * lp.a1 - d2 * lp.a2
-                rates[k] = d0 * lp.b0 + d1 * lp.b1 + d2 * lp.b2
-                lp._d2 = d1
-                lp._d1 = d0
-            else:
-                rates[k] = x
-            dl = self._dlp[k]  # AlphaFilter.apply, inlined
-            dl.y += dl.alpha * ((x - prev[k]) * inv_dt - dl.y)
-            der[k] = dl.y
-            prev[k] = x
+        angular_velocity_update(self.coef, self.st, float(gyro[0]), float(gyro[1]), float(gyro[2]))
+
+
+FILTER_STATE_SIZE = 18  # per axis: LowPassFilter2p delays d1, d2; AlphaFilter y; previous raw sample; outputs
+
+
+def filter_coefficients(sample_hz: float, gyro_cutoff_hz: float, dgyro_cutoff_hz: float) -> np.ndarray:
+    """(22,) coefficients of :func:`angular_velocity_update`: per axis k, [enabled, b0, b1, b2, a1, a2] of the
+    LowPassFilter2p at 6 k; the AlphaFilter's alpha at 18 + k; the sample rate (1 / dt) at 21."""
+    c = np.zeros(22)
+    for k in range(3):
+        lp = LowPassFilter2p(sample_hz, gyro_cutoff_hz)
+        if lp.enabled:
+            c[6 * k:6 * k + 6] = (1.0, lp.b0, lp.b1, lp.b2, lp.a1, lp.a2)
+        c[18 + k] = AlphaFilter(sample_hz, dgyro_cutoff_hz).alpha
+    c[21] = float(sample_hz)
+    return c
+
+
+@kernel
+def filter_reset(coef, st, r0, r1, r2):
+    """Settle the filters of ``st`` (:data:`FILTER_STATE_SIZE`,) at constant rates r (zero derivative), as
+    LowPassFilter2p.reset and AlphaFilter.reset(0) do."""
+    for k in range(3):
+        x = r0 if k == 0 else (r1 if k == 1 else r2)
+        j = 6 * k
+        if coef[j] != 0.0:
+            d = x / (1.0 + coef[j + 4] + coef[j + 5])
+            st[k] = d
+            st[3 + k] = d
+        st[6 + k] = 0.0
+        st[9 + k] = x
+        st[12 + k] = x
+        st[15 + k] = 0.0
+
+
+@kernel
+def angular_velocity_update(coef, st, g0, g1, g2):
+    """One raw gyro sample (g0, g1, g2) rad/s through the filters: st[12:15] the low-passed rates,
+    st[15:18] the low-passed derivative of the raw gyro (LowPassFilter2p.apply and AlphaFilter.apply)."""
+    inv_dt = coef[21]
+    for k in range(3):
+        x = g0 if k == 0 else (g1 if k == 1 else g2)
+        j = 6 * k
+        if coef[j] != 0.0:
+            d1 = st[k]
+            d2 = st[3 + k]
+            d0 = x - d1 * coef[j + 4] - d2 * coef[j + 5]
+            st[12 + k] = d0 * coef[j + 1] + d1 * coef[j + 2] + d2 * coef[j + 3]
+            st[3 + k] = d1
+            st[k] = d0
+        else:
+            st[12 + k] = x
+        y = st[6 + k]
+        y += coef[18 + k] * ((x - st[9 + k]) * inv_dt - y)
+        st[6 + k] = y
+        st[15 + k] = y
+        st[9 + k] = x

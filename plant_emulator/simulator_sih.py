@@ -31,12 +31,13 @@ import math
 
 import numpy as np
 
-from .control_allocator import CA_PARAMS, ControlAllocator
+from .control_allocator import CA_PARAMS, ControlAllocator, allocate_into
 from .control_allocator import INT_PARAMS as CA_INT_PARAMS
-from .dynamics import GustProcess, SineSum
-from .mc_rate_control import MC_RATE_PARAMS, RateControl
+from .dynamics import GustProcess, SineSum, gust_step, sine_sum_into
+from .jit import kernel
+from .mc_rate_control import MC_RATE_PARAMS, RateControl, rate_control_update
 from .scenario import Scenario
-from .sensors import AngularVelocityFilter
+from .sensors import FILTER_STATE_SIZE, angular_velocity_update, filter_coefficients, filter_reset
 from .vehicle import Measurement, RigidBodyState
 
 __all__ = ["PX4_PARAM_DEFAULTS", "SIH_PARAMS", "SihVehicle"]
@@ -60,26 +61,6 @@ SIH_ACCEL_NOISE = (0.5, 1.7, 1.4)     # m/s^2
 _W_MAX = 6.0 * math.pi
 _F32_EPS = float(np.finfo(np.float32).eps)
 
-
-
-def _rotate_by_rotvec(q, a0: float, a1: float, a2: float) -> list[float]:
-    """q (x) quat_from_rotvec((a0, a1, a2)), normalized with w >= 0, on floats (the SIH tick's hot path)."""
-    qw, qx, qy, qz = q
-    ang = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-    if ang < 1e-12:
-        c = math.sqrt(1.0 + 0.25 * ang * ang)
-        bw, bx, by, bz = 1.0 / c, 0.5 * a0 / c, 0.5 * a1 / c, 0.5 * a2 / c
-    else:
-        sn = math.sin(0.5 * ang) / ang
-        bw, bx, by, bz = math.cos(0.5 * ang), sn * a0, sn * a1, sn * a2
-    nw = qw * bw - qx * bx - qy * by - qz * bz
-    nx = qw * bx + qx * bw + qy * bz - qz * by
-    ny = qw * by - qx * bz + qy * bw + qz * bx
-    nz = qw * bz + qx * by - qy * bx + qz * bw
-    nq = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-    if nw / nq < 0:
-        nq = -nq
-    return [nw / nq, nx / nq, ny / nq, nz / nq]
 
 
 class SihVehicle:
@@ -170,6 +151,8 @@ class SihVehicle:
         self._dt = new_dt
         self._hz = 1.0 / self._dt
         self._mass = p["SIH_MASS"]
+        if hasattr(self, "_x"):
+            self._x[_X_MASS] = self._mass
         self._J = self._inertia_of(p)
         self._Jinv = 100.0 * np.linalg.inv(100.0 * self._J)  # sih.cpp guards the inverse the same way
         self._tmax = p["SIH_T_MAX"]
@@ -184,9 +167,11 @@ class SihVehicle:
         self._fa_k = tuple(float(x) for x in -p["SIH_KDV"] * self._drag_axes)
         self._Jf = tuple(tuple(float(x) for x in row) for row in self._J)
         self._Jinvf = tuple(tuple(float(x) for x in row) for row in self._Jinv)
-        if hasattr(self, "_filt"):
-            self._filt = AngularVelocityFilter(self._hz, *self._filt_cfg)
-            self._filt.reset(list(self._w))
+        self._fcoef = filter_coefficients(self._hz, *self._filt_cfg)
+        if hasattr(self, "_x"):  # a parameter changed while running: new filters settled at the current rates
+            x = self._x
+            filter_reset(self._fcoef, x[_X_FS:_X_FS + FILTER_STATE_SIZE], x[_X_W], x[_X_W + 1], x[_X_W + 2])
+            self._pack_consts()
 
     # Lifecycle -------------------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
@@ -202,9 +187,9 @@ class SihVehicle:
         self._meas_rng = m_rng
         self._noise_rng = n_rng
         # draws are taken from blocks (the same sequence as drawing 6 / 9 at a time)
-        self._noise_buf: list[float] = []
+        self._noise_buf = np.zeros(0)
         self._noise_i = 0
-        self._meas_buf: list[float] = []
+        self._meas_buf = np.zeros(0)
         self._meas_i = 0
         self._noise = bool(sc.sensors.enabled)
         sens = sc.sensors
@@ -219,45 +204,80 @@ class SihVehicle:
         self._mean_wind = tuple(float(x) for x in sc.wind.mean_mps)
         self._zv = SineSum(sc.zeta_v)
         self._zw = SineSum(sc.zeta_omega)
-        self._k = 0
         self._acc = 0.0
-        self._p = [float(x) for x in ini.position]
-        self._v = [float(x) for x in ini.velocity]
-        self._q = [float(x) for x in ini.quaternion]
-        self._w = [float(x) for x in ini.body_rates]
-        self._vdot = [0.0, 0.0, 0.0]
         self._gz = float(sc.ground.z) if sc.ground.enabled else math.inf
-        self._grounded = bool(ini.landed)
+        mc = list(sc.mass_changes)
+        self._mc_t = np.array([float(t) for t, _ in mc], dtype=float)
+        self._mc_m = np.array([float(m) for _, m in mc], dtype=float)
+        # the SIH loop's state (one float array: the tick kernel's; see the _X_* offsets)
+        x = np.zeros(_X_SIZE)
+        x[_X_P:_X_P + 3] = [float(v) for v in ini.position]
+        x[_X_V:_X_V + 3] = [float(v) for v in ini.velocity]
+        x[_X_Q:_X_Q + 4] = [float(v) for v in ini.quaternion]
+        x[_X_W:_X_W + 3] = [float(v) for v in ini.body_rates]
+        x[_X_GRD] = 1.0 if ini.landed else 0.0
         u0 = 0.0 if ini.landed else min(max(ini.thrust_n / (4.0 * self._tmax), 0.0), 1.0)
-        self._u = [u0] * 4
-        self._u_sp = [u0] * 4
-        self._rate_sp = (0.0, 0.0, 0.0)
-        self._thrust01 = u0
-        self._direct_torque: tuple[float, float, float] | None = None
-        self._mass_changes = list(sc.mass_changes)
-        self._apply_mass_changes(0.0)
-        self._rc.reset_integral()
-        self._filt = AngularVelocityFilter(self._hz, *self._filt_cfg)
-        self._filt.reset(list(self._w))
-        self._gyro_raw = list(self._w)
-        self._accel = [0.0, 0.0, 0.0]
-        self._accel_raw: list[float] | None = None
-        self._gm_t: float | None = None
-        self._gm_pos = [0.0, 0.0, 0.0]
-        self._gm_vel = [0.0, 0.0, 0.0]
-        self._gm_pint = [0.0, 0.0, 0.0]  # the velocity error integrated into the position (integrate_velocity_error)
-        self._ekf_th = [0.0, 0.0, 0.0]  # tilt-error model: attitude error (body rotation vector), rad
-        self._ekf_dv = [0.0, 0.0, 0.0]  # ... the velocity error it integrates into, m/s
-        self._ekf_dp = [0.0, 0.0, 0.0]  # ... and the position error, m
-        self._ekf_buf: list[float] = []
+        x[_X_U:_X_U + 4] = u0
+        x[_X_USP:_X_USP + 4] = u0
+        x[_X_THR] = u0
+        x[_X_MASS] = self._mass
+        self._x = x
+        self._pack_consts()
+        self._mass_changes_at(0.0)
+        self._rc.reset_integral()  # (its saturation flags stay: PX4 keeps the last allocator status)
+        filter_reset(self._fcoef, x[_X_FS:_X_FS + FILTER_STATE_SIZE], x[_X_W], x[_X_W + 1], x[_X_W + 2])
+        x[_X_GYR:_X_GYR + 3] = x[_X_W:_X_W + 3]
+        # the estimator-like errors (sih_measure): Gauss-Markov position and velocity errors, the velocity error
+        # integrated into the position (integrate_velocity_error), the tilt-error model's attitude error (body
+        # rotation vector, rad), the velocity error it integrates into (m/s) and the position error (m)
+        self._e = np.zeros(_E_SIZE)
+        self._e[_E_T] = math.nan
+        self._meas_out = np.zeros(13)
+        self._ekf_buf = np.zeros(0)
         self._ekf_i = 0
-        self._ekf_k: tuple[float, ...] | None = None
-        self._torque = (0.0, 0.0, 0.0)
-        self._update_imu()
+        sv = np.zeros(_S_SIZE)
+        sv[_S_NOISE], sv[_S_G] = (1.0 if self._noise else 0.0), self._g
+        pos_std, vel_std, att_std, pos_tau, vel_tau = self._sens_f
+        sv[_S_POS:_S_POS + 3], sv[_S_VEL:_S_VEL + 3], sv[_S_ATT:_S_ATT + 3] = pos_std, vel_std, att_std
+        sv[_S_PTAU], sv[_S_VTAU], sv[_S_PINT] = pos_tau, vel_tau, self._pint_tau
+        if self._tilt_f is not None:
+            sv[_S_TILT] = 1.0
+            sv[_S_TSTD:_S_TSTD + 3] = self._tilt_f[0]
+            sv[_S_TTAU], sv[_S_TTAUV], sv[_S_TTAUP] = self._tilt_f[1:]
+        self._s = sv
+        self._imu_ticks_available()
+        self._noise_i = imu_update(x, self._c, self._fcoef, self._noise_buf, self._noise_i)
 
-    def _apply_mass_changes(self, t: float) -> None:
-        while self._mass_changes and t >= self._mass_changes[0][0] - 1e-9:
-            self._params["SIH_MASS"] = self._mass = float(self._mass_changes.pop(0)[1])
+    def _pack_consts(self) -> None:
+        """The tick kernel's constants (see the _C_* offsets) from the parameters and the scenario."""
+        c = np.zeros(_C_SIZE)
+        c[_C_DT], c[_C_AMOT], c[_C_TMAX] = self._dt, self._a_mot, self._tmax
+        c[_C_KR], c[_C_KP], c[_C_KY], c[_C_KDW] = self._k_roll, self._k_pitch, self._k_yaw, self._kdw
+        c[_C_FK:_C_FK + 3] = self._fa_k
+        c[_C_J:_C_J + 9] = np.asarray(self._Jf, dtype=float).reshape(9)
+        c[_C_JI:_C_JI + 9] = np.asarray(self._Jinvf, dtype=float).reshape(9)
+        c[_C_G], c[_C_GZ] = self._g, self._gz
+        c[_C_MW:_C_MW + 3] = self._mean_wind
+        c[_C_NOISE] = 1.0 if self._noise else 0.0
+        c[_C_GUST] = 1.0 if self._gust.enabled else 0.0
+        c[_C_GN:_C_GN + 3] = SIH_GYRO_NOISE
+        c[_C_AN:_C_AN + 3] = SIH_ACCEL_NOISE
+        c[_C_WMAX] = _W_MAX
+        c[_C_EPS] = _F32_EPS
+        self._c = c
+
+    def _mass_changes_at(self, t: float) -> None:
+        if mass_changes_at(t, self._mc_t, self._mc_m, self._x):
+            self._params["SIH_MASS"] = self._mass = float(self._x[_X_MASS])
+
+    def _imu_ticks_available(self) -> int:
+        """Ticks the block of IMU normals still covers, drawing the next block when it is used up."""
+        if not self._noise:
+            return 1 << 30
+        if self._noise_i + 6 > self._noise_buf.shape[0]:
+            self._noise_buf = self._noise_rng.standard_normal(6 * 4096)
+            self._noise_i = 0
+        return (self._noise_buf.shape[0] - self._noise_i) // 6
 
     # Commands --------------------------------------------------------------------------------------
     def command_rates(self, body_rates_sp, thrust_n: float) -> None:
@@ -271,9 +291,10 @@ class SihVehicle:
         if len(r) != 3 or not all(math.isfinite(x) for x in r) or not math.isfinite(float(thrust_01)):
             raise ValueError(f"rates/thrust must be 3 finite rates and a finite thrust, got {body_rates_sp!r}, "
                              f"{thrust_01!r}")
-        self._rate_sp = (r[0], r[1], r[2])
-        self._thrust01 = min(max(float(thrust_01), 0.0), 1.0)
-        self._direct_torque = None
+        x = self._x
+        x[_X_RSP], x[_X_RSP + 1], x[_X_RSP + 2] = r
+        x[_X_THR] = min(max(float(thrust_01), 0.0), 1.0)
+        x[_X_DIRECT] = 0.0
 
     def command_torques(self, torque_nm, thrust_n: float) -> None:
         """Body torques (3,) N m bypassing the rate loop (the paper's onboard law), through the
@@ -282,8 +303,10 @@ class SihVehicle:
         if len(t) != 3 or not all(math.isfinite(x) for x in t) or not math.isfinite(float(thrust_n)):
             raise ValueError(f"torque/thrust must be finite, got {torque_nm!r}, {thrust_n!r}")
         per_unit = self._torque_per_unit()
-        self._direct_torque = (t[0] / per_unit[0], t[1] / per_unit[1], t[2] / per_unit[2])
-        self._thrust01 = min(max(float(thrust_n) / (4.0 * self._tmax), 0.0), 1.0)
+        x = self._x
+        x[_X_DTQ], x[_X_DTQ + 1], x[_X_DTQ + 2] = t[0] / per_unit[0], t[1] / per_unit[1], t[2] / per_unit[2]
+        x[_X_DIRECT] = 1.0
+        x[_X_THR] = min(max(float(thrust_n) / (4.0 * self._tmax), 0.0), 1.0)
 
     def _torque_per_unit(self) -> tuple[float, float, float]:
         p = self._params
@@ -306,151 +329,29 @@ class SihVehicle:
         self._acc += d
         n = int(math.floor(self._acc / self._dt + 1e-6))
         self._acc = max(0.0, self._acc - n * self._dt)
-        tick = self._tick
-        for _ in range(n):
-            tick()
-        if not math.isfinite(sum(self._p) + sum(self._v) + sum(self._q)):  # NaN and inf propagate
+        x, g, ca, mass0 = self._x, self._gust, self._ca, self._x[_X_MASS]
+        while n > 0:  # in runs that the blocks of normals cover (they are drawn in Python)
+            m = min(n, self._imu_ticks_available(), g.steps_available())
+            g.i, self._noise_i = sih_ticks(m, x, self._c, self._fcoef, self._rc.gains, self._rc.state, ca.mix_rows,
+                                           ca.active, ca.eff_rows, ca.eff_n, self._zv.const_array,
+                                           self._zv.terms_array, self._zw.const_array, self._zw.terms_array,
+                                           g.a_array, g.b_array, g.v, g.buf, g.i, self._noise_buf, self._noise_i,
+                                           self._mc_t, self._mc_m)
+            n -= m
+        if x[_X_MASS] != mass0:
+            self._params["SIH_MASS"] = self._mass = float(x[_X_MASS])
+        if not math.isfinite(sum(x[_X_P:_X_W].tolist())):  # NaN and inf propagate
             raise FloatingPointError(f"SIH state became non-finite at t = {self.t:.4f} s")
-
-    def _tick(self) -> None:
-        """One lockstep tick on Python floats (the same arithmetic as sih.cpp, in its order)."""
-        dt = self._dt
-        t = (self._k + 1) * dt
-        if self._mass_changes:
-            self._apply_mass_changes(t)
-        # simulator_sih: read_motors (the outputs of the previous tick), forces, equations of motion
-        u, usp = self._u, self._u_sp
-        a = self._a_mot
-        u[0] += a * (usp[0] - u[0])
-        u[1] += a * (usp[1] - u[1])
-        u[2] += a * (usp[2] - u[2])
-        u[3] += a * (usp[3] - u[3])
-        u0, u1, u2, u3 = u
-        thrust = self._tmax * (u0 + u1 + u2 + u3)
-        tq0 = self._k_roll * (-u0 + u1 + u2 - u3)
-        tq1 = self._k_pitch * (u0 - u1 + u2 - u3)
-        tq2 = self._k_yaw * (u0 + u1 - u2 - u3)
-        self._torque = (tq0, tq1, tq2)
-        mw = self._mean_wind
-        gv = self._gust.value
-        qw, qx, qy, qz = self._q
-        nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        qw, qx, qy, qz = qw / nq, qx / nq, qy / nq, qz / nq
-        # third column of R (body z in NED): the thrust direction
-        r02 = 2 * (qx * qz + qw * qy)
-        r12 = 2 * (qy * qz - qw * qx)
-        r22 = 1 - 2 * (qx * qx + qy * qy)
-        m = self._mass
-        vx, vy, vz = self._v
-        fk = self._fa_k
-        zv = self._zv(t)
-        mt = -thrust
-        vd0 = ((0.0 + fk[0] * (vx - (mw[0] + gv[0]))) + r02 * mt) / m + zv[0]
-        vd1 = ((0.0 + fk[1] * (vy - (mw[1] + gv[1]))) + r12 * mt) / m + zv[1]
-        vd2 = ((m * self._g + fk[2] * (vz - (mw[2] + gv[2]))) + r22 * mt) / m + zv[2]
-        w0, w1, w2 = self._w
-        (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = self._Jf
-        h0 = j00 * w0 + j01 * w1 + j02 * w2
-        h1 = j10 * w0 + j11 * w1 + j12 * w2
-        h2 = j20 * w0 + j21 * w1 + j22 * w2
-        kdw = self._kdw
-        e0 = tq0 - kdw * w0 - (w1 * h2 - w2 * h1)
-        e1 = tq1 - kdw * w1 - (w2 * h0 - w0 * h2)
-        e2 = tq2 - kdw * w2 - (w0 * h1 - w1 * h0)
-        (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = self._Jinvf
-        zw = self._zw(t)
-        wd0 = (i00 * e0 + i01 * e1 + i02 * e2) + zw[0]
-        wd1 = (i10 * e0 + i11 * e1 + i12 * e2) + zw[1]
-        wd2 = (i20 * e0 + i21 * e1 + i22 * e2) + zw[2]
-        p = self._p
-        if p[2] > self._gz and (vd2 > 0.0 or vz > 0.0):
-            # sih.cpp's fake ground: stop, and an accelerometer reading that stops the body in one step
-            if not self._grounded:
-                vd0, vd1, vd2 = -vx / dt, -vy / dt, -vz / dt
-            else:
-                vd0 = vd1 = vd2 = 0.0
-            self._v = [0.0, 0.0, 0.0]
-            self._w = [0.0, 0.0, 0.0]
-            self._grounded = True
-        else:
-            self._p = [p[0] + vx * dt, p[1] + vy * dt, p[2] + vz * dt]
-            self._v = [vx + vd0 * dt, vy + vd1 * dt, vz + vd2 * dt]
-            self._q = _rotate_by_rotvec(self._q, w0 * dt, w1 * dt, w2 * dt)
-            lo, hi = -_W_MAX, _W_MAX
-            self._w = [min(max(w0 + wd0 * dt, lo), hi), min(max(w1 + wd1 * dt, lo), hi),
-                       min(max(w2 + wd2 * dt, lo), hi)]
-            self._grounded = False
-        self._vdot = [vd0, vd1, vd2]
-        self._k += 1
-        self._gust.step()
-        self._update_imu()
-        self._control()
-
-    def _update_imu(self) -> None:
-        qw, qx, qy, qz = self._q
-        nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        qw, qx, qy, qz = qw / nq, qx / nq, qy / nq, qz / nq
-        d0, d1, d2 = self._vdot
-        d2 = d2 - self._g
-        # f = R' (v_dot - g e_z)
-        f0 = (1 - 2 * (qy * qy + qz * qz)) * d0 + 2 * (qx * qy + qw * qz) * d1 + 2 * (qx * qz - qw * qy) * d2
-        f1 = 2 * (qx * qy - qw * qz) * d0 + (1 - 2 * (qx * qx + qz * qz)) * d1 + 2 * (qy * qz + qw * qx) * d2
-        f2 = 2 * (qx * qz + qw * qy) * d0 + 2 * (qy * qz - qw * qx) * d1 + (1 - 2 * (qx * qx + qy * qy)) * d2
-        w = self._w
-        if self._noise:
-            i = self._noise_i
-            if i + 6 > len(self._noise_buf):
-                self._noise_buf = self._noise_rng.standard_normal(6 * 4096).tolist()
-                i = 0
-            n = self._noise_buf
-            self._noise_i = i + 6
-            gn, an = SIH_GYRO_NOISE, SIH_ACCEL_NOISE
-            g = (w[0] + gn[0] * n[i], w[1] + gn[1] * n[i + 1], w[2] + gn[2] * n[i + 2])
-            raw = [f0 + an[0] * n[i + 3], f1 + an[1] * n[i + 4], f2 + an[2] * n[i + 5]]
-        else:
-            g = (w[0], w[1], w[2])
-            raw = [f0, f1, f2]
-        # HIGHRES_IMU's accelerometer (vehicle_imu) is the mean of the last two SIH samples: its noise on PX4
-        # SITL is SIH's divided by sqrt(2) (0.34 / 1.2 / 0.95 m/s^2 measured at rest)
-        prev = self._accel_raw if self._accel_raw is not None else raw
-        self._accel_raw = raw
-        self._accel = [0.5 * (raw[0] + prev[0]), 0.5 * (raw[1] + prev[1]), 0.5 * (raw[2] + prev[2])]
-        self._gyro_raw = g
-        self._filt.update(g)
-
-    def _control(self) -> None:
-        # mc_rate_control on the new vehicle_angular_velocity, then control_allocator
-        rc = self._rc
-        if self._grounded and self._thrust01 <= 0.0:
-            # disarmed on the ground: PX4 outputs the disarmed value, integrators reset
-            rc.reset_integral()
-            self._u_sp = [0.0, 0.0, 0.0, 0.0]
-            return
-        if self._direct_torque is not None:
-            tq = self._direct_torque
-        else:
-            tq = rc.update(self._filt.rates, self._rate_sp, self._filt.derivative, self._dt,
-                           landed=self._grounded)
-        self._u_sp = self._ca.allocate(tq, self._thrust01)
-        un = self._ca.unallocated
-        achieved = un[0] * un[0] + un[1] * un[1] + un[2] * un[2] <= 1e-6
-        sp, sn = rc.saturation_positive, rc.saturation_negative
-        if achieved:
-            sp[0] = sp[1] = sp[2] = sn[0] = sn[1] = sn[2] = False
-        else:
-            for k in range(3):
-                sp[k] = un[k] > _F32_EPS
-                sn[k] = un[k] < -_F32_EPS
 
     # Read-out --------------------------------------------------------------------------------------
     @property
     def t(self) -> float:
         """Time of the last SIH tick, s."""
-        return self._k * self._dt
+        return float(self._x[_X_K]) * self._dt
 
     @property
     def landed(self) -> bool:
-        return self._grounded
+        return bool(self._x[_X_GRD])
 
     @property
     def mass_kg(self) -> float:
@@ -459,20 +360,20 @@ class SihVehicle:
     @property
     def thrust_n(self) -> float:
         """Actual collective thrust (after the motor lag), N."""
-        return self._tmax * sum(self._u)
+        return self._tmax * sum(self._x[_X_U:_X_U + 4].tolist())
 
     @property
     def thrust_cmd_n(self) -> float:
-        return 4.0 * self._tmax * self._thrust01
+        return 4.0 * self._tmax * float(self._x[_X_THR])
 
     @property
     def torque_nm(self) -> np.ndarray:
-        return np.array(self._torque)
+        return self._x[_X_TQ:_X_TQ + 3].copy()
 
     @property
     def motor_outputs(self) -> list[float]:
         """Motor states 0..1 (after SIH_T_TAU)."""
-        return list(self._u)
+        return self._x[_X_U:_X_U + 4].tolist()
 
     @property
     def wind_ned(self) -> np.ndarray:
@@ -482,107 +383,336 @@ class SihVehicle:
     @property
     def true_quaternion(self) -> tuple[float, float, float, float]:
         """The true attitude (w, x, y, z), body FRD -> NED, as floats (a cheap read of ``state.quaternion``)."""
-        q = self._q
+        q = self._x[_X_Q:_X_Q + 4].tolist()
         return (q[0], q[1], q[2], q[3])
 
     @property
     def state(self) -> RigidBodyState:
-        return RigidBodyState(t=self.t, position=np.array(self._p), velocity=np.array(self._v),
-                              quaternion=np.array(self._q), body_rates=np.array(self._w))
+        x = self._x
+        return RigidBodyState(t=self.t, position=x[_X_P:_X_P + 3].copy(), velocity=x[_X_V:_X_V + 3].copy(),
+                              quaternion=x[_X_Q:_X_Q + 4].copy(), body_rates=x[_X_W:_X_W + 3].copy())
 
     def true_acceleration_ned(self) -> np.ndarray:
-        return np.zeros(3) if self._grounded else np.array(self._vdot)
-
-    def _meas_noise(self) -> tuple[list[float], int]:
-        i = self._meas_i
-        if i + 9 > len(self._meas_buf):
-            self._meas_buf = self._meas_rng.standard_normal(9 * 4096).tolist()
-            i = 0
-        self._meas_i = i + 9
-        return self._meas_buf, i
-
-    def _ekf_errors(self, dt: float | None, q: tuple[float, float, float, float]
-                    ) -> tuple[list[float], list[float], list[float]]:
-        """Advance the tilt-error model (scenario sensors.tilt_error_*) over dt: EKF2's attitude error, the
-        velocity error it integrates into, and the position error that follows (see SensorParams)."""
-        std, tau, tau_v, tau_p = self._tilt_f
-        th, dv, dp = self._ekf_th, self._ekf_dv, self._ekf_dp
-        i = self._ekf_i  # normals drawn in blocks (the same sequence as three at a time)
-        if i + 3 > len(self._ekf_buf):
-            self._ekf_buf = self._ekf_rng.standard_normal(3 * 4096).tolist()
-            i = 0
-        self._ekf_i = i + 3
-        nz = self._ekf_buf
-        if dt is None:
-            th = [std[0] * nz[i], std[1] * nz[i + 1], std[2] * nz[i + 2]]  # the stationary distribution
-        elif dt > 0.0:
-            k = self._ekf_k
-            if k is None or k[0] != dt:  # the factors of the last interval (the tick is constant)
-                a = math.exp(-dt / tau)
-                av, ap = math.exp(-dt / tau_v), math.exp(-dt / tau_p)
-                k = self._ekf_k = (dt, a, math.sqrt(1.0 - a * a), av, tau_v * (1.0 - av), ap, tau_p * (1.0 - ap))
-            _, a, c, av, bv, ap, bp = k
-            th = [a * th[0] + c * std[0] * nz[i], a * th[1] + c * std[1] * nz[i + 1],
-                  a * th[2] + c * std[2] * nz[i + 2]]
-            e0, e1, e2 = _cross_rotated(q, th, self._accel)
-            dv = [av * dv[0] + bv * e0, av * dv[1] + bv * e1, av * dv[2] + bv * e2]
-            dp = [ap * dp[0] + bp * dv[0], ap * dp[1] + bp * dv[1], ap * dp[2] + bp * dv[2]]
-        self._ekf_th, self._ekf_dv, self._ekf_dp = th, dv, dp
-        return th, dv, dp
+        return np.zeros(3) if self._x[_X_GRD] != 0.0 else self._x[_X_VD:_X_VD + 3].copy()
 
     def measure(self) -> Measurement:
         """What PX4 publishes at the last tick: estimator position/velocity/attitude (with the scenario's
         errors), the filtered body rates, the accelerometer and the kinematic acceleration."""
-        p, v, q = self._p, self._v, self._q
-        f0, f1, f2 = self._accel
-        qw, qx, qy, qz = q
+        x = self._x
+        if self._noise:  # the blocks of normals must cover this read-out (drawn 9 / 3 at a time)
+            if self._meas_i + 9 > self._meas_buf.shape[0]:
+                self._meas_buf = self._meas_rng.standard_normal(9 * 4096)
+                self._meas_i = 0
+            if self._tilt_f is not None and self._ekf_i + 3 > self._ekf_buf.shape[0]:
+                self._ekf_buf = self._ekf_rng.standard_normal(3 * 4096)
+                self._ekf_i = 0
+        out = self._meas_out
+        self._meas_i, self._ekf_i = sih_measure(x, self.t, self._s, self._e, self._meas_buf, self._meas_i,
+                                                self._ekf_buf, self._ekf_i, out)
+        o = out.copy()
+        return Measurement(t=self.t, position=o[0:3], velocity=o[3:6], quaternion=o[6:10],
+                           body_rates=x[_X_FS + 12:_X_FS + 15].copy(), specific_force_body=x[_X_ACC:_X_ACC + 3].copy(),
+                           acceleration_ned=o[10:13], landed=bool(x[_X_GRD]))
+
+
+# The tick kernel's state array x (floats; flags are 0.0 / 1.0) and constants c: offsets.
+_X_P, _X_V, _X_Q, _X_W, _X_VD = 0, 3, 6, 10, 13  # position, velocity, quaternion, body rates, v_dot (NED, FRD)
+_X_U, _X_USP, _X_TQ = 16, 20, 24  # motor states 0..1, their set points (the allocation), body torque N m
+_X_ACC, _X_ACCRAW, _X_GYR = 27, 30, 33  # accelerometer (mean of two samples), its last raw sample, raw gyro
+_X_RSP, _X_DTQ = 36, 39  # offboard rate set point; normalized torque that bypasses the rate loop
+_X_THR, _X_GRD, _X_HASRAW, _X_DIRECT, _X_K, _X_MASS, _X_MCI = 42, 43, 44, 45, 46, 47, 48  # thrust 0..1, grounded,
+#   a raw accelerometer sample exists, direct torque, ticks so far, mass kg, next mass change
+_X_FS = 49  # the gyro filters (sensors.FILTER_STATE_SIZE): rates at +12, derivative at +15
+_X_UN = _X_FS + FILTER_STATE_SIZE  # the allocator's unallocated normalized torque
+_X_SIZE = _X_UN + 3
+_C_DT, _C_AMOT, _C_TMAX, _C_KR, _C_KP, _C_KY, _C_KDW = 0, 1, 2, 3, 4, 5, 6
+_C_FK, _C_J, _C_JI = 7, 10, 19  # drag factors (3), inertia (9, row-major) and its inverse (9)
+_C_G, _C_GZ, _C_MW, _C_NOISE, _C_GUST, _C_GN, _C_AN, _C_WMAX, _C_EPS = 28, 29, 30, 33, 34, 35, 38, 41, 42
+_C_SIZE = 43
+
+
+@kernel
+def rotvec_quat(qw, qx, qy, qz, a0, a1, a2):
+    """q (x) quat_from_rotvec((a0, a1, a2)), normalized with w >= 0, as 4 floats."""
+    ang = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    if ang < 1e-12:
+        c = math.sqrt(1.0 + 0.25 * ang * ang)
+        bw, bx, by, bz = 1.0 / c, 0.5 * a0 / c, 0.5 * a1 / c, 0.5 * a2 / c
+    else:
+        sn = math.sin(0.5 * ang) / ang
+        bw, bx, by, bz = math.cos(0.5 * ang), sn * a0, sn * a1, sn * a2
+    nw = qw * bw - qx * bx - qy * by - qz * bz
+    nx = qw * bx + qx * bw + qy * bz - qz * by
+    ny = qw * by - qx * bz + qy * bw + qz * bx
+    nz = qw * bz + qx * by - qy * bx + qz * bw
+    nq = math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    if nw / nq < 0:
+        nq = -nq
+    return nw / nq, nx / nq, ny / nq, nz / nq
+
+
+@kernel
+def mass_changes_at(t, mc_t, mc_m, x):
+    """Apply the scenario's mass changes due at t (s) to x; True if one was applied."""
+    changed = False
+    i = int(x[_X_MCI])
+    while i < mc_t.shape[0] and t >= mc_t[i] - 1e-9:
+        x[_X_MASS] = mc_m[i]
+        i += 1
+        changed = True
+    x[_X_MCI] = float(i)
+    return changed
+
+
+@kernel
+def imu_update(x, c, fcoef, buf, i):
+    """sih.cpp's gyro and accelerometer at the tick (with SIH's noise from buf[i:i + 6] when on), the
+    accelerometer as vehicle_imu's mean of two samples, and the gyro through ``sensors``' filters.
+    Returns the next index into buf."""
+    qw, qx, qy, qz = x[_X_Q], x[_X_Q + 1], x[_X_Q + 2], x[_X_Q + 3]
+    nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    qw, qx, qy, qz = qw / nq, qx / nq, qy / nq, qz / nq
+    d0, d1, d2 = x[_X_VD], x[_X_VD + 1], x[_X_VD + 2]
+    d2 = d2 - c[_C_G]
+    # f = R' (v_dot - g e_z)
+    f0 = (1 - 2 * (qy * qy + qz * qz)) * d0 + 2 * (qx * qy + qw * qz) * d1 + 2 * (qx * qz - qw * qy) * d2
+    f1 = 2 * (qx * qy - qw * qz) * d0 + (1 - 2 * (qx * qx + qz * qz)) * d1 + 2 * (qy * qz + qw * qx) * d2
+    f2 = 2 * (qx * qz + qw * qy) * d0 + 2 * (qy * qz - qw * qx) * d1 + (1 - 2 * (qx * qx + qy * qy)) * d2
+    w0, w1, w2 = x[_X_W], x[_X_W + 1], x[_X_W + 2]
+    if c[_C_NOISE] != 0.0:
+        g0, g1, g2 = w0 + c[_C_GN] * buf[i], w1 + c[_C_GN + 1] * buf[i + 1], w2 + c[_C_GN + 2] * buf[i + 2]
+        r0, r1, r2 = f0 + c[_C_AN] * buf[i + 3], f1 + c[_C_AN + 1] * buf[i + 4], f2 + c[_C_AN + 2] * buf[i + 5]
+        i += 6
+    else:
+        g0, g1, g2 = w0, w1, w2
+        r0, r1, r2 = f0, f1, f2
+    # HIGHRES_IMU's accelerometer (vehicle_imu) is the mean of the last two SIH samples: its noise on PX4
+    # SITL is SIH's divided by sqrt(2) (0.34 / 1.2 / 0.95 m/s^2 measured at rest)
+    if x[_X_HASRAW] != 0.0:
+        p0, p1, p2 = x[_X_ACCRAW], x[_X_ACCRAW + 1], x[_X_ACCRAW + 2]
+    else:
+        p0, p1, p2 = r0, r1, r2
+    x[_X_ACCRAW], x[_X_ACCRAW + 1], x[_X_ACCRAW + 2] = r0, r1, r2
+    x[_X_HASRAW] = 1.0
+    x[_X_ACC], x[_X_ACC + 1], x[_X_ACC + 2] = 0.5 * (r0 + p0), 0.5 * (r1 + p1), 0.5 * (r2 + p2)
+    x[_X_GYR], x[_X_GYR + 1], x[_X_GYR + 2] = g0, g1, g2
+    angular_velocity_update(fcoef, x[_X_FS:_X_FS + FILTER_STATE_SIZE], g0, g1, g2)
+    return i
+
+
+@kernel
+def sih_control(x, c, rgains, rstate, mix, act, eff_rows, eff_n, tq, u_out):
+    """mc_rate_control on the new vehicle_angular_velocity (or the direct torque), then control_allocator:
+    the motor set points of the next tick, and the allocator's saturation report for the rate controller."""
+    if x[_X_GRD] != 0.0 and x[_X_THR] <= 0.0:
+        # disarmed on the ground: PX4 outputs the disarmed value, integrators reset
+        rstate[0] = rstate[1] = rstate[2] = 0.0
+        for j in range(4):
+            x[_X_USP + j] = 0.0
+        return
+    if x[_X_DIRECT] != 0.0:
+        tq[0], tq[1], tq[2] = x[_X_DTQ], x[_X_DTQ + 1], x[_X_DTQ + 2]
+    else:
+        rate_control_update(rgains, rstate, x[_X_FS + 12:_X_FS + 15], x[_X_RSP:_X_RSP + 3], x[_X_FS + 15:_X_FS + 18],
+                            c[_C_DT], x[_X_GRD] != 0.0, tq)
+    un = x[_X_UN:_X_UN + 3]
+    allocate_into(mix, act, eff_rows, eff_n, tq[0], tq[1], tq[2], x[_X_THR], u_out, un)
+    for j in range(4):
+        x[_X_USP + j] = u_out[j]
+    if un[0] * un[0] + un[1] * un[1] + un[2] * un[2] <= 1e-6:
+        for k in range(3):
+            rstate[3 + k] = 0.0
+            rstate[6 + k] = 0.0
+    else:
+        eps = c[_C_EPS]
+        for k in range(3):
+            rstate[3 + k] = 1.0 if un[k] > eps else 0.0
+            rstate[6 + k] = 1.0 if un[k] < -eps else 0.0
+
+
+@kernel
+def sih_ticks(n, x, c, fcoef, rgains, rstate, mix, act, eff_rows, eff_n, zv_c, zv_t, zw_c, zw_t,
+              gust_a, gust_b, gust_v, gust_buf, gust_i, imu_buf, imu_i, mc_t, mc_m):
+    """n lockstep ticks of the SIH loop (module docstring), in sih.cpp's order and arithmetic, on the state x.
+    The blocks of normals (gusts: 3 per tick from gust_i when c's gust flag is set; IMU: 6 per tick from
+    imu_i when its noise flag is set) must cover the n ticks. Returns the next (gust_i, imu_i)."""
+    dt = c[_C_DT]
+    zv = np.empty(3)
+    zw = np.empty(3)
+    tq = np.empty(3)
+    u_out = np.empty(mix.shape[1])
+    for _ in range(n):
+        t = (x[_X_K] + 1.0) * dt
+        mass_changes_at(t, mc_t, mc_m, x)
+        # simulator_sih: read_motors (the outputs of the previous tick), forces, equations of motion
+        a = c[_C_AMOT]
+        for j in range(4):
+            x[_X_U + j] += a * (x[_X_USP + j] - x[_X_U + j])
+        u0, u1, u2, u3 = x[_X_U], x[_X_U + 1], x[_X_U + 2], x[_X_U + 3]
+        thrust = c[_C_TMAX] * (u0 + u1 + u2 + u3)
+        tq0 = c[_C_KR] * (-u0 + u1 + u2 - u3)
+        tq1 = c[_C_KP] * (u0 - u1 + u2 - u3)
+        tq2 = c[_C_KY] * (u0 + u1 - u2 - u3)
+        x[_X_TQ], x[_X_TQ + 1], x[_X_TQ + 2] = tq0, tq1, tq2
+        gv0, gv1, gv2 = gust_v[0], gust_v[1], gust_v[2]
+        qw, qx, qy, qz = x[_X_Q], x[_X_Q + 1], x[_X_Q + 2], x[_X_Q + 3]
         nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         qw, qx, qy, qz = qw / nq, qx / nq, qy / nq, qz / nq
-        acc = np.array([
-            (1 - 2 * (qy * qy + qz * qz)) * f0 + 2 * (qx * qy - qw * qz) * f1 + 2 * (qx * qz + qw * qy) * f2,
-            2 * (qx * qy + qw * qz) * f0 + (1 - 2 * (qx * qx + qz * qz)) * f1 + 2 * (qy * qz - qw * qx) * f2,
-            2 * (qx * qz - qw * qy) * f0 + 2 * (qy * qz + qw * qx) * f1 + (1 - 2 * (qx * qx + qy * qy)) * f2
-            + self._g])
-        if self._noise:
-            pos_std, vel_std, att_std, pos_tau, vel_tau = self._sens_f
-            n, i = self._meas_noise()
-            dt = None if self._gm_t is None else self.t - self._gm_t
-            self._gm_pos = _gauss_markov(self._gm_pos, pos_std, pos_tau, n, i, dt)
-            gv_prev = self._gm_vel
-            self._gm_vel = _gauss_markov(self._gm_vel, vel_std, vel_tau, n, i + 3, dt)
-            self._gm_t = self.t
-            gp, gv = self._gm_pos, self._gm_vel
-            if self._pint_tau > 0.0:  # EKF2's position error: its velocity error integrated, pulled back by GPS
-                if dt is not None and dt > 0.0:
-                    ap = math.exp(-dt / self._pint_tau)
-                    bp = self._pint_tau * (1.0 - ap)
-                    pi = self._gm_pint  # over dt with the mean of the interval's velocity error
-                    self._gm_pint = [ap * pi[j] + bp * 0.5 * (gv_prev[j] + gv[j]) for j in range(3)]
-                pi = self._gm_pint
-                gp = [gp[0] + pi[0], gp[1] + pi[1], gp[2] + pi[2]]
-            a0, a1, a2 = att_std[0] * n[i + 6], att_std[1] * n[i + 7], att_std[2] * n[i + 8]
-            if self._tilt_f is not None:
-                th, dv, dp = self._ekf_errors(dt, (qw, qx, qy, qz))
-                a0, a1, a2 = a0 + th[0], a1 + th[1], a2 + th[2]
-                gp = [gp[0] + dp[0], gp[1] + dp[1], gp[2] + dp[2]]
-                gv = [gv[0] + dv[0], gv[1] + dv[1], gv[2] + dv[2]]
-            pos = np.array([p[0] + gp[0], p[1] + gp[1], p[2] + gp[2]])
-            vel = np.array([v[0] + gv[0], v[1] + gv[1], v[2] + gv[2]])
-            qm = np.array(_rotate_by_rotvec(q, a0, a1, a2))
+        # third column of R (body z in NED): the thrust direction
+        r02 = 2 * (qx * qz + qw * qy)
+        r12 = 2 * (qy * qz - qw * qx)
+        r22 = 1 - 2 * (qx * qx + qy * qy)
+        m = x[_X_MASS]
+        vx, vy, vz = x[_X_V], x[_X_V + 1], x[_X_V + 2]
+        sine_sum_into(zv_c, zv_t, t, zv)
+        mt = -thrust
+        vd0 = ((0.0 + c[_C_FK] * (vx - (c[_C_MW] + gv0))) + r02 * mt) / m + zv[0]
+        vd1 = ((0.0 + c[_C_FK + 1] * (vy - (c[_C_MW + 1] + gv1))) + r12 * mt) / m + zv[1]
+        vd2 = ((m * c[_C_G] + c[_C_FK + 2] * (vz - (c[_C_MW + 2] + gv2))) + r22 * mt) / m + zv[2]
+        w0, w1, w2 = x[_X_W], x[_X_W + 1], x[_X_W + 2]
+        J = _C_J
+        h0 = c[J] * w0 + c[J + 1] * w1 + c[J + 2] * w2
+        h1 = c[J + 3] * w0 + c[J + 4] * w1 + c[J + 5] * w2
+        h2 = c[J + 6] * w0 + c[J + 7] * w1 + c[J + 8] * w2
+        kdw = c[_C_KDW]
+        e0 = tq0 - kdw * w0 - (w1 * h2 - w2 * h1)
+        e1 = tq1 - kdw * w1 - (w2 * h0 - w0 * h2)
+        e2 = tq2 - kdw * w2 - (w0 * h1 - w1 * h0)
+        sine_sum_into(zw_c, zw_t, t, zw)
+        Ji = _C_JI
+        wd0 = (c[Ji] * e0 + c[Ji + 1] * e1 + c[Ji + 2] * e2) + zw[0]
+        wd1 = (c[Ji + 3] * e0 + c[Ji + 4] * e1 + c[Ji + 5] * e2) + zw[1]
+        wd2 = (c[Ji + 6] * e0 + c[Ji + 7] * e1 + c[Ji + 8] * e2) + zw[2]
+        if x[_X_P + 2] > c[_C_GZ] and (vd2 > 0.0 or vz > 0.0):
+            # sih.cpp's fake ground: stop, and an accelerometer reading that stops the body in one step
+            if x[_X_GRD] == 0.0:
+                vd0, vd1, vd2 = -vx / dt, -vy / dt, -vz / dt
+            else:
+                vd0 = vd1 = vd2 = 0.0
+            for j in range(3):
+                x[_X_V + j] = 0.0
+                x[_X_W + j] = 0.0
+            x[_X_GRD] = 1.0
         else:
-            pos, vel, qm = np.array(p), np.array(v), np.array(q)
-        return Measurement(t=self.t, position=pos, velocity=vel, quaternion=qm, body_rates=np.array(self._filt.rates),
-                           specific_force_body=np.array(self._accel), acceleration_ned=acc, landed=self._grounded)
+            x[_X_P] += vx * dt
+            x[_X_P + 1] += vy * dt
+            x[_X_P + 2] += vz * dt
+            x[_X_V], x[_X_V + 1], x[_X_V + 2] = vx + vd0 * dt, vy + vd1 * dt, vz + vd2 * dt
+            x[_X_Q], x[_X_Q + 1], x[_X_Q + 2], x[_X_Q + 3] = rotvec_quat(
+                x[_X_Q], x[_X_Q + 1], x[_X_Q + 2], x[_X_Q + 3], w0 * dt, w1 * dt, w2 * dt)
+            hi = c[_C_WMAX]
+            x[_X_W] = min(max(w0 + wd0 * dt, -hi), hi)
+            x[_X_W + 1] = min(max(w1 + wd1 * dt, -hi), hi)
+            x[_X_W + 2] = min(max(w2 + wd2 * dt, -hi), hi)
+            x[_X_GRD] = 0.0
+        x[_X_VD], x[_X_VD + 1], x[_X_VD + 2] = vd0, vd1, vd2
+        x[_X_K] += 1.0
+        if c[_C_GUST] != 0.0:
+            gust_step(gust_a, gust_b, gust_v, gust_buf, gust_i)
+            gust_i += 3
+        imu_i = imu_update(x, c, fcoef, imu_buf, imu_i)
+        sih_control(x, c, rgains, rstate, mix, act, eff_rows, eff_n, tq, u_out)
+    return gust_i, imu_i
 
 
-def _cross_rotated(q: tuple[float, float, float, float], th: list[float], f: list[float]) -> list[float]:
-    """R(q) (th x f): the NED acceleration error of integrating the body specific force f with an attitude
-    that is off by the small body rotation th."""
-    c0, c1, c2 = th[1] * f[2] - th[2] * f[1], th[2] * f[0] - th[0] * f[2], th[0] * f[1] - th[1] * f[0]
-    qw, qx, qy, qz = q
-    return [(1 - 2 * (qy * qy + qz * qz)) * c0 + 2 * (qx * qy - qw * qz) * c1 + 2 * (qx * qz + qw * qy) * c2,
-            2 * (qx * qy + qw * qz) * c0 + (1 - 2 * (qx * qx + qz * qz)) * c1 + 2 * (qy * qz - qw * qx) * c2,
-            2 * (qx * qz - qw * qy) * c0 + 2 * (qy * qz + qw * qx) * c1 + (1 - 2 * (qx * qx + qy * qy)) * c2]
+# sih_measure's sensor-error parameters s and state e: offsets
+_S_NOISE, _S_G, _S_POS, _S_VEL, _S_ATT, _S_PTAU, _S_VTAU, _S_PINT = 0, 1, 2, 5, 8, 11, 12, 13
+_S_TILT, _S_TSTD, _S_TTAU, _S_TTAUV, _S_TTAUP, _S_SIZE = 14, 15, 18, 19, 20, 21
+_E_POS, _E_VEL, _E_PINT, _E_TH, _E_DV, _E_DP, _E_T, _E_SIZE = 0, 3, 6, 9, 12, 15, 18, 19  # _E_T: NaN before the first
+
+
+@kernel
+def _gauss_markov_into(e, j, s, k_std, tau, n, i, dt):
+    """First-order Gauss-Markov error e[j:j + 3] with stationary std s[k_std:k_std + 3] (white when tau <= 0),
+    over dt since the last read-out (NaN: none yet; unchanged at the same instant), from the normals n[i:i + 3]."""
+    if tau <= 0.0 or math.isnan(dt):
+        for k in range(3):
+            e[j + k] = s[k_std + k] * n[i + k]
+        return
+    if dt <= 0.0:
+        return
+    a = math.exp(-dt / tau)
+    c = math.sqrt(1.0 - a * a)
+    for k in range(3):
+        e[j + k] = a * e[j + k] + c * s[k_std + k] * n[i + k]
+
+
+@kernel
+def _ekf_errors_into(e, s, dt, qw, qx, qy, qz, f0, f1, f2, nz, i):
+    """Advance the tilt-error model (scenario sensors.tilt_error_*) over dt: EKF2's attitude error e[_E_TH:],
+    the velocity error it integrates into (e[_E_DV:]: R(q) (th x f) with the specific force f) and the
+    position error that follows (e[_E_DP:]), from the normals nz[i:i + 3]."""
+    if math.isnan(dt):  # the stationary distribution
+        for k in range(3):
+            e[_E_TH + k] = s[_S_TSTD + k] * nz[i + k]
+    elif dt > 0.0:
+        tau, tau_v, tau_p = s[_S_TTAU], s[_S_TTAUV], s[_S_TTAUP]
+        a = math.exp(-dt / tau)
+        av, ap = math.exp(-dt / tau_v), math.exp(-dt / tau_p)
+        c, bv, bp = math.sqrt(1.0 - a * a), tau_v * (1.0 - av), tau_p * (1.0 - ap)
+        for k in range(3):
+            e[_E_TH + k] = a * e[_E_TH + k] + c * s[_S_TSTD + k] * nz[i + k]
+        t0, t1, t2 = e[_E_TH], e[_E_TH + 1], e[_E_TH + 2]
+        c0, c1, c2 = t1 * f2 - t2 * f1, t2 * f0 - t0 * f2, t0 * f1 - t1 * f0
+        e0 = (1 - 2 * (qy * qy + qz * qz)) * c0 + 2 * (qx * qy - qw * qz) * c1 + 2 * (qx * qz + qw * qy) * c2
+        e1 = 2 * (qx * qy + qw * qz) * c0 + (1 - 2 * (qx * qx + qz * qz)) * c1 + 2 * (qy * qz - qw * qx) * c2
+        e2 = 2 * (qx * qz - qw * qy) * c0 + 2 * (qy * qz + qw * qx) * c1 + (1 - 2 * (qx * qx + qy * qy)) * c2
+        e[_E_DV] = av * e[_E_DV] + bv * e0
+        e[_E_DV + 1] = av * e[_E_DV + 1] + bv * e1
+        e[_E_DV + 2] = av * e[_E_DV + 2] + bv * e2
+        for k in range(3):
+            e[_E_DP + k] = ap * e[_E_DP + k] + bp * e[_E_DV + k]
+
+
+@kernel
+def sih_measure(x, t, s, e, mbuf, mi, ebuf, ei, out):
+    """What PX4 publishes at the tick of time t (SihVehicle.measure) into out (13,): position, velocity,
+    quaternion and the kinematic acceleration R f + g e_z. With s's noise flag: the estimator-like errors
+    of the scenario's ``sensors`` block (state e), from the normals mbuf[mi:mi + 9] (and ebuf[ei:ei + 3]
+    with the tilt-error model). Returns the next (mi, ei)."""
+    qw, qx, qy, qz = x[_X_Q], x[_X_Q + 1], x[_X_Q + 2], x[_X_Q + 3]
+    f0, f1, f2 = x[_X_ACC], x[_X_ACC + 1], x[_X_ACC + 2]
+    nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    nw, nx, ny, nz = qw / nq, qx / nq, qy / nq, qz / nq
+    out[10] = (1 - 2 * (ny * ny + nz * nz)) * f0 + 2 * (nx * ny - nw * nz) * f1 + 2 * (nx * nz + nw * ny) * f2
+    out[11] = 2 * (nx * ny + nw * nz) * f0 + (1 - 2 * (nx * nx + nz * nz)) * f1 + 2 * (ny * nz - nw * nx) * f2
+    out[12] = (2 * (nx * nz - nw * ny) * f0 + 2 * (ny * nz + nw * nx) * f1 + (1 - 2 * (nx * nx + ny * ny)) * f2
+               + s[_S_G])
+    if s[_S_NOISE] == 0.0:
+        for k in range(6):
+            out[k] = x[_X_P + k]  # position, velocity
+        for k in range(4):
+            out[6 + k] = x[_X_Q + k]
+        return mi, ei
+    dt = math.nan if math.isnan(e[_E_T]) else t - e[_E_T]
+    _gauss_markov_into(e, _E_POS, s, _S_POS, s[_S_PTAU], mbuf, mi, dt)
+    gv_prev0, gv_prev1, gv_prev2 = e[_E_VEL], e[_E_VEL + 1], e[_E_VEL + 2]
+    _gauss_markov_into(e, _E_VEL, s, _S_VEL, s[_S_VTAU], mbuf, mi + 3, dt)
+    e[_E_T] = t
+    gp0, gp1, gp2 = e[_E_POS], e[_E_POS + 1], e[_E_POS + 2]
+    gv0, gv1, gv2 = e[_E_VEL], e[_E_VEL + 1], e[_E_VEL + 2]
+    pint_tau = s[_S_PINT]
+    if pint_tau > 0.0:  # EKF2's position error: its velocity error integrated, pulled back by GPS
+        if not math.isnan(dt) and dt > 0.0:
+            ap = math.exp(-dt / pint_tau)
+            bp = pint_tau * (1.0 - ap)
+            # over dt with the mean of the interval's velocity error
+            e[_E_PINT] = ap * e[_E_PINT] + bp * 0.5 * (gv_prev0 + gv0)
+            e[_E_PINT + 1] = ap * e[_E_PINT + 1] + bp * 0.5 * (gv_prev1 + gv1)
+            e[_E_PINT + 2] = ap * e[_E_PINT + 2] + bp * 0.5 * (gv_prev2 + gv2)
+        gp0, gp1, gp2 = gp0 + e[_E_PINT], gp1 + e[_E_PINT + 1], gp2 + e[_E_PINT + 2]
+    a0, a1, a2 = s[_S_ATT] * mbuf[mi + 6], s[_S_ATT + 1] * mbuf[mi + 7], s[_S_ATT + 2] * mbuf[mi + 8]
+    mi += 9
+    if s[_S_TILT] != 0.0:
+        _ekf_errors_into(e, s, dt, nw, nx, ny, nz, f0, f1, f2, ebuf, ei)
+        ei += 3
+        a0, a1, a2 = a0 + e[_E_TH], a1 + e[_E_TH + 1], a2 + e[_E_TH + 2]
+        gp0, gp1, gp2 = gp0 + e[_E_DP], gp1 + e[_E_DP + 1], gp2 + e[_E_DP + 2]
+        gv0, gv1, gv2 = gv0 + e[_E_DV], gv1 + e[_E_DV + 1], gv2 + e[_E_DV + 2]
+    out[0], out[1], out[2] = x[_X_P] + gp0, x[_X_P + 1] + gp1, x[_X_P + 2] + gp2
+    out[3], out[4], out[5] = x[_X_V] + gv0, x[_X_V + 1] + gv1, x[_X_V + 2] + gv2
+    out[6], out[7], out[8], out[9] = rotvec_quat(qw, qx, qy, qz, a0, a1, a2)
+    return mi, ei
 
 
 _POSITIVE_PARAMS = frozenset({"SIH_MASS", "SIH_IXX", "SIH_IYY", "SIH_IZZ", "IMU_INTEG_RATE"})
@@ -600,16 +730,3 @@ def _floats(v) -> list[float]:
         except TypeError:
             pass
     return [float(x) for x in np.asarray(v, dtype=float).reshape(-1)]
-
-
-def _gauss_markov(e: list[float], std: tuple[float, ...], tau: float, n: list[float], i: int, dt: float | None
-                  ) -> list[float]:
-    """First-order Gauss-Markov error with stationary std (white when tau <= 0), over dt since the last
-    read-out (unchanged at the same instant), from the normals n[i:i + 3]."""
-    if tau <= 0.0 or dt is None:
-        return [std[0] * n[i], std[1] * n[i + 1], std[2] * n[i + 2]]
-    if dt <= 0.0:
-        return e
-    a = math.exp(-dt / tau)
-    c = math.sqrt(1.0 - a * a)
-    return [a * e[0] + c * std[0] * n[i], a * e[1] + c * std[1] * n[i + 1], a * e[2] + c * std[2] * n[i + 2]]

@@ -69,7 +69,8 @@ class PX4CascadedController:
 
     def update(self, state: VehicleState, reference: Reference) -> RateThrustSetpoint:
         r = reference
-        if not (state.is_finite() and finite_floats(r.position, r.velocity, r.acceleration) and np.isfinite(r.yaw_rate)):
+        ok = state.is_finite() and finite_floats(r.position, r.velocity, r.acceleration)
+        if not (ok and np.isfinite(r.yaw_rate)):
             self.diagnostics.saturated = True
             return RateThrustSetpoint(body_rates=np.zeros(3), thrust_n=self.m_hat * self.g)
         if not self._initialised:

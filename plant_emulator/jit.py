@@ -1,0 +1,89 @@
+"""Optional compilation of the SIH twin's tick with numba: one source, run as Python or compiled.
+
+The twin's hot loop (:func:`plant_emulator.simulator_sih.sih_ticks` and the module kernels it calls:
+``sensors``, ``mc_rate_control``, ``control_allocator``, ``dynamics``) is written as plain functions on
+float64 arrays and scalars, each marked with :func:`kernel`. By default they run as Python: the emulator
+needs no compiler and starts at once. :func:`enable` compiles them with numba (``cache=True``: the
+machine code is kept next to the sources and reused by later processes) and rebinds every module-level
+name of this package that refers to one, so a kernel calling a kernel calls the compiled one. The
+arithmetic is the same IEEE double arithmetic in the same order either way (numba's ``fastmath`` is off),
+so a run gives the same numbers compiled or not (``tests/plant_emulator/test_jit.py``).
+
+``offboard simulate`` and the campaign runner call :func:`enable` (the fast path); without numba installed
+it returns False and everything runs as Python.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from typing import TypeVar
+
+__all__ = ["available", "disable", "enable", "enabled", "kernel"]
+
+F = TypeVar("F", bound=Callable)
+
+_KERNELS: list[Callable] = []
+_COMPILED: dict[Callable, Callable] = {}
+_enabled = False
+
+
+def kernel(fn: F) -> F:
+    """Mark a module-level function as compilable (it must use only what numba's nopython mode supports)."""
+    _KERNELS.append(fn)
+    return fn
+
+
+def available() -> bool:
+    """Whether numba can be imported."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def enabled() -> bool:
+    return _enabled
+
+
+def _rebind(mapping: dict[Callable, Callable]) -> None:
+    for name, mod in list(sys.modules.items()):
+        if mod is None or not (name == __package__ or name.startswith(__package__ + ".")):
+            continue
+        for attr, val in list(vars(mod).items()):
+            try:
+                new = mapping.get(val)
+            except TypeError:  # an unhashable module attribute
+                continue
+            if new is not None:
+                setattr(mod, attr, new)
+
+
+def enable() -> bool:
+    """Compile the kernels (lazily, at their first call) and use them from now on in this process.
+    Returns False (and changes nothing) when numba is not installed."""
+    global _enabled
+    if _enabled:
+        return True
+    try:
+        import numba
+    except ImportError:
+        return False
+    from . import simulator_sih  # noqa: F401  (imports every module that defines a kernel)
+
+    for fn in _KERNELS:
+        if fn not in _COMPILED:
+            _COMPILED[fn] = numba.njit(cache=True, nogil=True)(fn)
+    _rebind(_COMPILED)
+    _enabled = True
+    return True
+
+
+def disable() -> None:
+    """Back to the Python kernels (for tests that compare the two)."""
+    global _enabled
+    if not _enabled:
+        return
+    _rebind({c: fn for fn, c in _COMPILED.items()})
+    _enabled = False

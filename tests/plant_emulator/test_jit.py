@@ -1,0 +1,77 @@
+"""plant_emulator.jit: the SIH twin's tick and read-out give the same numbers compiled (numba) and as Python."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from plant_emulator import jit
+from plant_emulator.scenario import load_scenario
+from plant_emulator.vehicle import make_vehicle
+from tests.plant_emulator.test_simulator_sih_pinned import CASES, drive
+
+pytestmark = pytest.mark.skipif(not jit.available(), reason="numba is not installed")
+
+
+def _sih_flight() -> dict[str, np.ndarray]:
+    """The px4_sih_quadx scenario (its EKF2 error model: tilt error, integrated velocity error) with wind and
+    gusts, flown for 6 s on rate commands, read out at every 4 ms tick."""
+    sc = load_scenario("px4_sih_quadx", overrides={"wind": {"mean_mps": [3.0, -1.0, 0.0], "gust_sigma_mps": 1.0}})
+    sc = replace(sc, initial=replace(sc.initial, landed=False, position=np.array([0.0, 0.0, -1.5]),
+                                     thrust_n=sc.hover_thrust_n))
+    v = make_vehicle(sc, seed=3)
+    rows: dict[str, list] = {"p": [], "q": [], "m_pos": [], "m_vel": [], "m_q": [], "m_w": [], "m_acc": []}
+    for k in range(1500):
+        t = 0.004 * k
+        v.command_rates([0.4 * np.sin(3 * t), 0.3 * np.cos(2 * t), 0.1], sc.hover_thrust_n * (1 + 0.1 * np.sin(t)))
+        v.advance(0.004)
+        s, m = v.state, v.measure()
+        for key, val in (("p", s.position), ("q", s.quaternion), ("m_pos", m.position), ("m_vel", m.velocity),
+                         ("m_q", m.quaternion), ("m_w", m.body_rates), ("m_acc", m.acceleration_ned)):
+            rows[key].append(val)
+    return {k: np.asarray(val) for k, val in rows.items()}
+
+
+def _both(fn):
+    was = jit.enabled()
+    try:
+        jit.disable()
+        py = fn()
+        assert jit.enable()
+        compiled = fn()
+    finally:
+        if not was:
+            jit.disable()
+    return py, compiled
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_pinned_drive_is_bit_identical_compiled(case):
+    py, compiled = _both(lambda: drive(case))
+    for k in py:
+        assert np.array_equal(py[k], compiled[k]), k
+
+
+def test_sih_scenario_with_its_estimator_errors_is_bit_identical_compiled():
+    py, compiled = _both(_sih_flight)
+    assert np.ptp(py["m_pos"][:, 0] - py["p"][:, 0]) > 1e-3  # the estimator errors are on
+    for k in py:
+        assert np.array_equal(py[k], compiled[k]), k
+
+
+def test_enable_rebinds_and_disable_restores():
+    from plant_emulator import simulator_sih
+
+    was = jit.enabled()
+    try:
+        jit.disable()
+        assert callable(simulator_sih.sih_ticks) and not hasattr(simulator_sih.sih_ticks, "py_func")
+        assert jit.enable() and jit.enabled()
+        assert simulator_sih.sih_ticks.py_func.__name__ == "sih_ticks"  # a numba dispatcher
+        jit.disable()
+        assert not jit.enabled() and not hasattr(simulator_sih.sih_ticks, "py_func")
+    finally:
+        if was:
+            jit.enable()
