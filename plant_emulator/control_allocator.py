@@ -113,18 +113,17 @@ class ControlAllocator:
         self.active = np.where(np.abs(self.mix_rows) < 0.2, 0.0, 1.0)
         self.eff_rows = np.ascontiguousarray(self.effectiveness[:3], dtype=float)
         self.eff_n = np.ascontiguousarray((self.effectiveness[:3] @ self.mix[:, :3]).diagonal(), dtype=float)
-        self._u = np.zeros(self.n)
-        self._un = np.zeros(3)
 
     def allocate(self, torque: tuple[float, float, float], thrust: float) -> list[float]:
         """Motor commands 0..1 for a normalized torque (3,) and collective thrust 0..1 (thrust_body z = -thrust).
 
         Also sets :attr:`unallocated` (normalized torque asked minus produced, per axis).
         """
-        allocate_into(self.mix_rows, self.active, self.eff_rows, self.eff_n, float(torque[0]), float(torque[1]),
-                      float(torque[2]), float(thrust), self._u, self._un)
-        self.unallocated = self._un.tolist()
-        return self._u.tolist()
+        u, un = [0.0] * self.n, [0.0, 0.0, 0.0]
+        allocate_into(self.mix_rows.tolist(), self.active.tolist(), self.eff_rows.tolist(), self.eff_n.tolist(),
+                      float(torque[0]), float(torque[1]), float(torque[2]), float(thrust), [0.0] * self.n, u, un, 0)
+        self.unallocated = un
+        return u
 
 
 @kernel
@@ -133,7 +132,7 @@ def _gain(vec, act, sp, hi):
     over its entries with act != 0 (|v| >= 0.2), for outputs sp in [0, hi]."""
     k_min = 0.0
     k_max = 0.0
-    for i in range(sp.shape[0]):
+    for i in range(len(sp)):
         if act[i] == 0.0:
             continue
         v = vec[i]
@@ -160,29 +159,29 @@ def _desaturate(sp, vec, act, hi, increase_only):
     if increase_only and g < 0.0:
         return
     if g != 0.0:
-        for i in range(sp.shape[0]):
+        for i in range(len(sp)):
             sp[i] += g * vec[i]
     g = 0.5 * _gain(vec, act, sp, hi)
     if g != 0.0:
-        for i in range(sp.shape[0]):
+        for i in range(len(sp)):
             sp[i] += g * vec[i]
 
 
 @kernel
-def allocate_into(mix, act, eff_rows, eff_n, r, p, y, thrust, u, un):
+def allocate_into(mix, act, eff_rows, eff_n, r, p, y, thrust, sp, u, un, o_un):
     """ControlAllocationSequentialDesaturation with MC_AIRMODE 0 (module docstring): motor commands into u (n,)
-    and the unallocated normalized torque into un (3,), for the normalized torque (r, p, y) and thrust 0..1.
-    mix, act: (4, n) rows roll, pitch, yaw, thrust z; eff_rows (3, n); eff_n (3,)."""
-    n = u.shape[0]
+    and the unallocated normalized torque into un[o_un:o_un + 3], for the normalized torque (r, p, y) and
+    thrust 0..1. mix, act: (4, n) rows roll, pitch, yaw, thrust z; eff_rows (3, n); eff_n (3,); sp: (n,) work
+    space. Arrays (compiled) or lists (Python)."""
+    n = len(u)
     tz = -thrust
-    sp = np.empty(n)
     for i in range(n):
-        sp[i] = mix[0, i] * r + mix[1, i] * p + mix[3, i] * tz
+        sp[i] = mix[0][i] * r + mix[1][i] * p + mix[3][i] * tz
     _desaturate(sp, mix[3], act[3], 1.0, True)
     _desaturate(sp, mix[0], act[0], 1.0, False)
     _desaturate(sp, mix[1], act[1], 1.0, False)
     for i in range(n):
-        sp[i] = sp[i] + mix[2, i] * y
+        sp[i] = sp[i] + mix[2][i] * y
     _desaturate(sp, mix[2], act[2], 1.15, False)
     _desaturate(sp, mix[3], act[3], 1.0, True)
     for i in range(n):
@@ -192,8 +191,9 @@ def allocate_into(mix, act, eff_rows, eff_n, r, p, y, thrust, u, un):
         e = eff_n[k]
         if e != 0.0:
             got = 0.0
+            row = eff_rows[k]
             for i in range(n):
-                got += eff_rows[k, i] * u[i]
-            un[k] = asked - got / e
+                got += row[i] * u[i]
+            un[o_un + k] = asked - got / e
         else:
-            un[k] = asked - 0.0
+            un[o_un + k] = asked - 0.0

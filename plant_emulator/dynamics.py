@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from .jit import kernel
+from .jit import kernel, python
 from .scenario import Disturbance, Scenario, WindParams, quat_from_euler
 
 __all__ = [
@@ -139,13 +139,14 @@ def level_quaternion(qw: float, qx: float, qy: float, qz: float) -> tuple[float,
 class SineSum:
     """Fast evaluator of a :class:`~plant_emulator.scenario.Disturbance` on Python floats.
 
-    ``const_array`` (3,) and ``terms_array`` (m, 4: axis, amplitude, omega, phase) are the same terms for the
-    SIH tick's kernel (:func:`sine_sum_into`)."""
+    ``terms_list`` (rows of axis, amplitude, omega, phase) and ``terms_array`` (m, 4) are the same terms for the
+    SIH tick's kernel (:func:`sine_sum`), as Python or compiled."""
 
     def __init__(self, d: Disturbance) -> None:
         self.const = (float(d.constant[0]), float(d.constant[1]), float(d.constant[2]))
         self.terms = tuple((s.axis, float(s.amplitude), float(s.omega), float(s.phase)) for s in d.sines)
         self.const_array = np.array(self.const, dtype=float)
+        self.terms_list = [[float(a), amp, om, ph] for a, amp, om, ph in self.terms]
         self.terms_array = np.array([[float(a), amp, om, ph] for a, amp, om, ph in self.terms],
                                     dtype=float).reshape(-1, 4)
 
@@ -161,14 +162,21 @@ class SineSum:
 
 
 @kernel
-def sine_sum_into(const, terms, t, out):
-    """SineSum's value at t (s) into out (3,): const (3,) plus the terms (m, 4: axis, amplitude, omega, phase)."""
-    out[0] = const[0]
-    out[1] = const[1]
-    out[2] = const[2]
-    for j in range(terms.shape[0]):
-        a = int(terms[j, 0])
-        out[a] += terms[j, 1] * math.sin(terms[j, 2] * t + terms[j, 3])
+def sine_sum(const, terms, t):
+    """SineSum's value at t (s), 3 floats: const (3,) plus the terms (m rows of axis, amplitude, omega,
+    phase). Arrays (compiled) or lists (Python)."""
+    o0, o1, o2 = const[0], const[1], const[2]
+    for j in range(len(terms)):
+        row = terms[j]
+        v = row[1] * math.sin(row[2] * t + row[3])
+        a = int(row[0])
+        if a == 0:
+            o0 += v
+        elif a == 1:
+            o1 += v
+        else:
+            o2 += v
+    return o0, o1, o2
 
 
 class GustProcess:
@@ -192,45 +200,41 @@ class GustProcess:
         self.a = [math.exp(-h / t) for t in tau]
         self.b = [s * math.sqrt(max(0.0, 1.0 - a * a)) for s, a in zip(self.sigma, self.a)]
         self.rng = rng
-        # the kernel's arrays (gust_step): factors, the value, the block of normals and the next index
-        self.a_array, self.b_array = np.array(self.a), np.array(self.b)
-        self.buf = np.zeros(0)
+        # the block of normals (as a list and as an array, for gust_step as Python or compiled) and the next index
+        self.buf: list[float] = []
+        self.buf_array = np.zeros(0)
         self.i = 0
-        self.v = np.zeros(3)
+        self.value = [0.0, 0.0, 0.0]
         if self.enabled:
             n = self.rng.standard_normal(3)
-            self.v = np.array([self.sigma[k] * float(n[k]) for k in range(3)])
-
-    @property
-    def value(self) -> list[float]:
-        """The gust, (3,) m/s NED."""
-        return self.v.tolist()
+            self.value = [self.sigma[k] * float(n[k]) for k in range(3)]
 
     def steps_available(self) -> int:
         """Steps the block of normals still covers, drawing the next block when it is used up (the normals are
         drawn 3 x 4096 at a time: the same sequence as 3 per step)."""
         if not self.enabled:
             return 1 << 30
-        if self.i + 3 > self.buf.shape[0]:
-            self.buf = self.rng.standard_normal(3 * self._BLOCK)
+        if self.i + 3 > len(self.buf):
+            self.buf_array = self.rng.standard_normal(3 * self._BLOCK)
+            self.buf = self.buf_array.tolist()
             self.i = 0
-        return (self.buf.shape[0] - self.i) // 3
+        return (len(self.buf) - self.i) // 3
 
     def step(self) -> None:
         """Advance one physics step."""
         if not self.enabled:
             return
         self.steps_available()
-        gust_step(self.a_array, self.b_array, self.v, self.buf, self.i)
+        python(gust_step)(self.a, self.b, self.value, 0, self.buf, self.i)
         self.i += 3
 
 
 @kernel
-def gust_step(a, b, value, buf, i):
-    """One GustProcess step on arrays: value (3,) <- a value + b n with the normals buf[i:i + 3]."""
-    value[0] = a[0] * value[0] + b[0] * buf[i]
-    value[1] = a[1] * value[1] + b[1] * buf[i + 1]
-    value[2] = a[2] * value[2] + b[2] * buf[i + 2]
+def gust_step(a, b, value, o, buf, i):
+    """One GustProcess step: value[o:o + 3] <- a value + b n with the normals buf[i:i + 3]."""
+    value[o] = a[0] * value[o] + b[0] * buf[i]
+    value[o + 1] = a[1] * value[o + 1] + b[1] * buf[i + 1]
+    value[o + 2] = a[2] * value[o + 2] + b[2] * buf[i + 2]
 
 
 # --------------------------------------------------------------------------------------------------

@@ -19,7 +19,7 @@ import sys
 from collections.abc import Callable
 from typing import TypeVar
 
-__all__ = ["available", "disable", "enable", "enabled", "kernel"]
+__all__ = ["available", "disable", "enable", "enabled", "kernel", "python"]
 
 F = TypeVar("F", bound=Callable)
 
@@ -45,6 +45,11 @@ def available() -> bool:
 
 def enabled() -> bool:
     return _enabled
+
+
+def python(fn: F) -> F:
+    """The Python function of a kernel, compiled or not (for callers that pass Python lists)."""
+    return getattr(fn, "py_func", fn)
 
 
 def _rebind(mapping: dict[Callable, Callable]) -> None:

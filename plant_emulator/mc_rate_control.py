@@ -99,29 +99,40 @@ class RateControl:
         Returns:
             (3,) normalized torque setpoint (the allocator clips what it cannot produce).
         """
-        out = np.zeros(3)
-        rate_control_update(self.gains, self.state, np.asarray(rate, dtype=float), np.asarray(rate_sp, dtype=float),
-                            np.asarray(angular_accel, dtype=float), float(dt), bool(landed), out)
+        src = [float(v) for v in (*rate, *rate_sp, *angular_accel)]
+        st = self.state.tolist()
+        out = rate_control_update(self.gains.tolist(), st, 0, src, 0, 3, 6, float(dt), bool(landed))
+        self.state[:] = st
         return float(out[0]), float(out[1]), float(out[2])
 
 
 @kernel
-def rate_control_update(gains, st, rate, rate_sp, accel, dt, landed, out):
-    """RateControl::update per axis (module docstring) into out (3,): gains (15,), state st (9,) updated
-    in place (the integrators; the saturation flags are read), rate / rate_sp / accel (3,)."""
+def rate_control_update(gains, st, o, src, o_rate, o_sp, o_acc, dt, landed):
+    """RateControl::update per axis (module docstring): returns the normalized torque (3 floats). gains (15,);
+    the state st[o:o + 9] is updated in place (the integrators; the saturation flags are read); the rates,
+    set point and angular acceleration are src[o_rate:], src[o_sp:], src[o_acc:] (3 each)."""
     dt = min(max(dt, 0.000125), 0.02)  # PX4 guards dt the same way
+    out0 = out1 = out2 = 0.0
     for k in range(3):
-        e = rate_sp[k] - rate[k]
-        out[k] = gains[k] * e + st[k] - gains[6 + k] * accel[k] + gains[9 + k] * rate_sp[k]
+        sp = src[o_sp + k]
+        e = sp - src[o_rate + k]
+        v_out = gains[k] * e + st[o + k] - gains[6 + k] * src[o_acc + k] + gains[9 + k] * sp
+        if k == 0:
+            out0 = v_out
+        elif k == 1:
+            out1 = v_out
+        else:
+            out2 = v_out
         if not landed:
             ei = e
-            if st[3 + k] != 0.0:
+            if st[o + 3 + k] != 0.0:
                 ei = min(ei, 0.0)
-            if st[6 + k] != 0.0:
+            if st[o + 6 + k] != 0.0:
                 ei = max(ei, 0.0)
             f = ei / _I_FACTOR_RATE
             f = max(0.0, 1.0 - f * f)
-            v = st[k] + f * gains[3 + k] * ei * dt
+            v = st[o + k] + f * gains[3 + k] * ei * dt
             if math.isfinite(v):
                 lim = gains[12 + k]
-                st[k] = min(max(v, -lim), lim)
+                st[o + k] = min(max(v, -lim), lim)
+    return out0, out1, out2

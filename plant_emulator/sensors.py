@@ -114,7 +114,7 @@ class AngularVelocityFilter:
 
     def reset(self, rates: list[float] | tuple[float, ...] = (0.0, 0.0, 0.0)) -> None:
         """Settle every filter at constant rates (zero angular acceleration)."""
-        filter_reset(self.coef, self.st, float(rates[0]), float(rates[1]), float(rates[2]))
+        filter_reset(self.coef, self.st, 0, float(rates[0]), float(rates[1]), float(rates[2]))
         self._started = True
 
     def update(self, gyro: tuple[float, float, float]) -> None:
@@ -122,7 +122,7 @@ class AngularVelocityFilter:
         if not self._started:
             self.reset(gyro)
             return
-        angular_velocity_update(self.coef, self.st, float(gyro[0]), float(gyro[1]), float(gyro[2]))
+        angular_velocity_update(self.coef, self.st, 0, float(gyro[0]), float(gyro[1]), float(gyro[2]))
 
 
 FILTER_STATE_SIZE = 18  # per axis: LowPassFilter2p delays d1, d2; AlphaFilter y; previous raw sample; outputs
@@ -142,41 +142,42 @@ def filter_coefficients(sample_hz: float, gyro_cutoff_hz: float, dgyro_cutoff_hz
 
 
 @kernel
-def filter_reset(coef, st, r0, r1, r2):
-    """Settle the filters of ``st`` (:data:`FILTER_STATE_SIZE`,) at constant rates r (zero derivative), as
+def filter_reset(coef, st, o, r0, r1, r2):
+    """Settle the filters of st[o:o + FILTER_STATE_SIZE] at constant rates r (zero derivative), as
     LowPassFilter2p.reset and AlphaFilter.reset(0) do."""
     for k in range(3):
         x = r0 if k == 0 else (r1 if k == 1 else r2)
         j = 6 * k
         if coef[j] != 0.0:
             d = x / (1.0 + coef[j + 4] + coef[j + 5])
-            st[k] = d
-            st[3 + k] = d
-        st[6 + k] = 0.0
-        st[9 + k] = x
-        st[12 + k] = x
-        st[15 + k] = 0.0
+            st[o + k] = d
+            st[o + 3 + k] = d
+        st[o + 6 + k] = 0.0
+        st[o + 9 + k] = x
+        st[o + 12 + k] = x
+        st[o + 15 + k] = 0.0
 
 
 @kernel
-def angular_velocity_update(coef, st, g0, g1, g2):
-    """One raw gyro sample (g0, g1, g2) rad/s through the filters: st[12:15] the low-passed rates,
-    st[15:18] the low-passed derivative of the raw gyro (LowPassFilter2p.apply and AlphaFilter.apply)."""
+def angular_velocity_update(coef, st, o, g0, g1, g2):
+    """One raw gyro sample (g0, g1, g2) rad/s through the filters of st[o:o + FILTER_STATE_SIZE]: at o + 12
+    the low-passed rates, at o + 15 the low-passed derivative of the raw gyro (LowPassFilter2p.apply and
+    AlphaFilter.apply). st and coef: float arrays (compiled) or lists (Python)."""
     inv_dt = coef[21]
     for k in range(3):
         x = g0 if k == 0 else (g1 if k == 1 else g2)
         j = 6 * k
         if coef[j] != 0.0:
-            d1 = st[k]
-            d2 = st[3 + k]
+            d1 = st[o + k]
+            d2 = st[o + 3 + k]
             d0 = x - d1 * coef[j + 4] - d2 * coef[j + 5]
-            st[12 + k] = d0 * coef[j + 1] + d1 * coef[j + 2] + d2 * coef[j + 3]
-            st[3 + k] = d1
-            st[k] = d0
+            st[o + 12 + k] = d0 * coef[j + 1] + d1 * coef[j + 2] + d2 * coef[j + 3]
+            st[o + 3 + k] = d1
+            st[o + k] = d0
         else:
-            st[12 + k] = x
-        y = st[6 + k]
-        y += coef[18 + k] * ((x - st[9 + k]) * inv_dt - y)
-        st[6 + k] = y
-        st[15 + k] = y
-        st[9 + k] = x
+            st[o + 12 + k] = x
+        y = st[o + 6 + k]
+        y += coef[18 + k] * ((x - st[o + 9 + k]) * inv_dt - y)
+        st[o + 6 + k] = y
+        st[o + 15 + k] = y
+        st[o + 9 + k] = x

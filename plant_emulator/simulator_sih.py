@@ -31,9 +31,10 @@ import math
 
 import numpy as np
 
+from . import jit
 from .control_allocator import CA_PARAMS, ControlAllocator, allocate_into
 from .control_allocator import INT_PARAMS as CA_INT_PARAMS
-from .dynamics import GustProcess, SineSum, gust_step, sine_sum_into
+from .dynamics import GustProcess, SineSum, gust_step, sine_sum
 from .jit import kernel
 from .mc_rate_control import MC_RATE_PARAMS, RateControl, rate_control_update
 from .scenario import Scenario
@@ -133,6 +134,7 @@ class SihVehicle:
             self._ca.set_params({name: v})
         else:
             self._apply_params()
+        self._args = None  # the kernels' constant arguments are rebuilt
 
     @staticmethod
     def _inertia_of(p: dict[str, float]) -> np.ndarray:
@@ -169,9 +171,10 @@ class SihVehicle:
         self._Jinvf = tuple(tuple(float(x) for x in row) for row in self._Jinv)
         self._fcoef = filter_coefficients(self._hz, *self._filt_cfg)
         if hasattr(self, "_x"):  # a parameter changed while running: new filters settled at the current rates
-            x = self._x
-            filter_reset(self._fcoef, x[_X_FS:_X_FS + FILTER_STATE_SIZE], x[_X_W], x[_X_W + 1], x[_X_W + 2])
+            self._sync_mode()
             self._pack_consts()
+            x = self._x
+            filter_reset(self._kernel_args()[1], x, _X_FS, x[_X_W], x[_X_W + 1], x[_X_W + 2])
 
     # Lifecycle -------------------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
@@ -186,20 +189,18 @@ class SihVehicle:
         self._gust = GustProcess(sc.wind, self._dt, g_rng)
         self._meas_rng = m_rng
         self._noise_rng = n_rng
-        # draws are taken from blocks (the same sequence as drawing 6 / 9 at a time)
-        self._noise_buf = np.zeros(0)
+        # normals are drawn in blocks (the same sequence as 6 / 9 / 3 at a time), kept as a list and as an array
+        # (for the kernels as Python and compiled): IMU noise, estimator errors, the tilt-error model
+        self._noise_buf: tuple[list[float], np.ndarray] = ([], np.zeros(0))
         self._noise_i = 0
-        self._meas_buf = np.zeros(0)
+        self._meas_buf: tuple[list[float], np.ndarray] = ([], np.zeros(0))
         self._meas_i = 0
+        self._ekf_buf: tuple[list[float], np.ndarray] = ([], np.zeros(0))
+        self._ekf_i = 0
         self._noise = bool(sc.sensors.enabled)
         sens = sc.sensors
-        self._sens_f = (tuple(float(x) for x in sens.position_std_m), tuple(float(x) for x in sens.velocity_std_mps),
-                        tuple(float(x) for x in sens.attitude_std_rad), float(sens.position_tau_s),
-                        float(sens.velocity_tau_s))
         tstd = tuple(float(x) for x in sens.tilt_error_std_rad)
-        self._tilt_f = (tstd, float(sens.tilt_error_tau_s), float(sens.velocity_error_tau_s),
-                        float(sens.position_error_tau_s)) if any(x > 0.0 for x in tstd) else None
-        self._pint_tau = float(sens.position_error_tau_s) if sens.integrate_velocity_error else 0.0
+        self._tilt = any(x > 0.0 for x in tstd)
         self._g = float(sc.gravity)
         self._mean_wind = tuple(float(x) for x in sc.wind.mean_mps)
         self._zv = SineSum(sc.zeta_v)
@@ -207,77 +208,116 @@ class SihVehicle:
         self._acc = 0.0
         self._gz = float(sc.ground.z) if sc.ground.enabled else math.inf
         mc = list(sc.mass_changes)
-        self._mc_t = np.array([float(t) for t, _ in mc], dtype=float)
-        self._mc_m = np.array([float(m) for _, m in mc], dtype=float)
-        # the SIH loop's state (one float array: the tick kernel's; see the _X_* offsets)
-        x = np.zeros(_X_SIZE)
+        self._mc = ([float(t) for t, _ in mc], [float(m) for _, m in mc])
+        # the estimator-like errors' parameters (sih_measure; see the _S_* offsets)
+        sv = [0.0] * _S_SIZE
+        sv[_S_NOISE], sv[_S_G] = (1.0 if self._noise else 0.0), self._g
+        sv[_S_POS:_S_POS + 3] = [float(x) for x in sens.position_std_m]
+        sv[_S_VEL:_S_VEL + 3] = [float(x) for x in sens.velocity_std_mps]
+        sv[_S_ATT:_S_ATT + 3] = [float(x) for x in sens.attitude_std_rad]
+        sv[_S_PTAU], sv[_S_VTAU] = float(sens.position_tau_s), float(sens.velocity_tau_s)
+        sv[_S_PINT] = float(sens.position_error_tau_s) if sens.integrate_velocity_error else 0.0
+        if self._tilt:
+            sv[_S_TILT] = 1.0
+            sv[_S_TSTD:_S_TSTD + 3] = list(tstd)
+            sv[_S_TTAU], sv[_S_TTAUV] = float(sens.tilt_error_tau_s), float(sens.velocity_error_tau_s)
+            sv[_S_TTAUP] = float(sens.position_error_tau_s)
+        self._s = sv
+        # the SIH loop's state (see the _X_* offsets): a list for the kernels as Python, an array when compiled
+        old = getattr(self, "_x", None)
+        x = [0.0] * _X_SIZE
         x[_X_P:_X_P + 3] = [float(v) for v in ini.position]
         x[_X_V:_X_V + 3] = [float(v) for v in ini.velocity]
         x[_X_Q:_X_Q + 4] = [float(v) for v in ini.quaternion]
         x[_X_W:_X_W + 3] = [float(v) for v in ini.body_rates]
         x[_X_GRD] = 1.0 if ini.landed else 0.0
         u0 = 0.0 if ini.landed else min(max(ini.thrust_n / (4.0 * self._tmax), 0.0), 1.0)
-        x[_X_U:_X_U + 4] = u0
-        x[_X_USP:_X_USP + 4] = u0
+        x[_X_U:_X_U + 4] = [u0] * 4
+        x[_X_USP:_X_USP + 4] = [u0] * 4
         x[_X_THR] = u0
         x[_X_MASS] = self._mass
-        self._x = x
-        self._pack_consts()
-        self._mass_changes_at(0.0)
-        self._rc.reset_integral()  # (its saturation flags stay: PX4 keeps the last allocator status)
-        filter_reset(self._fcoef, x[_X_FS:_X_FS + FILTER_STATE_SIZE], x[_X_W], x[_X_W + 1], x[_X_W + 2])
+        x[_X_GV:_X_GV + 3] = self._gust.value
+        if old is not None:  # the rate controller's saturation flags outlive a reset (PX4's last allocator status)
+            x[_X_RCS + 3:_X_RCS + 9] = [float(v) for v in old[_X_RCS + 3:_X_RCS + 9]]
+        # the estimator-like errors: Gauss-Markov position and velocity errors, the velocity error integrated
+        # into the position (integrate_velocity_error), the tilt-error model's attitude error (body rotation
+        # vector, rad), the velocity error it integrates into (m/s), the position error (m), the last read-out
+        e = [0.0] * _E_SIZE
+        e[_E_T] = math.nan
         x[_X_GYR:_X_GYR + 3] = x[_X_W:_X_W + 3]
-        # the estimator-like errors (sih_measure): Gauss-Markov position and velocity errors, the velocity error
-        # integrated into the position (integrate_velocity_error), the tilt-error model's attitude error (body
-        # rotation vector, rad), the velocity error it integrates into (m/s) and the position error (m)
-        self._e = np.zeros(_E_SIZE)
-        self._e[_E_T] = math.nan
-        self._meas_out = np.zeros(13)
-        self._ekf_buf = np.zeros(0)
-        self._ekf_i = 0
-        sv = np.zeros(_S_SIZE)
-        sv[_S_NOISE], sv[_S_G] = (1.0 if self._noise else 0.0), self._g
-        pos_std, vel_std, att_std, pos_tau, vel_tau = self._sens_f
-        sv[_S_POS:_S_POS + 3], sv[_S_VEL:_S_VEL + 3], sv[_S_ATT:_S_ATT + 3] = pos_std, vel_std, att_std
-        sv[_S_PTAU], sv[_S_VTAU], sv[_S_PINT] = pos_tau, vel_tau, self._pint_tau
-        if self._tilt_f is not None:
-            sv[_S_TILT] = 1.0
-            sv[_S_TSTD:_S_TSTD + 3] = self._tilt_f[0]
-            sv[_S_TTAU], sv[_S_TTAUV], sv[_S_TTAUP] = self._tilt_f[1:]
-        self._s = sv
+        self._x, self._e, self._jit = x, e, False
+        self._args: tuple | None = None
+        on = self._sync_mode()
+        self._pack_consts()
+        a = self._kernel_args()
+        self._mass_changes_at(0.0)
+        x = self._x
+        filter_reset(a[1], x, _X_FS, x[_X_W], x[_X_W + 1], x[_X_W + 2])
         self._imu_ticks_available()
-        self._noise_i = imu_update(x, self._c, self._fcoef, self._noise_buf, self._noise_i)
+        self._noise_i = imu_update(x, a[0], a[1], self._noise_buf[on], self._noise_i)
 
     def _pack_consts(self) -> None:
         """The tick kernel's constants (see the _C_* offsets) from the parameters and the scenario."""
-        c = np.zeros(_C_SIZE)
+        c = [0.0] * _C_SIZE
         c[_C_DT], c[_C_AMOT], c[_C_TMAX] = self._dt, self._a_mot, self._tmax
         c[_C_KR], c[_C_KP], c[_C_KY], c[_C_KDW] = self._k_roll, self._k_pitch, self._k_yaw, self._kdw
-        c[_C_FK:_C_FK + 3] = self._fa_k
-        c[_C_J:_C_J + 9] = np.asarray(self._Jf, dtype=float).reshape(9)
-        c[_C_JI:_C_JI + 9] = np.asarray(self._Jinvf, dtype=float).reshape(9)
+        c[_C_FK:_C_FK + 3] = list(self._fa_k)
+        c[_C_J:_C_J + 9] = [float(v) for row in self._Jf for v in row]
+        c[_C_JI:_C_JI + 9] = [float(v) for row in self._Jinvf for v in row]
         c[_C_G], c[_C_GZ] = self._g, self._gz
-        c[_C_MW:_C_MW + 3] = self._mean_wind
+        c[_C_MW:_C_MW + 3] = list(self._mean_wind)
         c[_C_NOISE] = 1.0 if self._noise else 0.0
         c[_C_GUST] = 1.0 if self._gust.enabled else 0.0
-        c[_C_GN:_C_GN + 3] = SIH_GYRO_NOISE
-        c[_C_AN:_C_AN + 3] = SIH_ACCEL_NOISE
+        c[_C_GN:_C_GN + 3] = list(SIH_GYRO_NOISE)
+        c[_C_AN:_C_AN + 3] = list(SIH_ACCEL_NOISE)
         c[_C_WMAX] = _W_MAX
         c[_C_EPS] = _F32_EPS
         self._c = c
+        self._args = None
+
+    def _sync_mode(self) -> bool:
+        """Hold the state in the representation of the kernels' mode (plant_emulator.jit): Python lists, or
+        float arrays once compiled. Returns whether compiled."""
+        on = jit.enabled()
+        if on != self._jit:
+            self._x = np.array(self._x, dtype=float) if on else self._x.tolist()
+            self._e = np.array(self._e, dtype=float) if on else self._e.tolist()
+            self._jit, self._args = on, None
+        return on
+
+    def _kernel_args(self) -> tuple:
+        """The kernels' constant arguments in the current mode's representation (rebuilt after a change)."""
+        if self._args is None:
+            conv = (lambda v: np.ascontiguousarray(v, dtype=float).copy()) if self._jit else (
+                lambda v: np.asarray(v, dtype=float).tolist())
+            ca, g = self._ca, self._gust
+            self._args = (conv(self._c), conv(self._fcoef), conv(self._rc.gains), conv(ca.mix_rows), conv(ca.active),
+                          conv(ca.eff_rows), conv(ca.eff_n), conv(self._zv.const_array),
+                          self._zv.terms_array if self._jit else self._zv.terms_list, conv(self._zw.const_array),
+                          self._zw.terms_array if self._jit else self._zw.terms_list, conv(g.a), conv(g.b),
+                          conv(self._mc[0]), conv(self._mc[1]), conv([0.0] * ca.n), conv([0.0] * ca.n),
+                          conv(self._s), conv([0.0] * 13))
+        return self._args
+
+    def _vals(self, a: int, b: int) -> list[float]:
+        """x[a:b] as Python floats."""
+        v = self._x[a:b]
+        return v.tolist() if self._jit else v
 
     def _mass_changes_at(self, t: float) -> None:
-        if mass_changes_at(t, self._mc_t, self._mc_m, self._x):
+        mc_t, mc_m = (np.array(self._mc[0]), np.array(self._mc[1])) if self._jit else self._mc
+        if mass_changes_at(t, mc_t, mc_m, self._x):
             self._params["SIH_MASS"] = self._mass = float(self._x[_X_MASS])
 
     def _imu_ticks_available(self) -> int:
         """Ticks the block of IMU normals still covers, drawing the next block when it is used up."""
         if not self._noise:
             return 1 << 30
-        if self._noise_i + 6 > self._noise_buf.shape[0]:
-            self._noise_buf = self._noise_rng.standard_normal(6 * 4096)
+        if self._noise_i + 6 > len(self._noise_buf[0]):
+            arr = self._noise_rng.standard_normal(6 * 4096)
+            self._noise_buf = (arr.tolist(), arr)
             self._noise_i = 0
-        return (self._noise_buf.shape[0] - self._noise_i) // 6
+        return (len(self._noise_buf[0]) - self._noise_i) // 6
 
     # Commands --------------------------------------------------------------------------------------
     def command_rates(self, body_rates_sp, thrust_n: float) -> None:
@@ -329,18 +369,18 @@ class SihVehicle:
         self._acc += d
         n = int(math.floor(self._acc / self._dt + 1e-6))
         self._acc = max(0.0, self._acc - n * self._dt)
-        x, g, ca, mass0 = self._x, self._gust, self._ca, self._x[_X_MASS]
-        while n > 0:  # in runs that the blocks of normals cover (they are drawn in Python)
+        on = self._sync_mode()
+        x, g, mass0 = self._x, self._gust, self._x[_X_MASS]
+        (c, fcoef, rg, mix, act, effr, effn, zvc, zvt, zwc, zwt, ga, gb, mct, mcm, spw, uw) = self._kernel_args()[:17]
+        while n > 0:  # in runs that the blocks of normals cover (they are drawn here)
             m = min(n, self._imu_ticks_available(), g.steps_available())
-            g.i, self._noise_i = sih_ticks(m, x, self._c, self._fcoef, self._rc.gains, self._rc.state, ca.mix_rows,
-                                           ca.active, ca.eff_rows, ca.eff_n, self._zv.const_array,
-                                           self._zv.terms_array, self._zw.const_array, self._zw.terms_array,
-                                           g.a_array, g.b_array, g.v, g.buf, g.i, self._noise_buf, self._noise_i,
-                                           self._mc_t, self._mc_m)
+            g.i, self._noise_i = sih_ticks(m, x, c, fcoef, rg, mix, act, effr, effn, zvc, zvt, zwc, zwt, ga, gb,
+                                           g.buf_array if on else g.buf, g.i, self._noise_buf[on], self._noise_i,
+                                           mct, mcm, spw, uw)
             n -= m
         if x[_X_MASS] != mass0:
             self._params["SIH_MASS"] = self._mass = float(x[_X_MASS])
-        if not math.isfinite(sum(x[_X_P:_X_W].tolist())):  # NaN and inf propagate
+        if not math.isfinite(sum(self._vals(_X_P, _X_W))):  # NaN and inf propagate
             raise FloatingPointError(f"SIH state became non-finite at t = {self.t:.4f} s")
 
     # Read-out --------------------------------------------------------------------------------------
@@ -360,7 +400,7 @@ class SihVehicle:
     @property
     def thrust_n(self) -> float:
         """Actual collective thrust (after the motor lag), N."""
-        return self._tmax * sum(self._x[_X_U:_X_U + 4].tolist())
+        return self._tmax * sum(self._vals(_X_U, _X_U + 4))
 
     @property
     def thrust_cmd_n(self) -> float:
@@ -368,54 +408,57 @@ class SihVehicle:
 
     @property
     def torque_nm(self) -> np.ndarray:
-        return self._x[_X_TQ:_X_TQ + 3].copy()
+        return np.array(self._vals(_X_TQ, _X_TQ + 3))
 
     @property
     def motor_outputs(self) -> list[float]:
         """Motor states 0..1 (after SIH_T_TAU)."""
-        return self._x[_X_U:_X_U + 4].tolist()
+        return list(self._vals(_X_U, _X_U + 4))
 
     @property
     def wind_ned(self) -> np.ndarray:
-        mw, gv = self._mean_wind, self._gust.value
+        mw, gv = self._mean_wind, self._vals(_X_GV, _X_GV + 3)
         return np.array([mw[0] + gv[0], mw[1] + gv[1], mw[2] + gv[2]])
 
     @property
     def true_quaternion(self) -> tuple[float, float, float, float]:
         """The true attitude (w, x, y, z), body FRD -> NED, as floats (a cheap read of ``state.quaternion``)."""
-        q = self._x[_X_Q:_X_Q + 4].tolist()
+        q = self._vals(_X_Q, _X_Q + 4)
         return (q[0], q[1], q[2], q[3])
 
     @property
     def state(self) -> RigidBodyState:
-        x = self._x
-        return RigidBodyState(t=self.t, position=x[_X_P:_X_P + 3].copy(), velocity=x[_X_V:_X_V + 3].copy(),
-                              quaternion=x[_X_Q:_X_Q + 4].copy(), body_rates=x[_X_W:_X_W + 3].copy())
+        x = self._vals(0, _X_VD)
+        return RigidBodyState(t=self.t, position=np.array(x[_X_P:_X_P + 3]), velocity=np.array(x[_X_V:_X_V + 3]),
+                              quaternion=np.array(x[_X_Q:_X_Q + 4]), body_rates=np.array(x[_X_W:_X_W + 3]))
 
     def true_acceleration_ned(self) -> np.ndarray:
-        return np.zeros(3) if self._x[_X_GRD] != 0.0 else self._x[_X_VD:_X_VD + 3].copy()
+        return np.zeros(3) if self._x[_X_GRD] != 0.0 else np.array(self._vals(_X_VD, _X_VD + 3))
 
     def measure(self) -> Measurement:
         """What PX4 publishes at the last tick: estimator position/velocity/attitude (with the scenario's
         errors), the filtered body rates, the accelerometer and the kinematic acceleration."""
-        x = self._x
+        on = self._sync_mode()
         if self._noise:  # the blocks of normals must cover this read-out (drawn 9 / 3 at a time)
-            if self._meas_i + 9 > self._meas_buf.shape[0]:
-                self._meas_buf = self._meas_rng.standard_normal(9 * 4096)
-                self._meas_i = 0
-            if self._tilt_f is not None and self._ekf_i + 3 > self._ekf_buf.shape[0]:
-                self._ekf_buf = self._ekf_rng.standard_normal(3 * 4096)
-                self._ekf_i = 0
-        out = self._meas_out
-        self._meas_i, self._ekf_i = sih_measure(x, self.t, self._s, self._e, self._meas_buf, self._meas_i,
-                                                self._ekf_buf, self._ekf_i, out)
-        o = out.copy()
-        return Measurement(t=self.t, position=o[0:3], velocity=o[3:6], quaternion=o[6:10],
-                           body_rates=x[_X_FS + 12:_X_FS + 15].copy(), specific_force_body=x[_X_ACC:_X_ACC + 3].copy(),
-                           acceleration_ned=o[10:13], landed=bool(x[_X_GRD]))
+            if self._meas_i + 9 > len(self._meas_buf[0]):
+                arr = self._meas_rng.standard_normal(9 * 4096)
+                self._meas_buf, self._meas_i = (arr.tolist(), arr), 0
+            if self._tilt and self._ekf_i + 3 > len(self._ekf_buf[0]):
+                arr = self._ekf_rng.standard_normal(3 * 4096)
+                self._ekf_buf, self._ekf_i = (arr.tolist(), arr), 0
+        a = self._kernel_args()
+        out = a[18]
+        self._meas_i, self._ekf_i = sih_measure(self._x, self.t, a[17], self._e, self._meas_buf[on], self._meas_i,
+                                                self._ekf_buf[on], self._ekf_i, out)
+        o = np.array(out, dtype=float)
+        xs = self._vals(_X_ACC, _X_FS + 15)
+        f = xs[0:3]
+        w = xs[_X_FS + 12 - _X_ACC:_X_FS + 15 - _X_ACC]
+        return Measurement(t=self.t, position=o[0:3], velocity=o[3:6], quaternion=o[6:10], body_rates=np.array(w),
+                           specific_force_body=np.array(f), acceleration_ned=o[10:13], landed=bool(self._x[_X_GRD]))
 
 
-# The tick kernel's state array x (floats; flags are 0.0 / 1.0) and constants c: offsets.
+# The tick kernel's state x (floats; flags are 0.0 / 1.0) and constants c: offsets.
 _X_P, _X_V, _X_Q, _X_W, _X_VD = 0, 3, 6, 10, 13  # position, velocity, quaternion, body rates, v_dot (NED, FRD)
 _X_U, _X_USP, _X_TQ = 16, 20, 24  # motor states 0..1, their set points (the allocation), body torque N m
 _X_ACC, _X_ACCRAW, _X_GYR = 27, 30, 33  # accelerometer (mean of two samples), its last raw sample, raw gyro
@@ -423,8 +466,10 @@ _X_RSP, _X_DTQ = 36, 39  # offboard rate set point; normalized torque that bypas
 _X_THR, _X_GRD, _X_HASRAW, _X_DIRECT, _X_K, _X_MASS, _X_MCI = 42, 43, 44, 45, 46, 47, 48  # thrust 0..1, grounded,
 #   a raw accelerometer sample exists, direct torque, ticks so far, mass kg, next mass change
 _X_FS = 49  # the gyro filters (sensors.FILTER_STATE_SIZE): rates at +12, derivative at +15
-_X_UN = _X_FS + FILTER_STATE_SIZE  # the allocator's unallocated normalized torque
-_X_SIZE = _X_UN + 3
+_X_UN = _X_FS + FILTER_STATE_SIZE  # the allocator's unallocated normalized torque (3)
+_X_RCS = _X_UN + 3  # mc_rate_control: integrators (3), positive and negative saturation flags (3 + 3)
+_X_GV = _X_RCS + 9  # the gust (3), m/s NED
+_X_SIZE = _X_GV + 3
 _C_DT, _C_AMOT, _C_TMAX, _C_KR, _C_KP, _C_KY, _C_KDW = 0, 1, 2, 3, 4, 5, 6
 _C_FK, _C_J, _C_JI = 7, 10, 19  # drag factors (3), inertia (9, row-major) and its inverse (9)
 _C_G, _C_GZ, _C_MW, _C_NOISE, _C_GUST, _C_GN, _C_AN, _C_WMAX, _C_EPS = 28, 29, 30, 33, 34, 35, 38, 41, 42
@@ -456,7 +501,7 @@ def mass_changes_at(t, mc_t, mc_m, x):
     """Apply the scenario's mass changes due at t (s) to x; True if one was applied."""
     changed = False
     i = int(x[_X_MCI])
-    while i < mc_t.shape[0] and t >= mc_t[i] - 1e-9:
+    while i < len(mc_t) and t >= mc_t[i] - 1e-9:
         x[_X_MASS] = mc_m[i]
         i += 1
         changed = True
@@ -496,51 +541,49 @@ def imu_update(x, c, fcoef, buf, i):
     x[_X_HASRAW] = 1.0
     x[_X_ACC], x[_X_ACC + 1], x[_X_ACC + 2] = 0.5 * (r0 + p0), 0.5 * (r1 + p1), 0.5 * (r2 + p2)
     x[_X_GYR], x[_X_GYR + 1], x[_X_GYR + 2] = g0, g1, g2
-    angular_velocity_update(fcoef, x[_X_FS:_X_FS + FILTER_STATE_SIZE], g0, g1, g2)
+    angular_velocity_update(fcoef, x, _X_FS, g0, g1, g2)
     return i
 
 
 @kernel
-def sih_control(x, c, rgains, rstate, mix, act, eff_rows, eff_n, tq, u_out):
+def sih_control(x, c, rgains, mix, act, eff_rows, eff_n, sp_work, u_work):
     """mc_rate_control on the new vehicle_angular_velocity (or the direct torque), then control_allocator:
     the motor set points of the next tick, and the allocator's saturation report for the rate controller."""
     if x[_X_GRD] != 0.0 and x[_X_THR] <= 0.0:
         # disarmed on the ground: PX4 outputs the disarmed value, integrators reset
-        rstate[0] = rstate[1] = rstate[2] = 0.0
+        x[_X_RCS] = x[_X_RCS + 1] = x[_X_RCS + 2] = 0.0
         for j in range(4):
             x[_X_USP + j] = 0.0
         return
     if x[_X_DIRECT] != 0.0:
-        tq[0], tq[1], tq[2] = x[_X_DTQ], x[_X_DTQ + 1], x[_X_DTQ + 2]
+        tq0, tq1, tq2 = x[_X_DTQ], x[_X_DTQ + 1], x[_X_DTQ + 2]
     else:
-        rate_control_update(rgains, rstate, x[_X_FS + 12:_X_FS + 15], x[_X_RSP:_X_RSP + 3], x[_X_FS + 15:_X_FS + 18],
-                            c[_C_DT], x[_X_GRD] != 0.0, tq)
-    un = x[_X_UN:_X_UN + 3]
-    allocate_into(mix, act, eff_rows, eff_n, tq[0], tq[1], tq[2], x[_X_THR], u_out, un)
+        tq0, tq1, tq2 = rate_control_update(rgains, x, _X_RCS, x, _X_FS + 12, _X_RSP, _X_FS + 15, c[_C_DT],
+                                            x[_X_GRD] != 0.0)
+    allocate_into(mix, act, eff_rows, eff_n, tq0, tq1, tq2, x[_X_THR], sp_work, u_work, x, _X_UN)
     for j in range(4):
-        x[_X_USP + j] = u_out[j]
-    if un[0] * un[0] + un[1] * un[1] + un[2] * un[2] <= 1e-6:
+        x[_X_USP + j] = u_work[j]
+    un0, un1, un2 = x[_X_UN], x[_X_UN + 1], x[_X_UN + 2]
+    if un0 * un0 + un1 * un1 + un2 * un2 <= 1e-6:
         for k in range(3):
-            rstate[3 + k] = 0.0
-            rstate[6 + k] = 0.0
+            x[_X_RCS + 3 + k] = 0.0
+            x[_X_RCS + 6 + k] = 0.0
     else:
         eps = c[_C_EPS]
         for k in range(3):
-            rstate[3 + k] = 1.0 if un[k] > eps else 0.0
-            rstate[6 + k] = 1.0 if un[k] < -eps else 0.0
+            un = x[_X_UN + k]
+            x[_X_RCS + 3 + k] = 1.0 if un > eps else 0.0
+            x[_X_RCS + 6 + k] = 1.0 if un < -eps else 0.0
 
 
 @kernel
-def sih_ticks(n, x, c, fcoef, rgains, rstate, mix, act, eff_rows, eff_n, zv_c, zv_t, zw_c, zw_t,
-              gust_a, gust_b, gust_v, gust_buf, gust_i, imu_buf, imu_i, mc_t, mc_m):
+def sih_ticks(n, x, c, fcoef, rgains, mix, act, eff_rows, eff_n, zv_c, zv_t, zw_c, zw_t, gust_a, gust_b,
+              gust_buf, gust_i, imu_buf, imu_i, mc_t, mc_m, sp_work, u_work):
     """n lockstep ticks of the SIH loop (module docstring), in sih.cpp's order and arithmetic, on the state x.
     The blocks of normals (gusts: 3 per tick from gust_i when c's gust flag is set; IMU: 6 per tick from
-    imu_i when its noise flag is set) must cover the n ticks. Returns the next (gust_i, imu_i)."""
+    imu_i when its noise flag is set) must cover the n ticks. Returns the next (gust_i, imu_i). Arguments:
+    float arrays (compiled) or lists (Python)."""
     dt = c[_C_DT]
-    zv = np.empty(3)
-    zw = np.empty(3)
-    tq = np.empty(3)
-    u_out = np.empty(mix.shape[1])
     for _ in range(n):
         t = (x[_X_K] + 1.0) * dt
         mass_changes_at(t, mc_t, mc_m, x)
@@ -554,7 +597,7 @@ def sih_ticks(n, x, c, fcoef, rgains, rstate, mix, act, eff_rows, eff_n, zv_c, z
         tq1 = c[_C_KP] * (u0 - u1 + u2 - u3)
         tq2 = c[_C_KY] * (u0 + u1 - u2 - u3)
         x[_X_TQ], x[_X_TQ + 1], x[_X_TQ + 2] = tq0, tq1, tq2
-        gv0, gv1, gv2 = gust_v[0], gust_v[1], gust_v[2]
+        gv0, gv1, gv2 = x[_X_GV], x[_X_GV + 1], x[_X_GV + 2]
         qw, qx, qy, qz = x[_X_Q], x[_X_Q + 1], x[_X_Q + 2], x[_X_Q + 3]
         nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         qw, qx, qy, qz = qw / nq, qx / nq, qy / nq, qz / nq
@@ -564,11 +607,11 @@ def sih_ticks(n, x, c, fcoef, rgains, rstate, mix, act, eff_rows, eff_n, zv_c, z
         r22 = 1 - 2 * (qx * qx + qy * qy)
         m = x[_X_MASS]
         vx, vy, vz = x[_X_V], x[_X_V + 1], x[_X_V + 2]
-        sine_sum_into(zv_c, zv_t, t, zv)
+        zv0, zv1, zv2 = sine_sum(zv_c, zv_t, t)
         mt = -thrust
-        vd0 = ((0.0 + c[_C_FK] * (vx - (c[_C_MW] + gv0))) + r02 * mt) / m + zv[0]
-        vd1 = ((0.0 + c[_C_FK + 1] * (vy - (c[_C_MW + 1] + gv1))) + r12 * mt) / m + zv[1]
-        vd2 = ((m * c[_C_G] + c[_C_FK + 2] * (vz - (c[_C_MW + 2] + gv2))) + r22 * mt) / m + zv[2]
+        vd0 = ((0.0 + c[_C_FK] * (vx - (c[_C_MW] + gv0))) + r02 * mt) / m + zv0
+        vd1 = ((0.0 + c[_C_FK + 1] * (vy - (c[_C_MW + 1] + gv1))) + r12 * mt) / m + zv1
+        vd2 = ((m * c[_C_G] + c[_C_FK + 2] * (vz - (c[_C_MW + 2] + gv2))) + r22 * mt) / m + zv2
         w0, w1, w2 = x[_X_W], x[_X_W + 1], x[_X_W + 2]
         J = _C_J
         h0 = c[J] * w0 + c[J + 1] * w1 + c[J + 2] * w2
@@ -578,11 +621,11 @@ def sih_ticks(n, x, c, fcoef, rgains, rstate, mix, act, eff_rows, eff_n, zv_c, z
         e0 = tq0 - kdw * w0 - (w1 * h2 - w2 * h1)
         e1 = tq1 - kdw * w1 - (w2 * h0 - w0 * h2)
         e2 = tq2 - kdw * w2 - (w0 * h1 - w1 * h0)
-        sine_sum_into(zw_c, zw_t, t, zw)
+        zw0, zw1, zw2 = sine_sum(zw_c, zw_t, t)
         Ji = _C_JI
-        wd0 = (c[Ji] * e0 + c[Ji + 1] * e1 + c[Ji + 2] * e2) + zw[0]
-        wd1 = (c[Ji + 3] * e0 + c[Ji + 4] * e1 + c[Ji + 5] * e2) + zw[1]
-        wd2 = (c[Ji + 6] * e0 + c[Ji + 7] * e1 + c[Ji + 8] * e2) + zw[2]
+        wd0 = (c[Ji] * e0 + c[Ji + 1] * e1 + c[Ji + 2] * e2) + zw0
+        wd1 = (c[Ji + 3] * e0 + c[Ji + 4] * e1 + c[Ji + 5] * e2) + zw1
+        wd2 = (c[Ji + 6] * e0 + c[Ji + 7] * e1 + c[Ji + 8] * e2) + zw2
         if x[_X_P + 2] > c[_C_GZ] and (vd2 > 0.0 or vz > 0.0):
             # sih.cpp's fake ground: stop, and an accelerometer reading that stops the body in one step
             if x[_X_GRD] == 0.0:
@@ -608,10 +651,10 @@ def sih_ticks(n, x, c, fcoef, rgains, rstate, mix, act, eff_rows, eff_n, zv_c, z
         x[_X_VD], x[_X_VD + 1], x[_X_VD + 2] = vd0, vd1, vd2
         x[_X_K] += 1.0
         if c[_C_GUST] != 0.0:
-            gust_step(gust_a, gust_b, gust_v, gust_buf, gust_i)
+            gust_step(gust_a, gust_b, x, _X_GV, gust_buf, gust_i)
             gust_i += 3
         imu_i = imu_update(x, c, fcoef, imu_buf, imu_i)
-        sih_control(x, c, rgains, rstate, mix, act, eff_rows, eff_n, tq, u_out)
+        sih_control(x, c, rgains, mix, act, eff_rows, eff_n, sp_work, u_work)
     return gust_i, imu_i
 
 
