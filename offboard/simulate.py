@@ -258,6 +258,9 @@ def run(
         loop = FopdtRateLoop(model, h, hover, noise_std=rate_noise_std, noise_tau_s=rate_noise_tau_s, rng=rng)
     held = None
     vobs = VelocityBiasObserver(mission.vehicle.velocity_observer)  # as the daemon: the vehicle file's
+    observe = vobs.enabled
+    sample = mission.trajectory.sample
+    diverge2 = diverge_m * diverge_m
     for k in range(-n_warm, n):
         t = k * Ts
         meas = veh.measure()
@@ -269,9 +272,9 @@ def run(
             meas = replace(meas, position=held[0], velocity=held[1])
         state = _state_of(meas, offset, use_acceleration)
         state.t = t
-        if vobs.enabled:
+        if observe:
             state.velocity = vobs.update(t, state.position, state.velocity) if fresh else vobs.correct(state.velocity)
-        r = mission.trajectory.sample(t) if k >= 0 else r0
+        r = sample(t) if k >= 0 else r0
         if k == -n_warm:
             ctrl.reset(state, r)
         sp = ctrl.update(state, r)
@@ -287,11 +290,13 @@ def run(
             thr.append(float(sp.thrust_n))
             rates.append(sp.body_rates)
             sig.append(d.sigma_hat)
-            zt.append(max(abs(x) for x in d.z_tilde.tolist()) if d.z_tilde is not None else 0.0)
+            zt.append(d.z_tilde)  # max |z~| per step after the run
             tilt.append(_tilt_deg(veh.true_quaternion))
             wmeas.append(meas.body_rates)
-            e = (state.position - r.position).tolist()
-            if not e[0] * e[0] + e[1] * e[1] + e[2] * e[2] <= diverge_m * diverge_m or not state.is_finite():
+            e0, e1, e2 = state.position.tolist()
+            f0, f1, f2 = r.position.tolist()
+            e0, e1, e2 = e0 - f0, e1 - f1, e2 - f2
+            if not e0 * e0 + e1 * e1 + e2 * e2 <= diverge2 or not state.is_finite():
                 diverged, k_last = True, k
                 break
         queue.append(sp)
@@ -318,8 +323,9 @@ def run(
             a[:len(entries)] = np.array(entries[:rows], dtype=float)
         return a
 
+    zt_max = [0.0 if z is None else max(abs(x) for x in z.tolist()) for z in zt]
     res = SimResult(name, rate, hist(t_log), hist(pos, 3), hist(ref, 3), hist(thr), hist(rates, 3), hist(sig, 3),
-                    hist(zt), tilt_deg=hist(tilt), measured_rates=hist(wmeas, 3))
+                    hist(zt_max), tilt_deg=hist(tilt), measured_rates=hist(wmeas, 3))
     res.summary = summarize(res, mission, sc, inner_loop or "scenario", delay_steps)
     res.summary["diverged"] = diverged
     res.summary["nonfinite_setpoints"] = nonfinite

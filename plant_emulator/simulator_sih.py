@@ -328,7 +328,7 @@ class SihVehicle:
     def command_normalized(self, body_rates_sp, thrust_01: float) -> None:
         """Offboard rate setpoint with PX4's normalized thrust 0..1 (vehicle_rates_setpoint)."""
         r = _floats(body_rates_sp)
-        if len(r) != 3 or not all(math.isfinite(x) for x in r) or not math.isfinite(float(thrust_01)):
+        if len(r) != 3 or not math.isfinite(r[0] + r[1] + r[2] + float(thrust_01)):
             raise ValueError(f"rates/thrust must be 3 finite rates and a finite thrust, got {body_rates_sp!r}, "
                              f"{thrust_01!r}")
         x = self._x

@@ -211,81 +211,87 @@ class L1OffboardController(_BacksteppingBase):
         self._initialised = True
 
     def update(self, state: VehicleState, reference: Reference) -> RateThrustSetpoint:
-        """One period of the law. On Python floats, per NED axis i (the hot path of the daemon and of every
-        simulation; numpy's per-call cost on 3-vectors was most of the time); the arithmetic is the
+        """One period of the law. On Python floats, written out per NED axis (the hot path of the daemon and of
+        every simulation: numpy's per-call cost on 3-vectors was most of the time); the arithmetic is the
         matrix form's, term for term."""
         r = reference
-        p, v, q = state.position.tolist(), state.velocity.tolist(), state.attitude.tolist()
-        rp, rv, ra, rj = r.position.tolist(), r.velocity.tolist(), r.acceleration.tolist(), r.jerk.tolist()
+        p0, p1, p2 = state.position.tolist()
+        v0, v1, v2 = state.velocity.tolist()
+        q = state.attitude.tolist()
+        rp0, rp1, rp2 = r.position.tolist()
+        rv0, rv1, rv2 = r.velocity.tolist()
+        ra0, ra1, ra2 = r.acceleration.tolist()
+        rj0, rj1, rj2 = r.jerk.tolist()
         a = state.acceleration
-        # _bad_input on the lists: every input finite, a usable quaternion
-        ok = math.isfinite(sum(p) + sum(v) + sum(q) + sum(state.body_rates.tolist()) + state.t + sum(rp) + sum(rv)
-                           + sum(ra) + sum(rj) + sum(r.snap.tolist()) + r.yaw_rate
-                           + (0.0 if a is None else sum(a.tolist())))
+        # _bad_input on floats: every input finite, a usable quaternion
+        ok = math.isfinite(p0 + p1 + p2 + v0 + v1 + v2 + sum(q) + sum(state.body_rates.tolist()) + state.t
+                           + rp0 + rp1 + rp2 + rv0 + rv1 + rv2 + ra0 + ra1 + ra2 + rj0 + rj1 + rj2
+                           + sum(r.snap.tolist()) + r.yaw_rate + (0.0 if a is None else sum(a.tolist())))
         if not (ok and q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] > 1e-12):
             return self._hold()
         if not self._initialised:
             self.reset(state, reference)
-        R = rotmat_rows(q)
-        Ax, Av, At, kv = self._Ax, self._Av, self._At, self.kv
-        z_x = [p[i] - rp[i] for i in range(3)]
-        z_v = [v[i] - (rv[i] + Ax[i] * z_x[i]) for i in range(3)]  # (8), (9)
+        (R00, R01, R02), (R10, R11, R12), (R20, R21, R22) = rotmat_rows(q)
+        (ax0, ax1, ax2), (at0, at1, at2), kv = self._Ax, self._At, self.kv
+        zx0, zx1, zx2 = p0 - rp0, p1 - rp1, p2 - rp2
+        zv0, zv1, zv2 = v0 - (rv0 + ax0 * zx0), v1 - (rv1 + ax1 * zx1), v2 - (rv2 + ax2 * zx2)  # (8), (9)
 
         # adaptation at this sample (62)-(64), or the nominal model for the nonadaptive baseline
-        zh = self.adapt.z_hat.tolist()
+        zh0, zh1, zh2 = self.adapt.z_hat.tolist()
         if self.adaptive:
-            gain = self._gain
-            z_tilde = [zh[i] - z_v[i] for i in range(3)]
-            sigma = [gain[i] * z_tilde[i] for i in range(3)]
-            sigma_in = [sigma[i] * self._bias[i] for i in range(3)] if self.compensate else sigma
-        else:
-            vd_dot = [ra[i] + Ax[i] * (v[i] - rv[i]) for i in range(3)]  # v_d' below (12)
-            d, g = self._drag, self.g
-            sigma = [-d[i] * v[i] + (g if i == 2 else 0.0) - vd_dot[i] - Av[i] * z_v[i] + z_x[i]
-                     for i in range(3)]  # _sigma_v_nominal
-            z_tilde = [0.0, 0.0, 0.0]
-            sigma_in = sigma
+            g0, g1, g2 = self._gain
+            zt0, zt1, zt2 = zh0 - zv0, zh1 - zv1, zh2 - zv2
+            s0, s1, s2 = g0 * zt0, g1 * zt1, g2 * zt2
+            if self.compensate:
+                b0, b1, b2 = self._bias
+                si0, si1, si2 = s0 * b0, s1 * b1, s2 * b2
+            else:
+                si0, si1, si2 = s0, s1, s2
+        else:  # _sigma_v_nominal with v_d' = a_r + A_x (v - v_r) (below (12))
+            (av0, av1, av2), (d0, d1, d2), g = self._Av, self._drag, self.g
+            s0 = -d0 * v0 + 0.0 - (ra0 + ax0 * (v0 - rv0)) - av0 * zv0 + zx0
+            s1 = -d1 * v1 + 0.0 - (ra1 + ax1 * (v1 - rv1)) - av1 * zv1 + zx1
+            s2 = -d2 * v2 + g - (ra2 + ax2 * (v2 - rv2)) - av2 * zv2 + zx2
+            zt0 = zt1 = zt2 = 0.0
+            si0, si1, si2 = s0, s1, s2
 
         # T_d (16), T_d' (24) from the filter; with the reference feedforward its known part sigma_r is added
-        y0, y1, _ = self.filter_v.outputs()
-        if self.feedforward:
-            d = self._drag
-            k0 = [-d[i] * rv[i] - ra[i] for i in range(3)]  # sigma_r (_known_sigma)
-            k1 = [-d[i] * ra[i] - rj[i] for i in range(3)]
-            T_d = [-(y0[i] + k0[i]) / kv for i in range(3)]
-            T_d_dot = [-(y1[i] + k1[i]) / kv for i in range(3)]
-            f_in = [sigma_in[i] - k0[i] for i in range(3)]  # _filter_input
+        (y00, y01, y02), (y10, y11, y12), _ = self.filter_v.outputs()
+        if self.feedforward:  # sigma_r = -D^ v_r - a_r and its derivative (_known_sigma)
+            d0, d1, d2 = self._drag
+            k00, k01, k02 = -d0 * rv0 - ra0, -d1 * rv1 - ra1, -d2 * rv2 - ra2
+            k10, k11, k12 = -d0 * ra0 - rj0, -d1 * ra1 - rj1, -d2 * ra2 - rj2
+            td0, td1, td2 = -(y00 + k00) / kv, -(y01 + k01) / kv, -(y02 + k02) / kv
+            tdd0, tdd1, tdd2 = -(y10 + k10) / kv, -(y11 + k11) / kv, -(y12 + k12) / kv
+            f_in = (si0 - k00, si1 - k01, si2 - k02)  # _filter_input
         else:
-            T_d = [-y0[i] / kv for i in range(3)]
-            T_d_dot = [-y1[i] / kv for i in range(3)]
-            f_in = sigma_in
+            td0, td1, td2 = -y00 / kv, -y01 / kv, -y02 / kv
+            tdd0, tdd1, tdd2 = -y10 / kv, -y11 / kv, -y12 / kv
+            f_in = (si0, si1, si2)
         T = self.T
-        T_vec = [-T * R[0][2], -T * R[1][2], -T * R[2][2]]  # -T R e_z
-        xi = [T_d_dot[i] + At[i] * (T_vec[i] - T_d[i]) - kv * z_v[i] for i in range(3)]
+        tv0, tv1, tv2 = -T * R02, -T * R12, -T * R22  # T_vec = -T R e_z
+        xi0 = tdd0 + at0 * (tv0 - td0) - kv * zv0
+        xi1 = tdd1 + at1 * (tv1 - td1) - kv * zv1
+        xi2 = tdd2 + at2 * (tv2 - td2) - kv * zv2
         # (23): [w_xd, w_yd, T'] = N(T)^-1 R' xi
-        u0 = R[0][0] * xi[0] + R[1][0] * xi[1] + R[2][0] * xi[2]
-        u1 = R[0][1] * xi[0] + R[1][1] * xi[1] + R[2][1] * xi[2]
-        u2 = R[0][2] * xi[0] + R[1][2] * xi[1] + R[2][2] * xi[2]
+        u0 = R00 * xi0 + R10 * xi1 + R20 * xi2
+        u1 = R01 * xi0 + R11 * xi1 + R21 * xi2
+        u2 = R02 * xi0 + R12 * xi1 + R22 * xi2
         m = self.max_rate
-        rates = np.array([min(max(u1 / T, -m), m), min(max(-u0 / T, -m), m),
-                          min(max(float(r.yaw_rate), -m), m)])
+        rates = np.array((min(max(u1 / T, -m), m), min(max(-u0 / T, -m), m), min(max(float(r.yaw_rate), -m), m)))
         T_cmd, sat = self._integrate_thrust(-u2)
 
         # advance the filter (15) and the predictor (58) over [iTs, (i+1)Ts)
         self.filter_v.step(f_in)
-        ex, ph = self._expA, self._phi  # z^ <- e^{A_e Ts} z^ + Phi w (58), (63)
-        self.adapt.z_hat = np.array([ex[i] * zh[i] + ph[i] * (-z_x[i] + kv * T_vec[i] + sigma[i]) for i in range(3)])
-        sigma_hat = np.array(sigma)
+        (e0, e1, e2), (h0, h1, h2) = self._expA, self._phi  # z^ <- e^{A_e Ts} z^ + Phi w (58), (63)
+        self.adapt.z_hat = np.array((e0 * zh0 + h0 * (-zx0 + kv * tv0 + s0), e1 * zh1 + h1 * (-zx1 + kv * tv1 + s1),
+                                     e2 * zh2 + h2 * (-zx2 + kv * tv2 + s2)))
+        sigma_hat = np.array((s0, s1, s2))
         self.sigma_hat = sigma_hat
 
         d = self.diagnostics
         d.sigma_hat, d.z_tilde, d.thrust_vector_d, d.position_error, d.saturated = (
-            sigma_hat,
-            np.array(z_tilde),
-            np.array(T_d),
-            np.array(z_x),
-            sat,
-        )
+            sigma_hat, np.array((zt0, zt1, zt2)), np.array((td0, td1, td2)), np.array((zx0, zx1, zx2)), sat)
         return RateThrustSetpoint(body_rates=rates, thrust_n=T_cmd)
 
 

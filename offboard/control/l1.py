@@ -79,14 +79,16 @@ class ThrustFilter:
 
     def step(self, u) -> None:
         """Advance one period with the input u (3,) held: x <- Ad x + Bd u per axis."""
-        y0, y1, y2 = self._y
-        n0, n1, n2 = [0.0] * 3, [0.0] * 3, [0.0] * 3
-        for j in range(3):
-            (a0, a1, a2), b = self._axes[j]
-            x0, x1, x2, uj = y0[j], y1[j], y2[j], float(u[j])
-            n0[j] = a0[0] * x0 + a0[1] * x1 + a0[2] * x2 + b[0] * uj
-            n1[j] = a1[0] * x0 + a1[1] * x1 + a1[2] * x2 + b[1] * uj
-            n2[j] = a2[0] * x0 + a2[1] * x1 + a2[2] * x2 + b[2] * uj
+        (x00, x01, x02), (x10, x11, x12), (x20, x21, x22) = self._y
+        u0, u1, u2 = float(u[0]), float(u[1]), float(u[2])
+        ((a00, a01, a02), (a10, a11, a12), (a20, a21, a22)), (b0, b1, b2) = self._axes[0]
+        n0 = [a00 * x00 + a01 * x10 + a02 * x20 + b0 * u0, a00 * x01 + a01 * x11 + a02 * x21 + b0 * u1, 0.0]
+        n1 = [a10 * x00 + a11 * x10 + a12 * x20 + b1 * u0, a10 * x01 + a11 * x11 + a12 * x21 + b1 * u1, 0.0]
+        n2 = [a20 * x00 + a21 * x10 + a22 * x20 + b2 * u0, a20 * x01 + a21 * x11 + a22 * x21 + b2 * u1, 0.0]
+        ((a00, a01, a02), (a10, a11, a12), (a20, a21, a22)), (b0, b1, b2) = self._axes[2]  # the down axis's
+        n0[2] = a00 * x02 + a01 * x12 + a02 * x22 + b0 * u2
+        n1[2] = a10 * x02 + a11 * x12 + a12 * x22 + b1 * u2
+        n2[2] = a20 * x02 + a21 * x12 + a22 * x22 + b2 * u2
         self._y = [n0, n1, n2]
 
     def poles(self) -> np.ndarray:

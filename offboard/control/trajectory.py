@@ -107,6 +107,9 @@ class SetpointTrajectory:
         return Reference.trusted(s[0], s[1], s[2], s[3], s[4], float(self.yaw_rate))
 
 
+_HALF_PI = tuple(k * pi / 2 for k in range(5))  # k pi / 2 (the phase of the k-th derivative of sin)
+
+
 def _smoothstep_c3(u: float) -> tuple[float, float, float, float, float]:
     """h(u) = 35u^4 - 84u^5 + 70u^6 - 20u^7 on [0, 1] and its integral and first 3 derivatives.
 
@@ -161,12 +164,13 @@ def _chain(p, th) -> list[np.ndarray]:
     t1, t2, t3, t4 = float(th[1]), float(th[2]), float(th[3]), float(th[4])
     t11, c32, c33 = t1 * t1, 3.0 * t1 * t2, t1**3
     c42, c43, c44 = 3.0 * t2 * t2 + 4.0 * t1 * t3, 6.0 * t1 * t1 * t2, t1**4
-    p0, p1, p2, p3, p4 = p
+    p0, (a0, a1, a2), (b0, b1, b2), (c0, c1, c2), (e0, e1, e2) = p
     return [np.array(p0, dtype=float),
-            np.array([t1 * p1[i] for i in range(3)]),
-            np.array([t2 * p1[i] + t11 * p2[i] for i in range(3)]),
-            np.array([t3 * p1[i] + c32 * p2[i] + c33 * p3[i] for i in range(3)]),
-            np.array([t4 * p1[i] + c42 * p2[i] + c43 * p3[i] + c44 * p4[i] for i in range(3)])]
+            np.array((t1 * a0, t1 * a1, t1 * a2)),
+            np.array((t2 * a0 + t11 * b0, t2 * a1 + t11 * b1, t2 * a2 + t11 * b2)),
+            np.array((t3 * a0 + c32 * b0 + c33 * c0, t3 * a1 + c32 * b1 + c33 * c1, t3 * a2 + c32 * b2 + c33 * c2)),
+            np.array((t4 * a0 + c42 * b0 + c43 * c0 + c44 * e0, t4 * a1 + c42 * b1 + c43 * c1 + c44 * e1,
+                      t4 * a2 + c42 * b2 + c43 * c2 + c44 * e2))]
 
 
 class _RampedPath:
@@ -249,9 +253,12 @@ class FigureEightTrajectory(_RampedPath):
 
     def _path(self, theta: float) -> list[tuple[float, float, float]]:
         a, b = self.length, self.width
-        p = [(a * sin(theta + k * pi / 2), 0.5 * b * 2**k * sin(2 * theta + k * pi / 2), 0.0) for k in range(5)]
-        p[0] = (p[0][0] + 0.0, p[0][1] + 0.0, 0.0 + self.z)
-        return p
+        h, th2 = 0.5 * b, 2 * theta  # the k-th derivative: sin(theta + k pi / 2), 2^k sin(2 theta + k pi / 2)
+        return [(a * sin(theta) + 0.0, h * 1 * sin(th2) + 0.0, 0.0 + self.z),
+                (a * sin(theta + _HALF_PI[1]), h * 2 * sin(th2 + _HALF_PI[1]), 0.0),
+                (a * sin(theta + _HALF_PI[2]), h * 4 * sin(th2 + _HALF_PI[2]), 0.0),
+                (a * sin(theta + _HALF_PI[3]), h * 8 * sin(th2 + _HALF_PI[3]), 0.0),
+                (a * sin(theta + _HALF_PI[4]), h * 16 * sin(th2 + _HALF_PI[4]), 0.0)]
 
 
 @dataclass

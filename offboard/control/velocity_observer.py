@@ -127,22 +127,31 @@ class VelocityBiasObserver:
         dt = t - self.t
         if dt <= 0.0:
             return v - self.bias
-        l1, l2, on = self._l1f, self._l2f, self._onf
-        xh, b, v0 = self.x_hat.tolist(), self.bias.tolist(), self.v_last.tolist()
+        (l10, l11, l12), (l20, l21, l22), (on0, on1, on2) = self._l1f, self._l2f, self._onf
+        x0, x1, x2 = self.x_hat.tolist()
+        b0, b1, b2 = self.bias.tolist()
+        w0, w1, w2 = self.v_last.tolist()
+        p0, p1, p2 = pl
+        v0, v1, v2 = vl
         # the prediction integrates the velocity with the trapezoid rule (a curved path at 125 Hz would
-        # otherwise look like a bias of a few mm/s), then the correction over the interval (dt << 1/w)
-        x_pred = [xh[i] + (0.5 * (vl[i] + v0[i]) - b[i]) * dt if on[i] else pl[i] for i in range(3)]  # off: x^ = p
-        r = [pl[i] - x_pred[i] for i in range(3)]
-        if max(abs(r[0]), abs(r[1]), abs(r[2])) > cfg.max_jump_m:
+        # otherwise look like a bias of a few mm/s), then the correction over the interval (dt << 1/w);
+        # an axis that is off follows the position (x^ = p)
+        xp0 = x0 + (0.5 * (v0 + w0) - b0) * dt if on0 else p0
+        xp1 = x1 + (0.5 * (v1 + w1) - b1) * dt if on1 else p1
+        xp2 = x2 + (0.5 * (v2 + w2) - b2) * dt if on2 else p2
+        r0, r1, r2 = p0 - xp0, p1 - xp1, p2 - xp2
+        if max(abs(r0), abs(r1), abs(r2)) > cfg.max_jump_m:
             self.restarts += 1
             self.x_hat, self.t, self.v_last = p.copy(), t, v.copy()
             return v - self.bias
-        self.x_hat = np.array([x_pred[i] + l1[i] * dt * r[i] for i in range(3)])
-        m = cfg.max_bias_mps
-        b = [min(max(b[i] - l2[i] * dt * r[i], -m), m) for i in range(3)]  # clamp |b^| <= m per axis
-        self.bias = np.array(b)
+        self.x_hat = np.array((xp0 + l10 * dt * r0, xp1 + l11 * dt * r1, xp2 + l12 * dt * r2))
+        m = cfg.max_bias_mps  # clamp |b^| <= m per axis
+        b0 = min(max(b0 - l20 * dt * r0, -m), m)
+        b1 = min(max(b1 - l21 * dt * r1, -m), m)
+        b2 = min(max(b2 - l22 * dt * r2, -m), m)
+        self.bias = np.array((b0, b1, b2))
         self.t, self.v_last = t, v.copy()
-        return np.array([vl[0] - b[0], vl[1] - b[1], vl[2] - b[2]])
+        return np.array((v0 - b0, v1 - b1, v2 - b2))
 
     def correct(self, velocity: np.ndarray) -> np.ndarray:
         """``velocity - bias`` (unchanged when the observer is off)."""
