@@ -6,7 +6,9 @@
    with the campaign's closed-form trajectory), 250 Hz control: sim-s per CPU-s of the run's thread
    (what one core delivers) and per wall-s. Missions: figure8 and hop_sih on the SIH twin (250 Hz SIH
    ticks), paper_fig3 on the generic plant (1 kHz RK4 + 1 kHz rate PID).
-2. The SIH twin alone (advance 4 ms + measure), per simulated second.
+2. The SIH twin alone (advance 4 ms + measure), per simulated second, with its kernels as Python (the emulator)
+   and compiled by numba (plant_emulator.jit: what offboard simulate and the campaigns use when numba is
+   installed).
 3. Scaling: the same small campaign (hop_sih, l1 + pid) on a local process pool of 1 and 2 workers and
    on a Dask LocalCluster of 1 and 2 workers: sim-s per wall-s, per core (wall includes process start-up).
 
@@ -35,7 +37,10 @@ from offboard.campaign.spec import CAMPAIGN_DIR  # noqa: E402
 
 
 def single_runs() -> None:
-    print("== one in-process run, 250 Hz control (sim-s per CPU-s of the run = per core) ==")
+    from plant_emulator import jit
+
+    print(f"== one in-process run, 250 Hz control (sim-s per CPU-s of the run = per core); SIH twin compiled: "
+          f"{jit.available()} ==")
     cases = [("figure8", ("l1", "backstepping", "pid")), (str(CAMPAIGN_DIR / "hop_sih.yaml"), ("l1", "pid")),
              ("paper_fig3", ("l1", "pid"))]
     for name, ctrls in cases:
@@ -52,22 +57,32 @@ def single_runs() -> None:
 
 
 def plant_alone() -> None:
+    from plant_emulator import jit
     from plant_emulator.scenario import load_scenario
     from plant_emulator.vehicle import make_vehicle
 
-    print("== the SIH twin alone: advance(4 ms) + measure() ==")
     sc = load_scenario("px4_sih_quadx", overrides={"wind": {"mean_mps": [3, 0, 0], "gust_sigma_mps": 1.0}})
     ini = replace(sc.initial, landed=False, position=np.array([0.0, 0.0, -1.5]), thrust_n=sc.hover_thrust_n)
-    veh = make_vehicle(replace(sc, initial=ini), 1000.0, None, 0)
-    n = 2500
-    c0 = time.thread_time()
-    for k in range(n):
-        veh.command_rates([0.1 * np.sin(0.01 * k), 0.0, 0.0], sc.hover_thrust_n)
-        veh.advance(0.004)
-        veh.measure()
-    dc = time.thread_time() - c0
-    print(f"  {n * 0.004:.0f} sim-s in {dc:.3f} CPU-s: {n * 0.004 / dc:.0f} sim-s/CPU-s "
-          f"({1e6 * dc / n:.1f} us per tick)")
+    was = jit.enabled()
+    for compiled in (False, True):
+        if compiled and not jit.enable():
+            print("== the SIH twin alone, compiled: numba is not installed ==")
+            continue
+        if not compiled:
+            jit.disable()
+        print(f"== the SIH twin alone: advance(4 ms) + measure(), kernels {'compiled' if compiled else 'as Python'} ==")
+        veh = make_vehicle(replace(sc, initial=ini), 1000.0, None, 0)
+        n = 2500
+        c0 = time.thread_time()
+        for k in range(n):
+            veh.command_rates([0.1 * np.sin(0.01 * k), 0.0, 0.0], sc.hover_thrust_n)
+            veh.advance(0.004)
+            veh.measure()
+        dc = time.thread_time() - c0
+        print(f"  {n * 0.004:.0f} sim-s in {dc:.3f} CPU-s: {n * 0.004 / dc:.0f} sim-s/CPU-s "
+              f"({1e6 * dc / n:.1f} us per tick)")
+    if was:
+        jit.enable()
 
 
 def scaling(samples: int) -> None:

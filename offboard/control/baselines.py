@@ -9,12 +9,22 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .params import ControllerConfig
-from .types import E_Z, Diagnostics, RateThrustSetpoint, Reference, VehicleState, finite_floats, quat_to_rotmat, yaw_of
+from .types import (
+    Diagnostics,
+    RateThrustSetpoint,
+    Reference,
+    VehicleState,
+    finite_floats,
+    quat_to_rotmat,
+    rotmat_rows,
+    yaw_of,
+)
 
 
 @dataclass(frozen=True)
@@ -68,92 +78,90 @@ class PX4CascadedController:
         self._initialised = True
 
     def update(self, state: VehicleState, reference: Reference) -> RateThrustSetpoint:
+        """One period, on Python floats per axis (the simulations' hot path), PX4's arithmetic in PX4's order."""
         r = reference
         ok = state.is_finite() and finite_floats(r.position, r.velocity, r.acceleration)
-        if not (ok and np.isfinite(r.yaw_rate)):
+        if not (ok and math.isfinite(r.yaw_rate)):
             self.diagnostics.saturated = True
             return RateThrustSetpoint(body_rates=np.zeros(3), thrust_n=self.m_hat * self.g)
         if not self._initialised:
             self.reset(state, reference)
-        k = self.gains
-        R = quat_to_rotmat(state.attitude)
+        k, Ts, m = self.gains, self.Ts, self.m_hat
+        p0, p1, p2 = state.position.tolist()
+        v0, v1, v2 = state.velocity.tolist()
+        rp0, rp1, rp2 = r.position.tolist()
+        rv0, rv1, rv2 = r.velocity.tolist()
+        ra0, ra1, ra2 = r.acceleration.tolist()
         # position P -> velocity setpoint with feed-forward (PositionControl::_positionControl)
-        kp = np.array([k.xy_p, k.xy_p, k.z_p])
-        vel_sp = reference.velocity + kp * (reference.position - state.position)
-        vel_sp[:2] = _limit_norm(vel_sp[:2], k.vel_max_xy)
-        vel_sp[2] = float(np.clip(vel_sp[2], -k.vel_max_z, k.vel_max_z))
+        s0, s1 = rv0 + k.xy_p * (rp0 - p0), rv1 + k.xy_p * (rp1 - p1)
+        s2 = rv2 + k.z_p * (rp2 - p2)
+        n = math.sqrt(s0 * s0 + s1 * s1)  # the horizontal speed limit
+        if n > k.vel_max_xy:
+            s0, s1 = s0 * (k.vel_max_xy / n), s1 * (k.vel_max_xy / n)
+        s2 = min(max(s2, -k.vel_max_z), k.vel_max_z)
         # velocity PID -> acceleration setpoint (PositionControl::_velocityControl), D on the measurement
-        vp = np.array([k.xy_vel_p, k.xy_vel_p, k.z_vel_p])
-        vi = np.array([k.xy_vel_i, k.xy_vel_i, k.z_vel_i])
-        vd = np.array([k.xy_vel_d, k.xy_vel_d, k.z_vel_d])
-        vel_err = vel_sp - state.velocity
+        e0, e1, e2 = s0 - v0, s1 - v1, s2 - v2
         if state.acceleration is not None:
-            vel_dot = state.acceleration
+            d0, d1, d2 = state.acceleration.tolist()
         else:
-            vel_dot = (state.velocity - self._prev_vel) / self.Ts
+            w0, w1, w2 = self._prev_vel.tolist()
+            d0, d1, d2 = (v0 - w0) / Ts, (v1 - w1) / Ts, (v2 - w2) / Ts
         self._prev_vel = state.velocity.copy()
-        acc_sp = reference.acceleration + vp * vel_err + vi * self._vel_int - vd * vel_dot
-        # thrust vector: a = g e_z + T_vec / m^  ->  T_vec = m^ (a - g e_z); tilt limited
-        T_vec = self.m_hat * (acc_sp - self.g * E_Z)
-        T_vec = _limit_tilt(T_vec, np.radians(k.tilt_max_deg))
-        T_mag = float(np.linalg.norm(T_vec))
-        T_cmd = float(np.clip(T_mag, self.T_min, self.T_max))
+        i0, i1, i2 = self._vel_int.tolist()
+        a0 = ra0 + k.xy_vel_p * e0 + k.xy_vel_i * i0 - k.xy_vel_d * d0
+        a1 = ra1 + k.xy_vel_p * e1 + k.xy_vel_i * i1 - k.xy_vel_d * d1
+        a2 = ra2 + k.z_vel_p * e2 + k.z_vel_i * i2 - k.z_vel_d * d2
+        # thrust vector: a = g e_z + T_vec / m^  ->  T_vec = m^ (a - g e_z); tilt limited, its vertical part kept
+        t0, t1, up = m * (a0 - 0.0), m * (a1 - 0.0), -(m * (a2 - self.g))
+        if up <= 1e-6:
+            up = 1e-6
+        hmax = up * math.tan(math.radians(k.tilt_max_deg))
+        hn = math.sqrt(t0 * t0 + t1 * t1)
+        if hn > hmax:
+            t0, t1 = t0 * (hmax / hn), t1 * (hmax / hn)
+        t2 = -up
+        T_mag = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+        T_cmd = min(max(T_mag, self.T_min), self.T_max)
         saturated = T_cmd != T_mag
         # anti-windup as PX4: integrate only while the thrust is not saturated
         if not saturated:
-            self._vel_int += vel_err * self.Ts
-            self._vel_int = np.clip(self._vel_int, -5.0, 5.0)
+            self._vel_int = np.array((min(max(i0 + e0 * Ts, -5.0), 5.0), min(max(i1 + e1 * Ts, -5.0), 5.0),
+                                      min(max(i2 + e2 * Ts, -5.0), 5.0)))
         # attitude setpoint from the thrust direction and yaw (ControlMath::bodyzToAttitude)
-        self._yaw_sp += reference.yaw_rate * self.Ts
-        body_z = -T_vec / max(T_mag, 1e-6)
-        R_sp = _bodyz_to_rotmat(body_z, self._yaw_sp)
-        rates = self._attitude_p(R, R_sp, reference.yaw_rate)
+        self._yaw_sp += r.yaw_rate * Ts
+        tm = max(T_mag, 1e-6)
+        rates = self._attitude_p(rotmat_rows(state.attitude), (-t0 / tm, -t1 / tm, -t2 / tm), self._yaw_sp,
+                                 r.yaw_rate)
         d = self.diagnostics
-        d.position_error = state.position - reference.position
-        d.thrust_vector_d = T_vec
+        d.position_error = np.array((p0 - rp0, p1 - rp1, p2 - rp2))
+        d.thrust_vector_d = np.array((t0, t1, t2))
         d.saturated = saturated
         return RateThrustSetpoint(body_rates=rates, thrust_n=T_cmd)
 
-    def _attitude_p(self, R: np.ndarray, R_sp: np.ndarray, yaw_rate_ff: float) -> np.ndarray:
-        """mc_att_control's P law on the rotation error, yaw de-weighted (AttitudeControl::update)."""
+    def _attitude_p(self, R, body_z, yaw: float, yaw_rate_ff: float) -> np.ndarray:
+        """mc_att_control's P law (AttitudeControl::update, yaw de-weighted) towards the attitude whose body z
+        is ``body_z`` and whose heading is ``yaw`` (ControlMath::bodyzToAttitude); R: the rows of the current
+        rotation matrix."""
         k = self.gains
-        R_err = R.T @ R_sp
+        bz0, bz1, bz2 = body_z
+        nz = math.sqrt(bz0 * bz0 + bz1 * bz1 + bz2 * bz2)
+        z0, z1, z2 = bz0 / nz, bz1 / nz, bz2 / nz
+        c0, c1 = -math.sin(yaw), math.cos(yaw)  # y_c = (-sin yaw, cos yaw, 0)
+        x0, x1, x2 = c1 * z2 - 0.0 * z1, 0.0 * z0 - c0 * z2, c0 * z1 - c1 * z0  # y_c x z
+        nx = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+        if nx < 1e-6:
+            x0, x1, x2, nx = 1.0, 0.0, 0.0, 1.0
+        x0, x1, x2 = x0 / nx, x1 / nx, x2 / nx
+        y0, y1, y2 = z1 * x2 - z2 * x1, z2 * x0 - z0 * x2, z0 * x1 - z1 * x0  # z x x
+        S = ((x0, y0, z0), (x1, y1, z1), (x2, y2, z2))  # R_sp, columns x, y, z
+        # R_err = R' R_sp
+        E = [[R[0][i] * S[0][j] + R[1][i] * S[1][j] + R[2][i] * S[2][j] for j in range(3)] for i in range(3)]
         # rotation vector of R_err (small/moderate angles)
-        angle = np.arccos(np.clip((np.trace(R_err) - 1) / 2, -1.0, 1.0))
-        axis = np.array([R_err[2, 1] - R_err[1, 2], R_err[0, 2] - R_err[2, 0], R_err[1, 0] - R_err[0, 1]])
-        s = np.sin(angle)
-        e = axis * (0.5 * angle / s) if s > 1e-9 else 0.5 * axis
-        gains = np.array([k.roll_p, k.pitch_p, k.yaw_p * k.yaw_weight])
-        rates = gains * e
-        rates[2] += yaw_rate_ff
-        return np.clip(rates, -k.max_rate, k.max_rate)
+        angle = math.acos(min(max((E[0][0] + E[1][1] + E[2][2] - 1) / 2, -1.0), 1.0))
+        a0, a1, a2 = E[2][1] - E[1][2], E[0][2] - E[2][0], E[1][0] - E[0][1]
+        s = math.sin(angle)
+        f = 0.5 * angle / s if s > 1e-9 else 0.5
+        mr = k.max_rate
+        return np.array((min(max(k.roll_p * (a0 * f), -mr), mr), min(max(k.pitch_p * (a1 * f), -mr), mr),
+                         min(max(k.yaw_p * k.yaw_weight * (a2 * f) + yaw_rate_ff, -mr), mr)))
 
-
-def _limit_norm(v: np.ndarray, n: float) -> np.ndarray:
-    m = float(np.linalg.norm(v))
-    return v * (n / m) if m > n else v
-
-
-def _limit_tilt(T_vec: np.ndarray, tilt_max: float) -> np.ndarray:
-    """Keep the thrust vector within tilt_max of straight up (-e_z), keeping its vertical part."""
-    up = -T_vec[2]
-    if up <= 1e-6:
-        up = 1e-6
-    h = T_vec[:2]
-    hmax = up * np.tan(tilt_max)
-    hn = float(np.linalg.norm(h))
-    if hn > hmax:
-        h = h * (hmax / hn)
-    return np.array([h[0], h[1], -up])
-
-
-def _bodyz_to_rotmat(body_z: np.ndarray, yaw: float) -> np.ndarray:
-    """Rotation whose third column is body_z and whose heading is yaw (PX4's bodyzToAttitude)."""
-    z = body_z / np.linalg.norm(body_z)
-    y_c = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
-    x = np.cross(y_c, z)
-    if np.linalg.norm(x) < 1e-6:
-        x = np.array([1.0, 0.0, 0.0])
-    x = x / np.linalg.norm(x)
-    y = np.cross(z, x)
-    return np.column_stack([x, y, z])
