@@ -4,7 +4,8 @@ The twin's hot loop (:func:`plant_emulator.simulator_sih.sih_ticks` and the modu
 ``sensors``, ``mc_rate_control``, ``control_allocator``, ``dynamics``) is written as plain functions on
 float64 arrays and scalars, each marked with :func:`kernel`. By default they run as Python: the emulator
 needs no compiler and starts at once. :func:`enable` compiles them with numba (``cache=True``: the
-machine code is kept next to the sources and reused by later processes) and rebinds every module-level
+machine code is kept under ``__pycache__`` and reused by later processes, in a directory named after the
+kernels' sources so that any change to one recompiles them all) and rebinds every module-level
 name of this package that refers to one, so a kernel calling a kernel calls the compiled one. The
 arithmetic is the same IEEE double arithmetic in the same order either way (numba's ``fastmath`` is off),
 so a run gives the same numbers compiled or not (``tests/plant_emulator/test_jit.py``).
@@ -15,8 +16,13 @@ it returns False and everything runs as Python.
 
 from __future__ import annotations
 
+import hashlib
+import inspect
+import os
 import sys
+import tempfile
 from collections.abc import Callable
+from pathlib import Path
 from typing import TypeVar
 
 __all__ = ["available", "disable", "enable", "enabled", "kernel", "python"]
@@ -52,6 +58,26 @@ def python(fn: F) -> F:
     return getattr(fn, "py_func", fn)
 
 
+def _cache_dir(numba_version: str) -> Path:
+    """Where the compiled kernels are kept: ``__pycache__/numba-<hash of the kernels' sources and numba's
+    version>`` beside this package (or under the user's cache, or the temporary directory, if that cannot be
+    written)."""
+    h = hashlib.sha256(numba_version.encode())
+    for path in sorted({inspect.getsourcefile(fn) or "" for fn in _KERNELS} | {__file__}):
+        h.update(Path(path).read_bytes())
+    name = f"numba-{h.hexdigest()[:16]}"
+    for base in (Path(__file__).parent / "__pycache__", Path.home() / ".cache" / "l1-offboard",
+                 Path(tempfile.gettempdir()) / "l1-offboard"):
+        d = base / name
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            continue
+        if os.access(d, os.W_OK):
+            return d
+    return Path(tempfile.mkdtemp(prefix="l1-offboard-numba-"))
+
+
 def _rebind(mapping: dict[Callable, Callable]) -> None:
     for name, mod in list(sys.modules.items()):
         if mod is None or not (name == __package__ or name.startswith(__package__ + ".")):
@@ -77,6 +103,9 @@ def enable() -> bool:
         return False
     from . import simulator_sih  # noqa: F401  (imports every module that defines a kernel)
 
+    # numba keys a cached function by its own file only, so a change in a kernel it calls from another module
+    # would not recompile it: the cache lives in a directory named after all the kernels' sources instead
+    numba.config.CACHE_DIR = str(_cache_dir(numba.__version__))
     for fn in _KERNELS:
         if fn not in _COMPILED:
             _COMPILED[fn] = numba.njit(cache=True, nogil=True)(fn)
