@@ -24,7 +24,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .jit import kernel
+from .jit import kernel, python
 
 __all__ = ["CA_PARAMS", "ControlAllocator", "allocate_into", "rotor_effectiveness", "normalized_mix"]
 
@@ -120,7 +120,7 @@ class ControlAllocator:
         Also sets :attr:`unallocated` (normalized torque asked minus produced, per axis).
         """
         u, un = [0.0] * self.n, [0.0, 0.0, 0.0]
-        allocate_into(self.mix_rows.tolist(), self.active.tolist(), self.eff_rows.tolist(), self.eff_n.tolist(),
+        python(allocate_into)(self.mix_rows.tolist(), self.active.tolist(), self.eff_rows.tolist(), self.eff_n.tolist(),
                       float(torque[0]), float(torque[1]), float(torque[2]), float(thrust), [0.0] * self.n, u, un, 0)
         self.unallocated = un
         return u

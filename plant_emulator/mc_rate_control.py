@@ -21,7 +21,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .jit import kernel
+from .jit import kernel, python
 
 __all__ = ["MC_RATE_PARAMS", "RateControl", "rate_control_update"]
 
@@ -101,7 +101,7 @@ class RateControl:
         """
         src = [float(v) for v in (*rate, *rate_sp, *angular_accel)]
         st = self.state.tolist()
-        out = rate_control_update(self.gains.tolist(), st, 0, src, 0, 3, 6, float(dt), bool(landed))
+        out = python(rate_control_update)(self.gains.tolist(), st, 0, src, 0, 3, 6, float(dt), bool(landed))
         self.state[:] = st
         return float(out[0]), float(out[1]), float(out[2])
 

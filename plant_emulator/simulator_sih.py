@@ -23,6 +23,13 @@ the reported body rates are the filtered gyro, as PX4's ATTITUDE_QUATERNION repo
 
 Interface: the same as :class:`plant_emulator.vehicle.Vehicle`. :meth:`advance` takes any duration;
 the SIH loop runs whole ticks and :attr:`t` is the time of the last tick.
+
+Implementation: each module's per-tick arithmetic is a kernel in that module (:func:`sih_ticks`,
+:func:`imu_update`, :func:`sih_control`, :func:`sih_measure` here; ``angular_velocity_update``,
+``rate_control_update``, ``allocate_into``, ``gust_step`` and ``sine_sum`` in theirs) on one state
+vector (the ``_X_*`` offsets) and constant vectors. The kernels run as Python on lists (the emulator) or
+compiled by numba on float arrays (:mod:`plant_emulator.jit`, which ``offboard simulate`` and the campaigns
+switch on); both give the same numbers (``tests/plant_emulator/test_jit.py``).
 """
 
 from __future__ import annotations
@@ -159,7 +166,7 @@ class SihVehicle:
         self._Jinv = 100.0 * np.linalg.inv(100.0 * self._J)  # sih.cpp guards the inverse the same way
         self._tmax = p["SIH_T_MAX"]
         self._filt_cfg = (p["IMU_GYRO_CUTOFF"], p["IMU_DGYRO_CUTOFF"])
-        # the hot loop's constants as Python floats (the tick runs on floats, not small numpy arrays)
+        # the tick's constants (packed into the kernels' constant vector by _pack_consts)
         tau = p["SIH_T_TAU"]
         self._a_mot = min(self._dt / tau, 1.0) if tau > 0 else 1.0
         self._k_roll = p["SIH_L_ROLL"] * self._tmax

@@ -75,3 +75,30 @@ def test_enable_rebinds_and_disable_restores():
     finally:
         if was:
             jit.enable()
+
+
+def test_module_classes_work_and_agree_compiled():
+    """The PX4 modules' own classes (used alone, on lists) give the same output with the kernels compiled."""
+    from plant_emulator.control_allocator import ControlAllocator
+    from plant_emulator.dynamics import GustProcess
+    from plant_emulator.mc_rate_control import RateControl
+    from plant_emulator.scenario import WindParams
+    from plant_emulator.sensors import AngularVelocityFilter
+
+    def run():
+        ca, rc, f = ControlAllocator(), RateControl(), AngularVelocityFilter(250.0)
+        g = GustProcess(WindParams(np.zeros(3), np.full(3, 0.8), np.full(3, 1.5)), 0.004,
+                        np.random.default_rng(2))
+        out = []
+        for k in range(50):
+            w = [0.3 * np.sin(0.1 * k), 0.1, -0.2]
+            f.update(w)
+            tq = rc.update(f.rates, (1.0, -0.5, 0.2), f.derivative, 0.004, False)
+            u = ca.allocate(tq, 0.6)
+            g.step()
+            out.append([*tq, *u, *ca.unallocated, *f.rates, *f.derivative, *g.value, *rc.integral])
+        return np.array(out)
+
+    py, compiled = _both(run)
+    assert np.array_equal(py, compiled)
+    assert np.ptp(py[:, 0]) > 0.0 and np.ptp(py[:, -4]) > 0.0  # the drive moved the torque and the gusts
