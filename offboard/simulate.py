@@ -239,7 +239,7 @@ def run(
     thr: list[float] = []
     rates: list[np.ndarray] = []
     sig: list[np.ndarray] = []
-    zt: list[float] = []
+    zt: list[np.ndarray | None] = []  # z~ per step
     tilt: list[float] = []
     wmeas: list[np.ndarray] = []
     hover = sc.hover_thrust_n

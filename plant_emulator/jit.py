@@ -2,13 +2,15 @@
 
 The twin's hot loop (:func:`plant_emulator.simulator_sih.sih_ticks` and the module kernels it calls:
 ``sensors``, ``mc_rate_control``, ``control_allocator``, ``dynamics``) is written as plain functions on
-float64 arrays and scalars, each marked with :func:`kernel`. By default they run as Python: the emulator
-needs no compiler and starts at once. :func:`enable` compiles them with numba (``cache=True``: the
-machine code is kept under ``__pycache__`` and reused by later processes, in a directory named after the
-kernels' sources so that any change to one recompiles them all) and rebinds every module-level
-name of this package that refers to one, so a kernel calling a kernel calls the compiled one. The
-arithmetic is the same IEEE double arithmetic in the same order either way (numba's ``fastmath`` is off),
-so a run gives the same numbers compiled or not (``tests/plant_emulator/test_jit.py``).
+indexable vectors (offsets, not slices; tuples returned, not out-arrays) and scalars, each marked with
+:func:`kernel`. By default they run as Python on lists of Python floats (as fast as hand-written float
+code), so the emulator needs no compiler and starts at once. :func:`enable` compiles them with numba for
+float64 arrays and rebinds every module-level name of this package that refers to one, so a kernel
+calling a kernel calls the compiled one. The machine code is cached (``cache=True``) under ``__pycache__``
+for later processes, in a directory named after the kernels' sources, so a change to any of them
+recompiles them all. The arithmetic is the same IEEE double arithmetic in the same order either way
+(numba's ``fastmath`` is off), so a run gives the same numbers compiled or not
+(``tests/plant_emulator/test_jit.py``).
 
 ``offboard simulate`` and the campaign runner call :func:`enable` (the fast path); without numba installed
 it returns False and everything runs as Python.
