@@ -185,11 +185,10 @@ def run(
     position_every: the position and velocity are refreshed every N control periods and held between.
     rate_noise_std: (3,) body-rate noise std, rad/s (roll, pitch, yaw); rate_noise_tau_s its correlation
         time with "fopdt". Not applied to the SIH twin, which has SIH's gyro noise and PX4's filters.
-    jit: compile the SIH twin's tick with numba when it is installed (``plant_emulator.jit``; the results are
-        the same either way, and the switch stays on for the rest of the process).
+    jit: compile the SIH twin's tick with numba when it is installed and the plant is the twin
+        (``plant_emulator.jit``; the results are the same either way, and the switch stays on for the rest of
+        the process).
     """
-    if jit:
-        plant_jit.enable()  # the SIH twin's tick compiled (numba, when installed): the same arithmetic, faster
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario or mission.scenario)
     started_airborne = bool(sc.initial.landed)
     if started_airborne:  # a scenario that starts on the ground: start hovering above it, as after take-off
@@ -225,6 +224,8 @@ def run(
         veh = Vehicle(run_sc, physics_hz=physics_hz, rate_loop="first_order", seed=seed)
     elif inner_loop is None and make_vehicle is not None:
         veh = make_vehicle(run_sc, physics_hz, None, seed)  # the scenario's plant: the SIH twin for px4_sih
+        if jit and type(veh).__name__ == "SihVehicle":
+            plant_jit.enable()  # the twin's tick compiled (numba, when installed): the same arithmetic, faster
     else:  # an explicit generic loop ("pid" / "first_order"), also for a px4_sih scenario
         veh = Vehicle(run_sc, physics_hz=physics_hz, rate_loop=inner_loop, seed=seed)
     Ts = 1.0 / rate

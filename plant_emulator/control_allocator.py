@@ -24,7 +24,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .jit import kernel, python
+from . import jit
+from .jit import kernel
 
 __all__ = ["CA_PARAMS", "ControlAllocator", "allocate_into", "rotor_effectiveness", "normalized_mix"]
 
@@ -119,9 +120,16 @@ class ControlAllocator:
 
         Also sets :attr:`unallocated` (normalized torque asked minus produced, per axis).
         """
+        r, p, y, thr = float(torque[0]), float(torque[1]), float(torque[2]), float(thrust)
+        if jit.enabled():  # the compiled kernel (and the compiled kernels it calls) on arrays
+            ua, una = np.zeros(self.n), np.zeros(3)
+            allocate_into(self.mix_rows, self.active, self.eff_rows, self.eff_n, r, p, y, thr, np.zeros(self.n), ua,
+                          una, 0)
+            self.unallocated = una.tolist()
+            return ua.tolist()
         u, un = [0.0] * self.n, [0.0, 0.0, 0.0]
-        python(allocate_into)(self.mix_rows.tolist(), self.active.tolist(), self.eff_rows.tolist(), self.eff_n.tolist(),
-                      float(torque[0]), float(torque[1]), float(torque[2]), float(thrust), [0.0] * self.n, u, un, 0)
+        allocate_into(self.mix_rows.tolist(), self.active.tolist(), self.eff_rows.tolist(), self.eff_n.tolist(),
+                      r, p, y, thr, [0.0] * self.n, u, un, 0)
         self.unallocated = un
         return u
 

@@ -77,8 +77,10 @@ def test_enable_rebinds_and_disable_restores():
             jit.enable()
 
 
+@pytest.mark.filterwarnings("error::PendingDeprecationWarning")  # numba's warning when it is handed Python lists
 def test_module_classes_work_and_agree_compiled():
-    """The PX4 modules' own classes (used alone, on lists) give the same output with the kernels compiled."""
+    """The PX4 modules' own classes (used alone) give the same output with the kernels compiled, and hand the
+    compiled kernels arrays, not Python lists."""
     from plant_emulator.control_allocator import ControlAllocator
     from plant_emulator.dynamics import GustProcess
     from plant_emulator.mc_rate_control import RateControl
