@@ -50,7 +50,7 @@ class ThrustFilter:
             self.A_z, self.Ad_z, self.bd_z, dc_z = self.A, self.Ad, self._bd, self.dc_gain
         self.dc_gains = np.array([self.dc_gain, self.dc_gain, dc_z])
         # the step on Python floats (a hot path: 3 x 3 numpy products cost more than the arithmetic):
-        # per axis (N, E, D) the discrete matrix's rows and input column
+        # per axis (N, E, D) the discrete matrix's rows and input column (N and E always share theirs)
         ad_h, ad_z = tuple(map(tuple, self.Ad.tolist())), tuple(map(tuple, self.Ad_z.tolist()))
         bd_h, bd_z = tuple(self._bd.tolist()), tuple(self.bd_z.tolist())
         self._axes = ((ad_h, bd_h), (ad_h, bd_h), (ad_z, bd_z))
