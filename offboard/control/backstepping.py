@@ -19,8 +19,6 @@ from the nominal model and never adapted.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from .l1 import PiecewiseConstantAdaptation, ThrustFilter, TorqueFilter
@@ -73,6 +71,7 @@ class _BacksteppingBase:
         self.Ax, self.Av, self.At = g.per_axis("A_x"), g.per_axis("A_v"), g.per_axis("A_t")
         self.T_min, self.T_max = c.nominal.thrust_min_n, c.nominal.thrust_max_n
         self.drag_hat = np.asarray(c.nominal.drag_accel_per_mps, dtype=float)
+        self._drag = np.broadcast_to(self.drag_hat, (3,)).tolist()  # D^ per axis, floats
         self.g = c.nominal.gravity
         self.adaptive = g.adaptive
         self.compensate = g.bias_compensation
@@ -98,37 +97,46 @@ class _BacksteppingBase:
         z_v' = A_v z_v - z_x + kappa^ T_vec + sigma, so sigma_nom = f^(v) + g e_z - v_d' - A_v z_v + z_x."""
         return -self.drag_hat * s.velocity + self.g * E_Z - vd_dot - self.Av * z_v + z_x
 
-    def _known_sigma(self, r: Reference) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    def _known_sigma(self, r: Reference) -> tuple[tuple[float, float, float], ...] | None:
         """The part of sigma_v the reference alone gives, and its two derivatives, with
         gains.reference_feedforward (None without it):
-        sigma_r = f^(v_r) - a_r = -D^ v_r - a_r (sigma contains f(v) - v_d' with v_d' = a_r + A_x (v - v_r))."""
+        sigma_r = f^(v_r) - a_r = -D^ v_r - a_r (sigma contains f(v) - v_d' with v_d' = a_r + A_x (v - v_r)).
+        Each part as 3 floats (N, E, D)."""
         if not self.feedforward:
             return None
-        d = self.drag_hat
-        return -d * r.velocity - r.acceleration, -d * r.acceleration - r.jerk, -d * r.jerk - r.snap
+        d0, d1, d2 = self._drag
+        v0, v1, v2 = r.velocity.tolist()
+        a0, a1, a2 = r.acceleration.tolist()
+        j0, j1, j2 = r.jerk.tolist()
+        s0, s1, s2 = r.snap.tolist()
+        return ((-d0 * v0 - a0, -d1 * v1 - a1, -d2 * v2 - a2), (-d0 * a0 - j0, -d1 * a1 - j1, -d2 * a2 - j2),
+                (-d0 * j0 - s0, -d1 * j1 - s1, -d2 * j2 - s2))
 
     @staticmethod
-    def _filter_input(sigma_in: np.ndarray, known) -> np.ndarray:
-        """What C^_v filters: sigma^ (15), less its known part ``known`` (:meth:`_known_sigma`) if any."""
-        return sigma_in if known is None else sigma_in - known[0]
+    def _filter_input(sigma_in, known):
+        """What C^_v filters: sigma^ (15) (3,), less its known part ``known`` (:meth:`_known_sigma`) if any."""
+        if known is None:
+            return sigma_in
+        k = known[0]
+        return sigma_in[0] - k[0], sigma_in[1] - k[1], sigma_in[2] - k[2]
 
     def _filter_outputs(self, known):
         """T_d (16), T_d' (24), T_d''. With the known part ``known`` (:meth:`_known_sigma`) the filter holds
         C^_v (sigma^ - sigma_r) and sigma_r is added back unfiltered,
         T_d = -(C^_v (sigma^ - sigma_r) + sigma_r) / kappa^: a manoeuvre's acceleration and nominal drag
-        reach the thrust without the filter's lag, and only the unknown rest is filtered."""
-        y = self.filter_v.state
+        reach the thrust without the filter's lag, and only the unknown rest is filtered. Each as 3 floats."""
+        y = self.filter_v.outputs()
         kv = self.kv
         if known is not None:
-            k0, k1, k2 = known
-            return -(y[0] + k0) / kv, -(y[1] + k1) / kv, -(y[2] + k2) / kv
-        return -y[0] / kv, -y[1] / kv, -y[2] / kv
+            return tuple((-(yk[0] + kk[0]) / kv, -(yk[1] + kk[1]) / kv, -(yk[2] + kk[2]) / kv)
+                         for yk, kk in zip(y, known))
+        return tuple((-yk[0] / kv, -yk[1] / kv, -yk[2] / kv) for yk in y)
 
     def _set_filter_steady(self, sigma0: np.ndarray, r: Reference) -> np.ndarray:
         """The filter at rest with sigma0; returns the T_d it then gives (16)."""
         known = self._known_sigma(r)
         self.filter_v.set_steady(self._filter_input(sigma0, known))
-        return self._filter_outputs(known)[0]
+        return np.array(self._filter_outputs(known)[0])
 
     def _integrate_thrust(self, T_dot: float) -> tuple[float, bool]:
         """T <- T + Ts T', clamped to [T_min, T_max] (Remark 1) without wind-up: at a limit the
@@ -156,9 +164,10 @@ class _BacksteppingBase:
         return np.clip(w, -self.max_rate, self.max_rate)
 
     def _bad_input(self, state: VehicleState, reference: Reference) -> bool:
+        """Any input NaN or inf, or a zero quaternion."""
         r = reference
-        ok = state.is_finite() and finite_floats(r.position, r.velocity, r.acceleration, r.jerk, r.snap)
-        return not (ok and math.isfinite(r.yaw_rate))
+        return not (state.is_finite() and finite_floats(r.position, r.velocity, r.acceleration, r.jerk, r.snap,
+                                                        (r.yaw_rate,)))
 
     def _hold(self) -> RateThrustSetpoint:
         """Output for an input that cannot be used (NaN, zero quaternion): level the rates, keep the last
@@ -191,7 +200,6 @@ class L1OffboardController(_BacksteppingBase):
         # the gains as Python floats for update()
         a = self.adapt
         self._Ax, self._Av, self._At = self.Ax.tolist(), self.Av.tolist(), self.At.tolist()
-        self._drag = np.broadcast_to(self.drag_hat, (3,)).tolist()
         self._gain, self._bias = a.gain.tolist(), a.bias_correction.tolist()
         self._expA, self._phi = a.expA.tolist(), a.phi.tolist()
 
@@ -214,24 +222,16 @@ class L1OffboardController(_BacksteppingBase):
         """One period of the law. On Python floats, written out per NED axis (the hot path of the daemon and of
         every simulation: numpy's per-call cost on 3-vectors was most of the time); the arithmetic is the
         matrix form's, term for term."""
-        r = reference
-        p0, p1, p2 = state.position.tolist()
-        v0, v1, v2 = state.velocity.tolist()
-        q = state.attitude.tolist()
-        rp0, rp1, rp2 = r.position.tolist()
-        rv0, rv1, rv2 = r.velocity.tolist()
-        ra0, ra1, ra2 = r.acceleration.tolist()
-        rj0, rj1, rj2 = r.jerk.tolist()
-        a = state.acceleration
-        # _bad_input on floats: every input finite, a usable quaternion
-        ok = math.isfinite(p0 + p1 + p2 + v0 + v1 + v2 + sum(q) + sum(state.body_rates.tolist()) + state.t
-                           + rp0 + rp1 + rp2 + rv0 + rv1 + rv2 + ra0 + ra1 + ra2 + rj0 + rj1 + rj2
-                           + sum(r.snap.tolist()) + r.yaw_rate + (0.0 if a is None else sum(a.tolist())))
-        if not (ok and q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] > 1e-12):
+        if self._bad_input(state, reference):
             return self._hold()
         if not self._initialised:
             self.reset(state, reference)
-        (R00, R01, R02), (R10, R11, R12), (R20, R21, R22) = rotmat_rows(q)
+        r = reference
+        p0, p1, p2 = state.position.tolist()
+        v0, v1, v2 = state.velocity.tolist()
+        rp0, rp1, rp2 = r.position.tolist()
+        rv0, rv1, rv2 = r.velocity.tolist()
+        (R00, R01, R02), (R10, R11, R12), (R20, R21, R22) = rotmat_rows(state.attitude)
         (ax0, ax1, ax2), (at0, at1, at2), kv = self._Ax, self._At, self.kv
         zx0, zx1, zx2 = p0 - rp0, p1 - rp1, p2 - rp2
         zv0, zv1, zv2 = v0 - (rv0 + ax0 * zx0), v1 - (rv1 + ax1 * zx1), v2 - (rv2 + ax2 * zx2)  # (8), (9)
@@ -247,27 +247,15 @@ class L1OffboardController(_BacksteppingBase):
                 si0, si1, si2 = s0 * b0, s1 * b1, s2 * b2
             else:
                 si0, si1, si2 = s0, s1, s2
-        else:  # _sigma_v_nominal with v_d' = a_r + A_x (v - v_r) (below (12))
-            (av0, av1, av2), (d0, d1, d2), g = self._Av, self._drag, self.g
-            s0 = -d0 * v0 + 0.0 - (ra0 + ax0 * (v0 - rv0)) - av0 * zv0 + zx0
-            s1 = -d1 * v1 + 0.0 - (ra1 + ax1 * (v1 - rv1)) - av1 * zv1 + zx1
-            s2 = -d2 * v2 + g - (ra2 + ax2 * (v2 - rv2)) - av2 * zv2 + zx2
+        else:
+            s0, s1, s2 = self._sigma_v_nominal(state, *self._errors(state, r)).tolist()
             zt0 = zt1 = zt2 = 0.0
             si0, si1, si2 = s0, s1, s2
 
         # T_d (16), T_d' (24) from the filter; with the reference feedforward its known part sigma_r is added
-        (y00, y01, y02), (y10, y11, y12), _ = self.filter_v.outputs()
-        if self.feedforward:  # sigma_r = -D^ v_r - a_r and its derivative (_known_sigma)
-            d0, d1, d2 = self._drag
-            k00, k01, k02 = -d0 * rv0 - ra0, -d1 * rv1 - ra1, -d2 * rv2 - ra2
-            k10, k11, k12 = -d0 * ra0 - rj0, -d1 * ra1 - rj1, -d2 * ra2 - rj2
-            td0, td1, td2 = -(y00 + k00) / kv, -(y01 + k01) / kv, -(y02 + k02) / kv
-            tdd0, tdd1, tdd2 = -(y10 + k10) / kv, -(y11 + k11) / kv, -(y12 + k12) / kv
-            f_in = (si0 - k00, si1 - k01, si2 - k02)  # _filter_input
-        else:
-            td0, td1, td2 = -y00 / kv, -y01 / kv, -y02 / kv
-            tdd0, tdd1, tdd2 = -y10 / kv, -y11 / kv, -y12 / kv
-            f_in = (si0, si1, si2)
+        known = self._known_sigma(r)
+        (td0, td1, td2), (tdd0, tdd1, tdd2), _ = self._filter_outputs(known)
+        f_in = self._filter_input((si0, si1, si2), known)
         T = self.T
         tv0, tv1, tv2 = -T * R02, -T * R12, -T * R22  # T_vec = -T R e_z
         xi0 = tdd0 + at0 * (tv0 - td0) - kv * zv0
@@ -326,7 +314,7 @@ class L1OnboardController(_BacksteppingBase):
 
     def _common(self, s: VehicleState, r: Reference, R: np.ndarray, known):
         z_x, z_v, vd_dot = self._errors(s, r)
-        T_d, T_d_dot, T_d_ddot = self._filter_outputs(known)
+        T_d, T_d_dot, T_d_ddot = (np.array(v) for v in self._filter_outputs(known))
         T_vec = -self.T * R[:, 2]
         z_t = T_vec - T_d
         xi = T_d_dot + self.At * z_t - self.kv * z_v
