@@ -179,6 +179,32 @@ def sine_sum(const, terms, t):
     return o0, o1, o2
 
 
+class NormalBlocks:
+    """Standard normals from a seeded Generator, drawn ``per_step * 4096`` at a time (the same sequence as
+    ``per_step`` per step) and kept as a list and as an array, for the kernels as Python and compiled
+    (:mod:`plant_emulator.jit`). ``i`` is the next index; the kernel that consumes them advances it."""
+
+    BLOCK = 4096
+
+    def __init__(self, rng: np.random.Generator, per_step: int) -> None:
+        self.rng, self.per_step = rng, int(per_step)
+        self.values: list[float] = []
+        self.array = np.zeros(0)
+        self.i = 0
+
+    def available(self) -> int:
+        """Steps the current block still covers, drawing the next block when it is used up."""
+        if self.i + self.per_step > len(self.values):
+            self.array = self.rng.standard_normal(self.per_step * self.BLOCK)
+            self.values = self.array.tolist()
+            self.i = 0
+        return (len(self.values) - self.i) // self.per_step
+
+    def block(self, compiled: bool):
+        """The current block, as an array (compiled kernels) or a list (Python)."""
+        return self.array if compiled else self.values
+
+
 class GustProcess:
     """First-order Gauss-Markov gusts per NED axis, stepped on the physics clock (Dryden-like).
 
@@ -191,8 +217,6 @@ class GustProcess:
         rng: the generator (consumed only here, so other random draws do not change the gusts).
     """
 
-    _BLOCK = 4096
-
     def __init__(self, wind: WindParams, h: float, rng: np.random.Generator) -> None:
         self.enabled = wind.has_gusts
         self.sigma = [float(x) for x in wind.gust_sigma_mps]
@@ -200,33 +224,24 @@ class GustProcess:
         self.a = [math.exp(-h / t) for t in tau]
         self.b = [s * math.sqrt(max(0.0, 1.0 - a * a)) for s, a in zip(self.sigma, self.a)]
         self.rng = rng
-        # the block of normals (as a list and as an array, for gust_step as Python or compiled) and the next index
-        self.buf: list[float] = []
-        self.buf_array = np.zeros(0)
-        self.i = 0
         self.value = [0.0, 0.0, 0.0]
         if self.enabled:
             n = self.rng.standard_normal(3)
             self.value = [self.sigma[k] * float(n[k]) for k in range(3)]
+        self.normals = NormalBlocks(rng, 3)  # after the initial draw
 
     def steps_available(self) -> int:
-        """Steps the block of normals still covers, drawing the next block when it is used up (the normals are
-        drawn 3 x 4096 at a time: the same sequence as 3 per step)."""
-        if not self.enabled:
-            return 1 << 30
-        if self.i + 3 > len(self.buf):
-            self.buf_array = self.rng.standard_normal(3 * self._BLOCK)
-            self.buf = self.buf_array.tolist()
-            self.i = 0
-        return (len(self.buf) - self.i) // 3
+        """Steps the block of normals still covers (NormalBlocks.available); unbounded without gusts."""
+        return self.normals.available() if self.enabled else 1 << 30
 
     def step(self) -> None:
         """Advance one physics step."""
         if not self.enabled:
             return
-        self.steps_available()
-        python(gust_step)(self.a, self.b, self.value, 0, self.buf, self.i)
-        self.i += 3
+        nb = self.normals
+        nb.available()
+        python(gust_step)(self.a, self.b, self.value, 0, nb.values, nb.i)
+        nb.i += 3
 
 
 @kernel

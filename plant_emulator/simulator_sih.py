@@ -41,7 +41,7 @@ import numpy as np
 from . import jit
 from .control_allocator import CA_PARAMS, ControlAllocator, allocate_into
 from .control_allocator import INT_PARAMS as CA_INT_PARAMS
-from .dynamics import GustProcess, SineSum, gust_step, sine_sum
+from .dynamics import GustProcess, NormalBlocks, SineSum, gust_step, sine_sum
 from .jit import kernel
 from .mc_rate_control import MC_RATE_PARAMS, RateControl, rate_control_update
 from .scenario import Scenario
@@ -192,18 +192,9 @@ class SihVehicle:
         ini = sc.initial
         ss = np.random.SeedSequence(self.seed)
         g_rng, m_rng, n_rng, e_rng = (np.random.Generator(np.random.PCG64(s)) for s in ss.spawn(4))
-        self._ekf_rng = e_rng  # the tilt-error model's own stream: the other draws stay as they were
-        self._gust = GustProcess(sc.wind, self._dt, g_rng)
-        self._meas_rng = m_rng
-        self._noise_rng = n_rng
-        # normals are drawn in blocks (the same sequence as 6 / 9 / 3 at a time), kept as a list and as an array
-        # (for the kernels as Python and compiled): IMU noise, estimator errors, the tilt-error model
-        self._noise_buf: tuple[list[float], np.ndarray] = ([], np.zeros(0))
-        self._noise_i = 0
-        self._meas_buf: tuple[list[float], np.ndarray] = ([], np.zeros(0))
-        self._meas_i = 0
-        self._ekf_buf: tuple[list[float], np.ndarray] = ([], np.zeros(0))
-        self._ekf_i = 0
+        self._gust = GustProcess(sc.wind, self._dt, g_rng)  # (the tilt-error model has its own stream, e_rng)
+        # normals in blocks: IMU noise (6 per tick), estimator errors (9 per read-out), the tilt-error model (3)
+        self._imu_n, self._meas_n, self._ekf_n = NormalBlocks(n_rng, 6), NormalBlocks(m_rng, 9), NormalBlocks(e_rng, 3)
         self._noise = bool(sc.sensors.enabled)
         sens = sc.sensors
         tstd = tuple(float(x) for x in sens.tilt_error_std_rad)
@@ -261,7 +252,8 @@ class SihVehicle:
         x = self._x
         filter_reset(a[1], x, _X_FS, x[_X_W], x[_X_W + 1], x[_X_W + 2])
         self._imu_ticks_available()
-        self._noise_i = imu_update(x, a[0], a[1], self._noise_buf[on], self._noise_i)
+        nb = self._imu_n
+        nb.i = imu_update(x, a[0], a[1], nb.block(on), nb.i)
 
     def _pack_consts(self) -> None:
         """The tick kernel's constants (see the _C_* offsets) from the parameters and the scenario."""
@@ -318,13 +310,7 @@ class SihVehicle:
 
     def _imu_ticks_available(self) -> int:
         """Ticks the block of IMU normals still covers, drawing the next block when it is used up."""
-        if not self._noise:
-            return 1 << 30
-        if self._noise_i + 6 > len(self._noise_buf[0]):
-            arr = self._noise_rng.standard_normal(6 * 4096)
-            self._noise_buf = (arr.tolist(), arr)
-            self._noise_i = 0
-        return (len(self._noise_buf[0]) - self._noise_i) // 6
+        return self._imu_n.available() if self._noise else 1 << 30
 
     # Commands --------------------------------------------------------------------------------------
     def command_rates(self, body_rates_sp, thrust_n: float) -> None:
@@ -381,9 +367,9 @@ class SihVehicle:
         (c, fcoef, rg, mix, act, effr, effn, zvc, zvt, zwc, zwt, ga, gb, mct, mcm, spw, uw) = self._kernel_args()[:17]
         while n > 0:  # in runs that the blocks of normals cover (they are drawn here)
             m = min(n, self._imu_ticks_available(), g.steps_available())
-            g.i, self._noise_i = sih_ticks(m, x, c, fcoef, rg, mix, act, effr, effn, zvc, zvt, zwc, zwt, ga, gb,
-                                           g.buf_array if on else g.buf, g.i, self._noise_buf[on], self._noise_i,
-                                           mct, mcm, spw, uw)
+            gn, imu = g.normals, self._imu_n
+            gn.i, imu.i = sih_ticks(m, x, c, fcoef, rg, mix, act, effr, effn, zvc, zvt, zwc, zwt, ga, gb,
+                                    gn.block(on), gn.i, imu.block(on), imu.i, mct, mcm, spw, uw)
             n -= m
         if x[_X_MASS] != mass0:
             self._params["SIH_MASS"] = self._mass = float(x[_X_MASS])
@@ -446,17 +432,14 @@ class SihVehicle:
         """What PX4 publishes at the last tick: estimator position/velocity/attitude (with the scenario's
         errors), the filtered body rates, the accelerometer and the kinematic acceleration."""
         on = self._sync_mode()
-        if self._noise:  # the blocks of normals must cover this read-out (drawn 9 / 3 at a time)
-            if self._meas_i + 9 > len(self._meas_buf[0]):
-                arr = self._meas_rng.standard_normal(9 * 4096)
-                self._meas_buf, self._meas_i = (arr.tolist(), arr), 0
-            if self._tilt and self._ekf_i + 3 > len(self._ekf_buf[0]):
-                arr = self._ekf_rng.standard_normal(3 * 4096)
-                self._ekf_buf, self._ekf_i = (arr.tolist(), arr), 0
+        mn, en = self._meas_n, self._ekf_n
+        if self._noise:  # the blocks of normals must cover this read-out
+            mn.available()
+            if self._tilt:
+                en.available()
         a = self._kernel_args()
         out = a[18]
-        self._meas_i, self._ekf_i = sih_measure(self._x, self.t, a[17], self._e, self._meas_buf[on], self._meas_i,
-                                                self._ekf_buf[on], self._ekf_i, out)
+        mn.i, en.i = sih_measure(self._x, self.t, a[17], self._e, mn.block(on), mn.i, en.block(on), en.i, out)
         o = np.array(out, dtype=float)
         xs = self._vals(_X_ACC, _X_FS + 15)
         f = xs[0:3]
