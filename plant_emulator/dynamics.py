@@ -154,11 +154,7 @@ class SineSum:
         """(3,) value at t (s)."""
         if not self.terms:
             return self.const
-        out = list(self.const)
-        sin = math.sin
-        for axis, amp, om, ph in self.terms:
-            out[axis] += amp * sin(om * t + ph)
-        return out[0], out[1], out[2]
+        return python(sine_sum)(self.const, self.terms_list, t)
 
 
 @kernel
