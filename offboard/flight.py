@@ -30,9 +30,12 @@ with exactly one SET_ATTITUDE_TARGET, which also keeps a lockstep emulator's clo
    the ground; touchdown is a fresh EXTENDED_SYS_STATE ON_GROUND within 0.5 m of home height, or the
    vehicle stopped (|v_z| < 0.2 m/s) within 0.5 m of home height while the reference is 0.25 m below it,
    for 0.3 s, or stopped so while a fresh ON_GROUND says it is down whatever its estimated height (EKF2's
-   height drifts). While landing the geofence has no floor (its z max is not enforced). In the last
-   ``land_level_agl_m`` (10 cm) above home the body-rate commands are zero: the thrust is at its minimum
-   there, where the law's 1/T rate gain would turn noise into large rates.
+   height drifts). While landing the geofence has no floor (its z max is not enforced). At the ground
+   (the estimate from 10 cm above to 15 cm below the arming height, or stopped anywhere below 10 cm, or
+   the law asking for less than half the hover thrust) the body-rate commands only level the vehicle
+   (``offboard.control.level``): the thrust falls to its minimum there, where the law's 1/T rate gain
+   would turn noise and the impact into large rates. Further below and still descending, the estimate
+   has drifted and the position law flies on.
 10. **touchdown**: thrust ramped to zero over 0.5 s (zero rates), then **disarm** (retried while PX4
     says "not landed"), done when the ACK or the heartbeat says disarmed.
 
@@ -82,6 +85,7 @@ from enum import IntEnum, StrEnum
 
 import numpy as np
 
+from .control.level import leveling_rates
 from .control.trajectory import smooth_move
 from .control.types import RateThrustSetpoint, Reference, VehicleState
 from .control.velocity_observer import VelocityBiasObserver
@@ -176,7 +180,11 @@ class SessionConfig:
     arm_retry_period_s: float = 1.0
     heartbeat_lost_s: float = 3.5
     touchdown_ramp_s: float = 0.5
-    land_level_agl_m: float = 0.10  # landing: below this height above home, command level (zero) body rates
+    land_level_agl_m: float = 0.10  # landing: below this height above home -> levelling rates (_ground_contact)
+    land_level_below_m: float = 0.15  # ... down to this far below it; further down only once stopped:
+    land_level_speed_m_s: float = 0.2  # |v_z| below this
+    land_level_thrust_fraction: float = 0.5  # landing: thrust below this share of hover -> levelling rates
+    land_level_gain_per_s: float = 4.0  # the levelling law's tilt decay rate, 1/s (offboard.control.level)
     takeoff_min_fraction: float = 0.3  # the climb must reach this share of the take-off altitude, else disarm
     disarm_timeout_s: float = 15.0
     land_timeout_s: float = 15.0  # no touchdown this long after the descent's reference ended -> LAND
@@ -1162,13 +1170,12 @@ class FlightSession:
             self._abort("controller output not finite (NaN/inf): stopped commanding")
             return
         rates = np.clip(sp.body_rates, -self.max_rate, self.max_rate)
-        agl = float((self.home - self.origin)[2] - sm.position[2])
-        if self.phase == Phase.LAND and agl < self.cfg.land_level_agl_m:
-            # at touchdown the thrust is at its minimum, where the law's rate gain (1/T in M^-1) is at its
-            # largest and any attitude command is pointless: keep the vehicle level, as PX4's land detector
-            # does, so that noise cannot tip it over
-            rates = np.zeros(3)
         thrust_n = min(max(float(sp.thrust_n), self.thrust_min), self.thrust_max)
+        if self.phase == Phase.LAND and self._ground_contact(sm, thrust_n):
+            # on the ground the thrust falls to its minimum, where the law's rate gain (1/T in M^-1) is at its
+            # largest and any attitude command is pointless: level the vehicle instead, so that noise cannot
+            # tip it over (level, not zero: zero rates would hold whatever tilt it has)
+            rates = np.array(leveling_rates(s.attitude, self.cfg.land_level_gain_per_s, self.max_rate))
         u = self.thrust_model.to_normalized(thrust_n, self.hover_n)
         t_sent = self.link.send_rates_thrust(rates, u)
         latency = t_sent - tick.rx
@@ -1204,6 +1211,25 @@ class FlightSession:
             self._armed_seen = True
         if self.phase == Phase.LAND:
             self._detect_touchdown(sm, ref, t)
+
+    def _ground_contact(self, sm: VehicleState, thrust_n: float) -> bool:
+        """Landing: the vehicle is at (or on) the ground, so the position law's attitude commands stop.
+
+        Any of: the law asks for less than ``land_level_thrust_fraction`` of the hover thrust (it pushes a
+        vehicle that no longer descends: the descent's reference goes on below the ground); the estimate is
+        within the ground band, from ``land_level_agl_m`` above the arming height to ``land_level_below_m``
+        below it (touchdown is due: the impact must not reach the law's rates); or the vehicle stopped
+        (|v_z| below ``land_level_speed_m_s``) anywhere below ``land_level_agl_m``. Further below the band
+        and still descending, the estimate has drifted (EKF2's height drifts by a metre over a flight on PX4
+        SITL SIH) and the position law flies on: a vehicle that believed itself down 1.3 m above the ground,
+        flown on zero rates, held its 4.6 deg of tilt and ran 1.7 m sideways into the geofence."""
+        c = self.cfg
+        if thrust_n < c.land_level_thrust_fraction * self.hover_n:
+            return True
+        agl = float((self.home - self.origin)[2] - sm.position[2])
+        if agl >= c.land_level_agl_m:
+            return False
+        return agl > -c.land_level_below_m or abs(float(sm.velocity[2])) < c.land_level_speed_m_s
 
     def _px4_on_ground(self) -> bool:
         """PX4's land detector says ON_GROUND in an EXTENDED_SYS_STATE received within the last 0.5 s."""

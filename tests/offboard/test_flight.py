@@ -38,6 +38,7 @@ import pytest
 import yaml
 
 from offboard import fly
+from offboard.control.level import leveling_rates
 from offboard.control.types import VehicleState
 from offboard.flight import ExitCode, FlightSession, SessionConfig
 from offboard.flightlog import FlightLog
@@ -164,6 +165,52 @@ def test_truth_tracking_error_interpolates_the_reference_over_its_window():
     assert truth_tracking_error([5.0], [(0.0, 0.0, 0.0)], ref_t, ref_p) == (None, None, 0)  # outside the window
 
 
+@pytest.mark.parametrize("agl,vz,thrust_frac,down", [
+    (0.5, 0.5, 1.0, False),  # descending, well above the ground
+    (0.11, 0.0, 1.0, False),  # stopped, but above the ground band
+    (0.09, 0.5, 1.0, True),  # in the band: touchdown is due, the impact must not reach the rates
+    (-0.14, 0.5, 1.0, True),
+    (-0.16, 0.5, 1.0, False),  # below the band and descending: the estimate drifted, the law flies on
+    (-1.3, 0.5, 1.0, False),  # (the PX4 SITL flight that ran into the geofence on zero rates)
+    (-1.3, 0.1, 1.0, True),  # stopped below the band: down, wherever the estimate says
+    (2.0, 0.5, 0.4, True),  # the law asks for less than half the hover thrust: pushing a grounded vehicle
+])
+def test_ground_contact_while_landing(agl, vz, thrust_frac, down):
+    """When the landing stops flying the position law and only levels the vehicle (SessionConfig's
+    land_level_* defaults: the band 10 cm above to 15 cm below the arming height, 0.2 m/s, half the hover)."""
+    sess = FlightSession(load(ROOT / "missions" / "hover.yaml"), LinkConfig(),
+                         SessionConfig(install_signal_handlers=False))
+    sess.home, sess.origin = np.zeros(3), np.array([0.0, 0.0, -1.0])  # mission frame: home at z = +1
+    st = VehicleState(t=0.0, position=np.array([0.0, 0.0, 1.0 - agl]), velocity=np.array([0.0, 0.0, vz]),
+                      attitude=np.array([1.0, 0.0, 0.0, 0.0]), body_rates=np.zeros(3))
+    assert sess._ground_contact(st, thrust_frac * sess.hover_n) is down
+
+
+def test_leveling_rates_remove_the_tilt():
+    """offboard.control.level: the rates turn the vehicle back towards level (roll right -> negative p,
+    pitch up -> negative q), k times the tilt for small angles, clamped; zero when level or when the
+    quaternion is not finite."""
+    k, h = 4.0, math.radians(5.0) / 2
+    p, q, r = leveling_rates([math.cos(h), math.sin(h), 0.0, 0.0], k, 4.0)  # rolled 5 deg right
+    assert p == pytest.approx(-k * math.sin(math.radians(5.0))) and q == pytest.approx(0.0, abs=1e-12) and r == 0.0
+    p, q, _ = leveling_rates([math.cos(h), 0.0, math.sin(h), 0.0], k, 4.0)  # pitched 5 deg up
+    assert q == pytest.approx(-k * math.sin(math.radians(5.0))) and p == pytest.approx(0.0, abs=1e-12)
+    # yawed 90 deg, then rolled: the body-frame answer is still a roll back
+    yaw = (math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4))
+    roll = (math.cos(h), math.sin(h), 0.0, 0.0)
+    w1, x1, y1, z1 = yaw
+    w2, x2, y2, z2 = roll
+    q_yr = (w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2)
+    p, q, _ = leveling_rates(q_yr, k, 4.0)
+    assert p == pytest.approx(-k * math.sin(math.radians(5.0))) and q == pytest.approx(0.0, abs=1e-12)
+    h60 = math.radians(60.0) / 2
+    assert leveling_rates([math.cos(h60), math.sin(h60), 0.0, 0.0], k, 2.0)[0] == -2.0  # clamped
+    assert leveling_rates([1.0, 0.0, 0.0, 0.0], k, 4.0) == (0.0, 0.0, 0.0)
+    assert leveling_rates([math.nan, 0.0, 0.0, 0.0], k, 4.0) == (0.0, 0.0, 0.0)
+    assert leveling_rates([0.0, 0.0, 0.0, 0.0], k, 4.0) == (0.0, 0.0, 0.0)
+
+
 def test_euler_angles_of_the_truth_quaternion():
     from offboard.flight import euler_deg
 
@@ -200,16 +247,26 @@ def test_fly_every_mission(tmp_path, path):
     assert s["rate_hz_achieved"] * span / s["control_steps"] == pytest.approx(s["rate_hz"], rel=0.05), info
     logdir = Path(s["log_dir"]) if s.get("log_dir") else next((tmp_path / "logs").iterdir())
     assert (logdir / "flight.csv").exists() and (logdir / "summary.json").exists()
-    # the landing is gentle: no large roll/pitch-rate command while descending, and level (zero) rates
-    # in the last 10 cm above the arming height, where the thrust is at its minimum
+    # the landing is gentle: no large roll/pitch-rate command while descending, and at the ground (the
+    # estimate 10 cm above to 15 cm below the arming height, or stopped below it, or the thrust below half
+    # the hover) only levelling rates
     with (logdir / "flight.csv").open() as f:
         land = [r for r in csv.DictReader(f) if r["phase"] == "land"]
     assert land
     rates = [max(abs(float(r["sp_p"])), abs(float(r["sp_q"]))) for r in land]
     assert max(rates) < 2.5, max(rates)
     home_z = m.flight.takeoff_altitude_m  # the mission frame's origin is home raised by this
-    low = [q for r, q in zip(land, rates) if home_z - float(r["z"]) < 0.1]
-    assert low and max(low) == 0.0
+    hover_n = m.vehicle.nominal.hover_thrust_n
+    # (clear of the thresholds, 10 cm, 0.2 m/s, 0.5 hover, by the log's 6 digits)
+    def vz(r):  # the velocity the session used: the autopilot's less the observer's bias
+        return float(r["vz"]) - (float(r["vbias_z"]) if r["vbias_z"] else 0.0)
+    down = [r for r in land if -0.149 < home_z - float(r["z"]) < 0.099
+            or (home_z - float(r["z"]) < 0.099 and abs(vz(r)) < 0.199) or float(r["thrust_n"]) < 0.499 * hover_n]
+    assert down
+    for r in down:
+        level = leveling_rates([float(r[k]) for k in ("qw", "qx", "qy", "qz")], SessionConfig().land_level_gain_per_s,
+                               m.limits.max_body_rate_rad_s)
+        assert (float(r["sp_p"]), float(r["sp_q"]), float(r["sp_r"])) == pytest.approx(level, abs=1e-4)
 
 
 def test_payload_is_absorbed_by_the_adaptation(tmp_path):
