@@ -47,6 +47,8 @@ row says whether its position sample was ``new``, ``predicted`` or ``held`` (``p
 Ground truth (``--truth``, PX4 SIH): truth.csv, and ``truth_rms_position_error_m`` /
 ``truth_max_position_error_m`` over the window of ``rms_position_error_m`` (true position relative to the
 true position at arming, in the mission frame, against the reference interpolated at the truth times).
+The landing's sideways drift, ``landing_drift_m`` (estimate) and ``truth_landing_drift_m``: the largest
+horizontal distance from where the descent began, until touchdown.
 
 Safety (the daemon never sends a setpoint computed from stale or non-finite data):
 
@@ -405,6 +407,12 @@ class FlightSession:
         # the velocity made consistent with the position (vehicle file's estimator block; off: unchanged)
         self._vobs = VelocityBiasObserver(self.mission.vehicle.velocity_observer)
         self._vbias_max = 0.0
+        # the landing's sideways drift: the horizontal position where the descent began (estimate, truth)
+        # and the largest distance from it since
+        self._land_xy: tuple[float, float] | None = None
+        self._land_drift: float | None = None
+        self._truth_land_xy: tuple[float, float] | None = None
+        self._truth_land_drift: float | None = None
         # ground truth (HIL_STATE_QUATERNION)
         self._truth_note_done = False
         self._truth_last = None  # newest TruthSample
@@ -574,6 +582,10 @@ class FlightSession:
         s["stream_rates_hz"] = rates
         s["stream_requests"] = dict(self._stream_results)  # SET_MESSAGE_INTERVAL result per stream
         s.update(self._truth_summary())
+        # how far the vehicle went sideways while landing (the descent is vertical): from where the descent
+        # began to touchdown, the largest horizontal distance, estimate and SIH truth (None: no landing)
+        s["landing_drift_m"] = _clean(self._land_drift)
+        s["truth_landing_drift_m"] = _clean(self._truth_land_drift)
         if link is not None:
             s["link"] = asdict(link.stats)
             s["delivered_rates_hz"] = {k: _r(link.delivered_rate_hz(k)) for k in
@@ -1210,6 +1222,11 @@ class FlightSession:
         if not self._armed_seen and self.link.status.armed and self.link.status.heartbeat_seq > self._hb_seq_mark:
             self._armed_seen = True
         if self.phase == Phase.LAND:
+            x, y = float(sm.position[0]), float(sm.position[1])
+            if self._land_xy is None:
+                self._land_xy, self._land_drift = (x, y), 0.0
+            else:
+                self._land_drift = max(self._land_drift, math.hypot(x - self._land_xy[0], y - self._land_xy[1]))
             self._detect_touchdown(sm, ref, t)
 
     def _ground_contact(self, sm: VehicleState, thrust_n: float) -> bool:
@@ -1487,6 +1504,13 @@ class FlightSession:
                 z_up = self.mission.flight.takeoff_altitude_m  # mission frame = arming point raised by this
                 self._truth_t.append(ts.t)
                 self._truth_p.extend((float(rel[0]), float(rel[1]), float(rel[2]) + z_up))
+                if self.phase == Phase.LAND:
+                    x, y = float(rel[0]), float(rel[1])
+                    if self._truth_land_xy is None:
+                        self._truth_land_xy, self._truth_land_drift = (x, y), 0.0
+                    else:
+                        d = math.hypot(x - self._truth_land_xy[0], y - self._truth_land_xy[1])
+                        self._truth_land_drift = max(self._truth_land_drift, d)
             if self.log is not None:
                 roll, pitch, yaw = euler_deg(ts.q)
                 self.log.truth_row([ts.t, self.phase.value, "arming" if home is not None else "first",

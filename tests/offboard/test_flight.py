@@ -247,6 +247,8 @@ def test_fly_every_mission(tmp_path, path):
     assert s["rate_hz_achieved"] * span / s["control_steps"] == pytest.approx(s["rate_hz"], rel=0.05), info
     logdir = Path(s["log_dir"]) if s.get("log_dir") else next((tmp_path / "logs").iterdir())
     assert (logdir / "flight.csv").exists() and (logdir / "summary.json").exists()
+    # the descent is vertical: it does not slide sideways (the twin's estimate and its EKF2-like errors)
+    assert s["landing_drift_m"] is not None and s["landing_drift_m"] < 0.3, s["landing_drift_m"]
     # the landing is gentle: no large roll/pitch-rate command while descending, and at the ground (the
     # estimate 10 cm above to 15 cm below the arming height, or stopped below it, or the thrust below half
     # the hover) only levelling rates
@@ -800,6 +802,7 @@ def test_estimated_height_drift_does_not_stop_the_landing(tmp_path, emulator, dr
     assert "ON_GROUND" in touchdown
     assert ("away from the arming height" in touchdown) == (drift_m < 0), touchdown
     assert res.summary["failsafe"] is None
+    assert res.summary["landing_drift_m"] < 0.3, res.summary["landing_drift_m"]
     assert not srv.status().armed
 
 

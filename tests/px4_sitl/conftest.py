@@ -113,7 +113,8 @@ class Flight:
         keys = ("exit_code", "exit_name", "reason", "completed", "failsafe", "rms_position_error_m",
                 "max_position_error_m", "truth_rms_position_error_m", "truth_max_position_error_m",
                 "max_tilt_deg_after_takeoff", "rate_hz", "rate_hz_achieved", "stream_rates_hz",
-                "delivered_rates_hz", "thrust_mismatch_absorbed_n", "loop_latency_p99_ms", "missed_period_share")
+                "delivered_rates_hz", "thrust_mismatch_absorbed_n", "loop_latency_p99_ms", "missed_period_share",
+                "landing_drift_m", "truth_landing_drift_m")
         out: dict[str, Any] = {"flight": self.name, "mission": self.mission, "params": list(self.params),
                                "rate": self.rate, "rc": self.rc, "wall_s": round(self.wall_s, 1)}
         out.update({k: s.get(k) for k in keys})

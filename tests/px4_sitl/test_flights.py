@@ -35,6 +35,9 @@ TARGETS: dict[str, dict[str, float | bool]] = {
 }
 
 
+LANDING_DRIFT_M = 0.5  # m: the largest horizontal distance from where the descent began, until touchdown
+
+
 def _finite(x: Any) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
 
@@ -59,6 +62,12 @@ def check(f: Flight, targets: dict[str, float | bool], truth: bool = True) -> No
                 problems.append(f"max_tilt_deg_after_takeoff {tilt} > {targets['tilt']}")
         if targets.get("no_failsafe") and f.get("failsafe") is not None:
             problems.append(f"failsafe {f.get('failsafe')}")
+        # the descent is vertical: a landing that slides sideways (a zero-rate command holding a tilt did,
+        # 1.4 m) is not a landing to accept
+        key = "truth_landing_drift_m" if truth else "landing_drift_m"
+        drift = f.get(key)
+        if f.rc == 0 and not (_finite(drift) and drift <= LANDING_DRIFT_M):
+            problems.append(f"{key} {drift} > {LANDING_DRIFT_M}")
         if truth:
             for key in ("truth_rms_position_error_m", "truth_max_position_error_m"):
                 if not _finite(f.get(key)):
