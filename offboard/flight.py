@@ -26,8 +26,10 @@ with exactly one SET_ATTITUDE_TARGET, which also keeps a lockstep emulator's clo
    in SITL); the mission origin is home raised by ``flight.takeoff_altitude_m``. The same controller flies
    a C^4 climb (``smooth_move``) to the trajectory's first point, then holds it ``flight.settle_s``.
 8. **mission**: the trajectory, positions relative to the mission origin, sampled on the vehicle clock.
-9. **land**: a vertical descent at ``flight.land_speed_m_s`` (C^4 speed ramp) that continues 1 m below
-   the ground; touchdown is a fresh EXTENDED_SYS_STATE ON_GROUND within 0.5 m of home height, or the
+9. **land**: a vertical descent at ``flight.land_speed_m_s`` (C^4 speed ramp) that continues
+   ``land_below_home_m`` (3 m) below the arming height (EKF2's height drifts by more than a metre over a
+   flight: with 1 m, a PX4 SITL vehicle hovered 0.3 m above the ground at the reference's end); touchdown
+   is a fresh EXTENDED_SYS_STATE ON_GROUND within 0.5 m of home height, or the
    vehicle stopped (|v_z| < 0.2 m/s) within 0.5 m of home height while the reference is 0.25 m below it,
    for 0.3 s, or stopped so while a fresh ON_GROUND says it is down whatever its estimated height (EKF2's
    height drifts). While landing the geofence has no floor (its z max is not enforced). At the ground
@@ -182,6 +184,7 @@ class SessionConfig:
     arm_retry_period_s: float = 1.0
     heartbeat_lost_s: float = 3.5
     touchdown_ramp_s: float = 0.5
+    land_below_home_m: float = 3.0  # the descent's reference goes on to this far below the arming height
     land_level_agl_m: float = 0.10  # landing: below this height above home -> levelling rates (_ground_contact)
     land_level_below_m: float = 0.15  # ... down to this far below it; further down only once stopped:
     land_level_speed_m_s: float = 0.2  # |v_z| below this
@@ -1097,7 +1100,8 @@ class FlightSession:
         fp = self.mission.flight
         home_mf = self.home - self.origin
         self._ref_traj = DescentTrajectory(start=np.array(start, dtype=float), speed=max(0.1, fp.land_speed_m_s),
-                                           floor_z=float(home_mf[2]) + 1.0, ramp_s=1.0, hold_s=hold_s)
+                                           floor_z=float(home_mf[2]) + self.cfg.land_below_home_m, ramp_s=1.0,
+                                           hold_s=hold_s)
         self._ref_t0 = self._t_now
         self._touch_since = None
         self._land_deadline = self._t_now + self._ref_traj.duration + self.cfg.land_timeout_s
