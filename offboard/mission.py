@@ -504,6 +504,8 @@ def _parse_gains(n: _Node) -> L1Gains:
     kw["bias_compensation"] = n.boolean("bias_compensation", d.bias_compensation)
     kw["reference_feedforward"] = n.boolean("reference_feedforward", d.reference_feedforward)
     kw["max_body_rate"] = n.number("max_body_rate", d.max_body_rate, min=0.0, strict_min=True)
+    if n.has("max_tilt_deg"):
+        kw["max_tilt_deg"] = n.number("max_tilt_deg", 0.0, min=0.0, max=89.0, strict_min=True)
     if n.has("vertical"):
         kw["vertical"] = _parse_vertical_gains(n.node("vertical"))
     n.done()

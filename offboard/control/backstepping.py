@@ -19,6 +19,8 @@ from the nominal model and never adapted.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .l1 import PiecewiseConstantAdaptation, ThrustFilter, TorqueFilter
@@ -202,6 +204,8 @@ class L1OffboardController(_BacksteppingBase):
         self._Ax, self._Av, self._At = self.Ax.tolist(), self.Av.tolist(), self.At.tolist()
         self._gain, self._bias = a.gain.tolist(), a.bias_correction.tolist()
         self._expA, self._phi = a.expA.tolist(), a.phi.tolist()
+        mt = self.config.gains.max_tilt_deg
+        self._tan_tilt = math.tan(math.radians(mt)) if mt is not None else None
 
     def reset(self, state: VehicleState, reference: Reference | None = None) -> None:
         """Start at rest in the nominal hover equilibrium at ``state`` (filters at steady state with the
@@ -255,6 +259,11 @@ class L1OffboardController(_BacksteppingBase):
         # T_d (16), T_d' (24) from the filter; with the reference feedforward its known part sigma_r is added
         known = self._known_sigma(r)
         (td0, td1, td2), (tdd0, tdd1, tdd2), _ = self._filter_outputs(known)
+        if self._tan_tilt is not None:  # gains.max_tilt_deg: T_d (and T_d') scaled back into the cone
+            h, lim = math.hypot(td0, td1), self._tan_tilt * max(-td2, 0.0)
+            if h > lim:
+                k = lim / h
+                td0, td1, tdd0, tdd1 = td0 * k, td1 * k, tdd0 * k, tdd1 * k
         f_in = self._filter_input((si0, si1, si2), known)
         T = self.T
         tv0, tv1, tv2 = -T * R02, -T * R12, -T * R22  # T_vec = -T R e_z

@@ -96,6 +96,9 @@ class L1Gains:
         reference acceleration included, through the filter); False gives the paper's law.
     adaptive: False turns the law into the nonadaptive baseline (sigma from the nominal model).
     max_body_rate: |omega_d| clamp per axis, rad/s.
+    max_tilt_deg: the offboard law keeps the thrust vector it asks for (T_d of (16), and T_d' with it) within
+        this angle of vertical, deg, as PX4's MPC_TILTMAX_AIR bounds its own position controller's; the
+        adaptation and the predictor see the true thrust vector, so nothing winds up. None: no bound.
     vertical: the down axis's own A_x, A_v, A_t, d_v (:class:`VerticalGains`), or None (the same as x, y).
     """
 
@@ -111,6 +114,7 @@ class L1Gains:
     reference_feedforward: bool = False
     adaptive: bool = True
     max_body_rate: float = 6.0
+    max_tilt_deg: float | None = None
     vertical: VerticalGains | None = None
 
     def __post_init__(self) -> None:
@@ -120,6 +124,8 @@ class L1Gains:
                 raise ValueError(f"{name} must be negative (Hurwitz), got {v}")
         if not (self.dv_num > 0 and self.d_omega > 0 and self.max_body_rate > 0):
             raise ValueError("dv_num, d_omega and max_body_rate must be positive")
+        if self.max_tilt_deg is not None and not (0.0 < self.max_tilt_deg < 90.0):
+            raise ValueError(f"max_tilt_deg must be in (0, 90) deg, got {self.max_tilt_deg}")
 
     def for_axis(self, axis: str) -> L1Gains:
         """The gains one axis ("x", "y" or "z") flies with, as scalars (no ``vertical`` block)."""

@@ -228,3 +228,34 @@ def test_paper_law_has_no_reference_feedforward():
     cfg = ControllerConfig(gains=L1Gains(reference_feedforward=True))
     assert build_controller("l1", cfg).feedforward is True
     assert build_controller("l1-paper", cfg).feedforward is False
+
+
+def test_max_tilt_bounds_the_thrust_vector_asked_for():
+    """gains.max_tilt_deg: with the vehicle 0.5 m east and north of its reference the unbounded law asks
+    for a thrust vector tilted well past 2.5 deg; the bounded one for at most 2.5 deg, in the same
+    direction, and with the same vertical part; the bound leaves a hover inside it untouched."""
+    def run(max_tilt, pos, steps=50):
+        c = L1OffboardController(ControllerConfig(gains=L1Gains(max_tilt_deg=max_tilt)))
+        ref = Reference.hold([0, 0, 0])
+        c.reset(_hover_state(), ref)
+        tilts, tds = [], []
+        for k in range(steps):
+            c.update(_hover_state(k * 0.004, pos=pos), ref)
+            td = c.diagnostics.thrust_vector_d
+            tilts.append(np.degrees(np.arctan2(np.hypot(td[0], td[1]), -td[2])))
+            tds.append(td.copy())
+        return np.array(tilts), np.array(tds)
+
+    free, td_free = run(None, (0.5, 0.5, 0.0))
+    capped, td_cap = run(2.5, (0.5, 0.5, 0.0))
+    assert free.max() > 5.0
+    assert capped.max() <= 2.5 + 1e-9 and capped[-1] == pytest.approx(2.5, abs=1e-9)
+    # the same direction (both axes pushed back, south-west) and the same vertical component
+    assert np.all(td_cap[-1, :2] < 0) and td_cap[-1, 0] == pytest.approx(td_cap[-1, 1])
+    assert td_cap[:, 2] == pytest.approx(td_free[:, 2])
+    # a small error stays inside the cone: bit-identical to the unbounded law
+    a, _ = run(None, (0.01, 0.0, 0.0), steps=5)
+    b, _ = run(2.5, (0.01, 0.0, 0.0), steps=5)
+    assert np.array_equal(a, b) and a.max() < 2.5
+    with pytest.raises(ValueError, match="max_tilt_deg"):
+        L1Gains(max_tilt_deg=0.0)
