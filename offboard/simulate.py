@@ -64,6 +64,8 @@ class SimResult:
     summary: dict = field(default_factory=dict)
     tilt_deg: np.ndarray | None = None  # (n,) true tilt (angle of body z from NED z), deg
     measured_rates: np.ndarray | None = None  # (n, 3) measured body rates, rad/s
+    estimated_tilt_deg: np.ndarray | None = None  # (n,) tilt of the attitude the law was given (the
+    # estimate: what a flight's max_tilt_deg_after_takeoff measures on PX4), deg
 
     @property
     def error(self) -> np.ndarray:
@@ -242,6 +244,7 @@ def run(
     sig: list[np.ndarray] = []
     zt: list[np.ndarray | None] = []  # z~ per step
     tilt: list[float] = []
+    tilt_est: list[float] = []
     wmeas: list[np.ndarray] = []
     hover = sc.hover_thrust_n
     queue: list[RateThrustSetpoint] = [RateThrustSetpoint(np.zeros(3), hover)] * delay_steps
@@ -293,6 +296,7 @@ def run(
             sig.append(d.sigma_hat)
             zt.append(d.z_tilde)  # max |z~| per step after the run
             tilt.append(_tilt_deg(veh.true_quaternion))
+            tilt_est.append(_tilt_deg(state.attitude))
             wmeas.append(meas.body_rates)
             e0, e1, e2 = state.position.tolist()
             f0, f1, f2 = r.position.tolist()
@@ -326,7 +330,8 @@ def run(
 
     zt_max = [0.0 if z is None else max(abs(x) for x in z.tolist()) for z in zt]
     res = SimResult(name, rate, hist(t_log), hist(pos, 3), hist(ref, 3), hist(thr), hist(rates, 3), hist(sig, 3),
-                    hist(zt_max), tilt_deg=hist(tilt), measured_rates=hist(wmeas, 3))
+                    hist(zt_max), tilt_deg=hist(tilt), measured_rates=hist(wmeas, 3),
+                    estimated_tilt_deg=hist(tilt_est))
     res.summary = summarize(res, mission, sc, inner_loop or "scenario", delay_steps)
     res.summary["diverged"] = diverged
     res.summary["nonfinite_setpoints"] = nonfinite
@@ -369,6 +374,8 @@ def summarize(res: SimResult, mission: Mission, sc: Scenario, inner_loop: str, d
         "max_sigma_v": fin(np.max(np.linalg.norm(res.sigma_hat, axis=1))),
         "max_z_tilde": fin(np.max(res.z_tilde)),
         "max_tilt_deg": fin(np.max(res.tilt_deg[mask])) if res.tilt_deg is not None and np.any(mask) else None,
+        "max_estimated_tilt_deg": fin(np.max(res.estimated_tilt_deg[mask]))
+        if res.estimated_tilt_deg is not None and np.any(mask) else None,
         "rms_body_rate_cmd_rad_s": fin(np.sqrt(np.mean(res.body_rates[mask, :2] ** 2)))
         if np.any(mask) else None,
     }
