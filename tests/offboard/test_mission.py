@@ -81,6 +81,8 @@ def _broken(path, value):
         (("gains", "vertical", "dv_den"), [1, 2], "gains.vertical.dv_den", "3 finite numbers"),
         (("gains", "vertical", "dv_num"), 0.0, "gains.vertical.dv_num", "> 0"),
         (("gains", "vertical", "A_z"), -1.0, "gains.vertical.A_z", "unknown field"),
+        (("gains", "max_tilt_deg"), 0.0, "gains.max_tilt_deg", "> 0"),
+        (("gains", "max_tilt_deg"), 95.0, "gains.max_tilt_deg", "<="),
     ],
 )
 def test_bad_missions_name_the_field(path, value, field, words):
@@ -88,6 +90,12 @@ def test_bad_missions_name_the_field(path, value, field, words):
         mission.parse_mission(_broken(path, value), "test.yaml")
     assert e.value.field == field
     assert words in str(e.value)
+
+
+def test_tilt_bound_is_read_and_off_by_default():
+    m = mission.parse_mission(_broken(("gains", "max_tilt_deg"), 2.5), "test.yaml")
+    assert m.build_controller("l1").config.gains.max_tilt_deg == 2.5
+    assert mission.parse_mission(copy.deepcopy(BASE), "test.yaml").gains.max_tilt_deg is None
 
 
 def test_bad_setpoint_entry_names_the_index():
