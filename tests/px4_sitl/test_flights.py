@@ -35,7 +35,7 @@ TARGETS: dict[str, dict[str, float | bool]] = {
 }
 
 
-LANDING_DRIFT_M = 0.5  # m: the largest horizontal distance from where the descent began, until touchdown
+LANDING_DRIFT_M = 0.5  # m: the estimate's largest horizontal distance from where the descent began, until touchdown
 
 
 def _finite(x: Any) -> bool:
@@ -63,11 +63,12 @@ def check(f: Flight, targets: dict[str, float | bool], truth: bool = True) -> No
         if targets.get("no_failsafe") and f.get("failsafe") is not None:
             problems.append(f"failsafe {f.get('failsafe')}")
         # the descent is vertical: a landing that slides sideways (a zero-rate command holding a tilt did,
-        # 1.4 m) is not a landing to accept
-        key = "truth_landing_drift_m" if truth else "landing_drift_m"
-        drift = f.get(key)
+        # 1.4-1.8 m in the estimate and in the truth alike) is not a landing to accept. Asserted on the
+        # estimate, which is what the daemon holds: the truth's drift adds EKF2's own horizontal wander
+        # over the descent (5-42 cm against the estimate's 7-27 cm on 8972e29); both are reported
+        drift = f.get("landing_drift_m")
         if f.rc == 0 and not (_finite(drift) and drift <= LANDING_DRIFT_M):
-            problems.append(f"{key} {drift} > {LANDING_DRIFT_M}")
+            problems.append(f"landing_drift_m {drift} > {LANDING_DRIFT_M}")
         if truth:
             for key in ("truth_rms_position_error_m", "truth_max_position_error_m"):
                 if not _finite(f.get(key)):
