@@ -186,8 +186,8 @@ class SessionConfig:
     touchdown_ramp_s: float = 0.5
     land_below_home_m: float = 3.0  # the descent's reference goes on to this far below the arming height
     land_level_agl_m: float = 0.10  # landing: below this height above home -> levelling rates (_ground_contact)
-    land_level_below_m: float = 0.15  # ... down to this far below it; further down only once stopped:
-    land_level_speed_m_s: float = 0.2  # |v_z| below this
+    land_level_below_m: float = 0.15  # ... down to this far below it; further down only once stopped
+    land_stopped_m_s: float = 0.2  # landing: |v_z| below this is "stopped" (touchdown, levelling)
     land_level_thrust_fraction: float = 0.5  # landing: thrust below this share of hover -> levelling rates
     land_level_gain_per_s: float = 4.0  # the levelling law's tilt decay rate, 1/s (offboard.control.level)
     takeoff_min_fraction: float = 0.3  # the climb must reach this share of the take-off altitude, else disarm
@@ -410,12 +410,8 @@ class FlightSession:
         # the velocity made consistent with the position (vehicle file's estimator block; off: unchanged)
         self._vobs = VelocityBiasObserver(self.mission.vehicle.velocity_observer)
         self._vbias_max = 0.0
-        # the landing's sideways drift: the horizontal position where the descent began (estimate, truth)
-        # and the largest distance from it since
-        self._land_xy: tuple[float, float] | None = None
-        self._land_drift: float | None = None
-        self._truth_land_xy: tuple[float, float] | None = None
-        self._truth_land_drift: float | None = None
+        # the landing's sideways drift, in the estimate and in the truth
+        self._land_drift, self._truth_land_drift = _SidewaysDrift(), _SidewaysDrift()
         # ground truth (HIL_STATE_QUATERNION)
         self._truth_note_done = False
         self._truth_last = None  # newest TruthSample
@@ -587,8 +583,8 @@ class FlightSession:
         s.update(self._truth_summary())
         # how far the vehicle went sideways while landing (the descent is vertical): from where the descent
         # began to touchdown, the largest horizontal distance, estimate and SIH truth (None: no landing)
-        s["landing_drift_m"] = _clean(self._land_drift)
-        s["truth_landing_drift_m"] = _clean(self._truth_land_drift)
+        s["landing_drift_m"] = _clean(self._land_drift.max_m)
+        s["truth_landing_drift_m"] = _clean(self._truth_land_drift.max_m)
         if link is not None:
             s["link"] = asdict(link.stats)
             s["delivered_rates_hz"] = {k: _r(link.delivered_rate_hz(k)) for k in
@@ -1226,11 +1222,7 @@ class FlightSession:
         if not self._armed_seen and self.link.status.armed and self.link.status.heartbeat_seq > self._hb_seq_mark:
             self._armed_seen = True
         if self.phase == Phase.LAND:
-            x, y = float(sm.position[0]), float(sm.position[1])
-            if self._land_xy is None:
-                self._land_xy, self._land_drift = (x, y), 0.0
-            else:
-                self._land_drift = max(self._land_drift, math.hypot(x - self._land_xy[0], y - self._land_xy[1]))
+            self._land_drift.add(float(sm.position[0]), float(sm.position[1]))
             self._detect_touchdown(sm, ref, t)
 
     def _ground_contact(self, sm: VehicleState, thrust_n: float) -> bool:
@@ -1240,17 +1232,21 @@ class FlightSession:
         vehicle that no longer descends: the descent's reference goes on below the ground); the estimate is
         within the ground band, from ``land_level_agl_m`` above the arming height to ``land_level_below_m``
         below it (touchdown is due: the impact must not reach the law's rates); or the vehicle stopped
-        (|v_z| below ``land_level_speed_m_s``) anywhere below ``land_level_agl_m``. Further below the band
+        (|v_z| below ``land_stopped_m_s``) anywhere below ``land_level_agl_m``. Further below the band
         and still descending, the estimate has drifted (EKF2's height drifts by a metre over a flight on PX4
         SITL SIH) and the position law flies on: a vehicle that believed itself down 1.3 m above the ground,
         flown on zero rates, held its 4.6 deg of tilt and ran 1.7 m sideways into the geofence."""
         c = self.cfg
         if thrust_n < c.land_level_thrust_fraction * self.hover_n:
             return True
-        agl = float((self.home - self.origin)[2] - sm.position[2])
+        agl = self._height_above_home(sm)
         if agl >= c.land_level_agl_m:
             return False
-        return agl > -c.land_level_below_m or abs(float(sm.velocity[2])) < c.land_level_speed_m_s
+        return agl > -c.land_level_below_m or abs(float(sm.velocity[2])) < c.land_stopped_m_s
+
+    def _height_above_home(self, sm: VehicleState) -> float:
+        """The estimate's height above the arming position, m (sm in the mission frame)."""
+        return float((self.home - self.origin)[2]) - float(sm.position[2])
 
     def _px4_on_ground(self) -> bool:
         """PX4's land detector says ON_GROUND in an EXTENDED_SYS_STATE received within the last 0.5 s."""
@@ -1262,8 +1258,7 @@ class FlightSession:
         mission. True when the flight was stopped (the setpoint already sent stands; nothing more)."""
         if self.phase == Phase.TAKEOFF and t >= self._climb_end:
             self._climb_end = math.inf  # once
-            home_z = float((self.home - self.origin)[2])
-            climbed = home_z - float(sm.position[2])
+            climbed = self._height_above_home(sm)
             want = self.mission.flight.takeoff_altitude_m
             on_ground = self._px4_on_ground()
             if climbed < self.cfg.takeoff_min_fraction * want or (on_ground and climbed < 0.5 * want):
@@ -1289,9 +1284,9 @@ class FlightSession:
         return False
 
     def _detect_touchdown(self, sm: VehicleState, ref: Reference, t: float) -> None:
-        home_z = float((self.home - self.origin)[2])
-        agl = home_z - float(sm.position[2])
-        blocked = abs(float(sm.velocity[2])) < 0.2 and float(ref.position[2]) - float(sm.position[2]) > 0.25
+        agl = self._height_above_home(sm)
+        stopped = abs(float(sm.velocity[2])) < self.cfg.land_stopped_m_s
+        blocked = stopped and float(ref.position[2]) - float(sm.position[2]) > 0.25
         self._land_blocked = blocked
         # PX4's landed state counts only when it is fresh and the state agrees (near home height): a stale
         # or wrong ON_GROUND must never cut the thrust in the air
@@ -1509,16 +1504,26 @@ class FlightSession:
                 self._truth_t.append(ts.t)
                 self._truth_p.extend((float(rel[0]), float(rel[1]), float(rel[2]) + z_up))
                 if self.phase == Phase.LAND:
-                    x, y = float(rel[0]), float(rel[1])
-                    if self._truth_land_xy is None:
-                        self._truth_land_xy, self._truth_land_drift = (x, y), 0.0
-                    else:
-                        d = math.hypot(x - self._truth_land_xy[0], y - self._truth_land_xy[1])
-                        self._truth_land_drift = max(self._truth_land_drift, d)
+                    self._truth_land_drift.add(float(rel[0]), float(rel[1]))
             if self.log is not None:
                 roll, pitch, yaw = euler_deg(ts.q)
                 self.log.truth_row([ts.t, self.phase.value, "arming" if home is not None else "first",
                                     *rel.tolist(), *ts.velocity.tolist(), roll, pitch, yaw, *ts.rates.tolist()])
+
+
+class _SidewaysDrift:
+    """How far a descent went sideways: the largest horizontal distance (m) of the positions added from the
+    first one (None before any)."""
+
+    def __init__(self) -> None:
+        self._start: tuple[float, float] | None = None
+        self.max_m: float | None = None
+
+    def add(self, x: float, y: float) -> None:
+        if self._start is None:
+            self._start, self.max_m = (x, y), 0.0
+        else:
+            self.max_m = max(self.max_m, math.hypot(x - self._start[0], y - self._start[1]))
 
 
 def euler_deg(q) -> tuple[float, float, float]:
