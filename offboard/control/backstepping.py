@@ -35,6 +35,7 @@ from .types import (
     quat_to_rotmat,
     rotmat_rows,
     skew,
+    tilt_cone_scale,
 )
 
 
@@ -260,10 +261,8 @@ class L1OffboardController(_BacksteppingBase):
         known = self._known_sigma(r)
         (td0, td1, td2), (tdd0, tdd1, tdd2), _ = self._filter_outputs(known)
         if self._tan_tilt is not None:  # gains.max_tilt_deg: T_d (and T_d') scaled back into the cone
-            h, lim = math.hypot(td0, td1), self._tan_tilt * max(-td2, 0.0)
-            if h > lim:
-                k = lim / h
-                td0, td1, tdd0, tdd1 = td0 * k, td1 * k, tdd0 * k, tdd1 * k
+            f = tilt_cone_scale(td0, td1, max(-td2, 0.0), self._tan_tilt)
+            td0, td1, tdd0, tdd1 = td0 * f, td1 * f, tdd0 * f, tdd1 * f
         f_in = self._filter_input((si0, si1, si2), known)
         T = self.T
         tv0, tv1, tv2 = -T * R02, -T * R12, -T * R22  # T_vec = -T R e_z

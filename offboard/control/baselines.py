@@ -23,6 +23,7 @@ from .types import (
     finite_floats,
     quat_to_rotmat,
     rotmat_rows,
+    tilt_cone_scale,
     yaw_of,
 )
 
@@ -115,10 +116,8 @@ class PX4CascadedController:
         t0, t1, up = m * (a0 - 0.0), m * (a1 - 0.0), -(m * (a2 - self.g))
         if up <= 1e-6:
             up = 1e-6
-        hmax = up * math.tan(math.radians(k.tilt_max_deg))
-        hn = math.sqrt(t0 * t0 + t1 * t1)
-        if hn > hmax:
-            t0, t1 = t0 * (hmax / hn), t1 * (hmax / hn)
+        f = tilt_cone_scale(t0, t1, up, math.tan(math.radians(k.tilt_max_deg)))
+        t0, t1 = t0 * f, t1 * f
         t2 = -up
         T_mag = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
         T_cmd = min(max(T_mag, self.T_min), self.T_max)

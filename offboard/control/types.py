@@ -31,6 +31,15 @@ def finite_floats(*vectors) -> bool:
     return math.isfinite(total)
 
 
+def tilt_cone_scale(x: float, y: float, up: float, tan_max: float) -> float:
+    """The factor (<= 1) that brings the horizontal part (x, y) of a thrust vector whose upward part is
+    ``up`` (N, >= 0) back into the cone of half-angle atan(tan_max) around vertical, its vertical part kept
+    (PX4's MPC_TILTMAX_AIR limit); 1.0 inside the cone."""
+    hmax = up * tan_max
+    hn = math.sqrt(x * x + y * y)
+    return hmax / hn if hn > hmax else 1.0
+
+
 def rotmat_rows(q) -> tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]:
     """The rows of R (body FRD -> NED) of a quaternion (w, x, y, z), normalised, as Python floats."""
     w, x, y, z = q.tolist() if isinstance(q, np.ndarray) else (float(c) for c in q)
