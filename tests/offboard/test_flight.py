@@ -45,6 +45,7 @@ from offboard.flightlog import FlightLog
 from offboard.fly import free_udp_port
 from offboard.link import LinkConfig
 from offboard.mission import load
+from plant_emulator.mathlib import qmul
 from plant_emulator.px4 import NavState
 
 from .fakepx4 import FakePX4
@@ -196,12 +197,7 @@ def test_leveling_rates_remove_the_tilt():
     p, q, _ = leveling_rates([math.cos(h), 0.0, math.sin(h), 0.0], k, 4.0)  # pitched 5 deg up
     assert q == pytest.approx(-k * math.sin(math.radians(5.0))) and p == pytest.approx(0.0, abs=1e-12)
     # yawed 90 deg, then rolled: the body-frame answer is still a roll back
-    yaw = (math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4))
-    roll = (math.cos(h), math.sin(h), 0.0, 0.0)
-    w1, x1, y1, z1 = yaw
-    w2, x2, y2, z2 = roll
-    q_yr = (w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2)
+    q_yr = qmul((math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4)), (math.cos(h), math.sin(h), 0.0, 0.0))
     p, q, _ = leveling_rates(q_yr, k, 4.0)
     assert p == pytest.approx(-k * math.sin(math.radians(5.0))) and q == pytest.approx(0.0, abs=1e-12)
     h60 = math.radians(60.0) / 2
