@@ -191,6 +191,8 @@ class SessionConfig:
     land_level_thrust_fraction: float = 0.5  # landing: thrust below this share of hover -> levelling rates
     land_level_gain_per_s: float = 4.0  # the levelling law's tilt decay rate, 1/s (offboard.control.level)
     takeoff_min_fraction: float = 0.3  # the climb must reach this share of the take-off altitude, else disarm
+    takeoff_level_thrust_fraction: float = 1.0  # take-off: levelling rates until the law's thrust first
+    # reaches this share of the nominal hover thrust (before that the rotors cannot lift the vehicle)
     disarm_timeout_s: float = 15.0
     land_timeout_s: float = 15.0  # no touchdown this long after the descent's reference ended -> LAND
     abort_linger_s: float = 3.0
@@ -386,6 +388,7 @@ class FlightSession:
         self._log_origin: np.ndarray | None = None
         self._retry_at: float | None = None
         self._takeoff_end = math.inf
+        self._liftoff_thrust = False  # take-off: the thrust has reached the lift-off share of hover (_before_liftoff)
         self._climb_end = math.inf  # vehicle time the climb leg ends (the take-off check)
         self._err_warned = False  # tracking error above limits.warn_position_error_m, said once per excursion
         self._max_err_limit = float(mission.limits.max_position_error_m)
@@ -1085,6 +1088,7 @@ class FlightSession:
         self._takeoff_end = tick.t + max(0.5, fp.takeoff_duration_s) + fp.settle_s
         self._climb_end = tick.t + max(0.5, fp.takeoff_duration_s)
         self._armed_seen = False
+        self._liftoff_thrust = False
         self._hb_seq_mark = self.link.status.heartbeat_seq
         sm = self._mission_frame(s)
         ref = self._ref_traj.sample(0.0)
@@ -1183,7 +1187,8 @@ class FlightSession:
             return
         rates = np.clip(sp.body_rates, -self.max_rate, self.max_rate)
         thrust_n = min(max(float(sp.thrust_n), self.thrust_min), self.thrust_max)
-        if self.phase == Phase.LAND and self._ground_contact(sm, thrust_n):
+        if (self.phase == Phase.LAND and self._ground_contact(sm, thrust_n)) or (
+                self.phase == Phase.TAKEOFF and self._before_liftoff(thrust_n)):
             # on the ground the thrust falls to its minimum, where the law's rate gain (1/T in M^-1) is at its
             # largest and any attitude command is pointless: level the vehicle instead, so that noise cannot
             # tip it over (level, not zero: zero rates would hold whatever tilt it has)
@@ -1243,6 +1248,17 @@ class FlightSession:
         if agl >= c.land_level_agl_m:
             return False
         return agl > -c.land_level_below_m or abs(float(sm.velocity[2])) < c.land_stopped_m_s
+
+    def _before_liftoff(self, thrust_n: float) -> bool:
+        """Take-off: the law's thrust has not yet reached ``takeoff_level_thrust_fraction`` of the nominal
+        hover thrust since the climb began, so the vehicle still stands on the ground. Its attitude commands
+        are pointless there (the ground holds the attitude) and would be held as a rate error until lift-off:
+        on PX4 SITL SIH the law's -0.5 rad/s roll command of the 0.8 s on the ground rolled the vehicle 7 deg
+        the moment it lifted. PX4's mc_pos_control does the same before its take-off ramp (no corrections
+        while not taken off)."""
+        if not self._liftoff_thrust and thrust_n >= self.cfg.takeoff_level_thrust_fraction * self.hover_n:
+            self._liftoff_thrust = True
+        return not self._liftoff_thrust
 
     def _height_above_home(self, sm: VehicleState) -> float:
         """The estimate's height above the arming position, m (sm in the mission frame)."""

@@ -187,6 +187,20 @@ def test_ground_contact_while_landing(agl, vz, thrust_frac, down):
     assert sess._ground_contact(st, thrust_frac * sess.hover_n) is down
 
 
+def test_takeoff_levels_until_the_thrust_can_lift_the_vehicle():
+    """Take-off: levelling rates while the law's thrust is below the nominal hover thrust
+    (takeoff_level_thrust_fraction 1.0), the law's from the first tick it reaches it, for good: a thrust that
+    dips again in the air does not hand the vehicle back to the levelling law."""
+    sess = FlightSession(load(ROOT / "missions" / "hover.yaml"), LinkConfig(),
+                         SessionConfig(install_signal_handlers=False))
+    sess._liftoff_thrust = False
+    h = sess.hover_n
+    assert sess._before_liftoff(0.5 * h) is True
+    assert sess._before_liftoff(0.999 * h) is True
+    assert sess._before_liftoff(1.0 * h) is False
+    assert sess._before_liftoff(0.3 * h) is False
+
+
 def test_leveling_rates_remove_the_tilt():
     """offboard.control.level: the rates turn the vehicle back towards level (roll right -> negative p,
     pitch up -> negative q), k times the tilt for small angles, clamped; zero when level or when the
@@ -249,7 +263,8 @@ def test_fly_every_mission(tmp_path, path):
     # estimate 10 cm above to 15 cm below the arming height, or stopped below it, or the thrust below half
     # the hover) only levelling rates
     with (logdir / "flight.csv").open() as f:
-        land = [r for r in csv.DictReader(f) if r["phase"] == "land"]
+        rows = list(csv.DictReader(f))
+    land = [r for r in rows if r["phase"] == "land"]
     assert land
     rates = [max(abs(float(r["sp_p"])), abs(float(r["sp_q"]))) for r in land]
     assert max(rates) < 2.5, max(rates)
@@ -261,7 +276,12 @@ def test_fly_every_mission(tmp_path, path):
     down = [r for r in land if -0.149 < home_z - float(r["z"]) < 0.099
             or (home_z - float(r["z"]) < 0.099 and abs(vz(r)) < 0.199) or float(r["thrust_n"]) < 0.499 * hover_n]
     assert down
-    for r in down:
+    # the take-off stands on the ground until the law's thrust first reaches the hover thrust: levelling rates
+    # until then, the law's own from that tick on
+    takeoff = [r for r in rows if r["phase"] == "takeoff"]
+    first = next(i for i, r in enumerate(takeoff) if float(r["thrust_n"]) >= hover_n)  # 0: gust_payload's
+    # adaptation asks for more than hover from the first tick
+    for r in down + takeoff[:first]:
         level = leveling_rates([float(r[k]) for k in ("qw", "qx", "qy", "qz")], SessionConfig().land_level_gain_per_s,
                                m.limits.max_body_rate_rad_s)
         assert (float(r["sp_p"]), float(r["sp_q"]), float(r["sp_r"])) == pytest.approx(level, abs=1e-4)
