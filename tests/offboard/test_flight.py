@@ -63,6 +63,7 @@ MISSIONS = sorted((ROOT / "missions").glob("*.yaml"))
 BOUNDS = {
     "paper_fig3": (0.030, 0.070),  # the issue: <= 3 cm RMS, <= 7 cm max (seed 0: 2.7 / 6.1 cm)
     "hover": (0.042, 0.076),
+    "hover_smooth": (0.080, 0.140),  # seed 0: 6.6 / 11.5 cm
     "square": (0.073, 0.145),
     "figure8": (0.070, 0.135),
     "paper_fig3_sih": (0.073, 0.154),

@@ -218,7 +218,7 @@ def test_a_mission_overrides_the_vehicle_files_observer_for_its_flight():
     assert not mission.parse_mission(data).vehicle.velocity_observer.enabled
 
 
-SIH_MISSIONS = ("hover", "square", "figure8", "gust_payload", "paper_fig3_sih")
+SIH_MISSIONS = ("hover", "hover_smooth", "square", "figure8", "gust_payload", "paper_fig3_sih")
 
 
 @pytest.mark.parametrize("name", SIH_MISSIONS)

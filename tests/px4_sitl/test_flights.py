@@ -32,6 +32,9 @@ TARGETS: dict[str, dict[str, float | bool]] = {
     "hover": {"rms": 0.05, "max": 0.10, "tilt": 3.0, "no_failsafe": True},
     "figure8": {"rms": 0.10, "no_failsafe": True},
     "paper_fig3_sih": {"rms": 0.10, "no_failsafe": True},
+    # the calm hover: issue 8's tilt with twice the hover's error; PX4's own position controller on the same
+    # flight plan (bench/px4_position_hover.py): 2.9 deg at 24 cm RMS
+    "hover_smooth": {"rms": 0.10, "tilt": 3.0, "no_failsafe": True},
 }
 
 
@@ -78,6 +81,11 @@ def check(f: Flight, targets: dict[str, float | bool], truth: bool = True) -> No
 
 def test_hover(fly: Any) -> None:
     check(fly("hover"), TARGETS["hover"])
+
+
+@pytest.mark.parametrize("params", [(), HEAVY], ids=["nominal", "mass1.25"])
+def test_hover_smooth(fly: Any, params: tuple[str, ...]) -> None:
+    check(fly("hover_smooth", params=params), TARGETS["hover_smooth"])
 
 
 def test_figure8(fly: Any) -> None:
