@@ -117,3 +117,48 @@ def test_recording(name: str) -> None:
     assert m["delivered_hz"][LPN]["hz"] == pytest.approx(hz[1], abs=0.05)
     phases = {r["phase"] for r in rows}
     assert {"prestream", "climb", "hover", "roll+", "pitch-", "yaw0", "hover_noise", "land"} <= phases
+
+
+def test_px4_position_controller_hover_recording() -> None:
+    """PX4's own position controller flying the hover mission's flight plan (bench/px4_position_hover.py):
+    the figures the README and missions/hover_smooth.yaml quote, recomputed from the stored recording."""
+    import csv
+    import gzip
+
+    from bench.px4_position_hover import COLUMNS as POS_COLUMNS
+    from bench.px4_position_hover import figures
+
+    with gzip.open(DATA / "position_hover_px4.csv.gz", "rt", newline="") as f:
+        reader = csv.reader(f)
+        assert next(reader) == POS_COLUMNS
+        rows = list(reader)
+    fig = figures(rows)
+    assert fig["rms_position_error_m"] == pytest.approx(0.2379, abs=5e-5)
+    assert fig["max_position_error_m"] == pytest.approx(0.3787, abs=5e-5)
+    assert fig["max_tilt_deg_after_takeoff"] == pytest.approx(2.931, abs=5e-4)
+    assert fig["stream_rates_hz"]["LOCAL_POSITION_NED"] == pytest.approx(125.0, abs=0.1)
+    # the mission window: 10 s of hover after the take-off leg, LOCAL_POSITION_NED at 125 Hz
+    mission = [r for r in rows if r[0] == "LPN" and r[3] == "mission"]
+    span = float(mission[-1][1]) - float(mission[0][1])
+    assert 9.9 < span < 10.1 and len(mission) > 1200
+
+
+def test_px4_position_hover_figures_on_a_synthetic_flight() -> None:
+    """figures(): the 3-D error against the reference in force over the hover after its first 0.5 s, and the
+    tilt of the attitude over the hover, on rows with known answers."""
+    from bench.px4_position_hover import figures
+
+    rows = []
+    for k in range(1000):  # 10 s at 100 Hz: 3 cm off in x, 4 cm in z (5 cm), except one 12 cm sample at 0.2 s
+        t = 0.01 * k
+        dx = 0.12 if k == 20 else 0.03
+        rows.append(["LPN", f"{t:.3f}", f"{t:.3f}", "mission", f"{dx}", "0", "0.04", "0", "0", "0", "0", "0", "0",
+                     "", "", "", ""])
+        h = math.radians(2.0 if k == 500 else 1.0) / 2  # rolled 1 deg, 2 deg once
+        rows.append(["AQ", f"{t:.3f}", f"{t:.3f}", "mission", *[""] * 9, f"{math.cos(h)}", f"{math.sin(h)}", "0",
+                     "0"])
+    rows.insert(0, ["LPN", "0", "0", "takeoff", "5", "0", "0", "0", "0", "0", "0", "0", "0", "", "", "", ""])
+    fig = figures(rows)
+    assert fig["rms_position_error_m"] == pytest.approx(0.05) and fig["max_position_error_m"] == pytest.approx(0.05)
+    assert fig["max_tilt_deg_after_takeoff"] == pytest.approx(2.0) and fig["stream_rates_hz"]["LOCAL_POSITION_NED"] \
+        == pytest.approx(100.0, rel=1e-3)
