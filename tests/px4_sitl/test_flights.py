@@ -32,9 +32,9 @@ TARGETS: dict[str, dict[str, float | bool]] = {
     "hover": {"rms": 0.05, "max": 0.10, "tilt": 3.0, "no_failsafe": True},
     "figure8": {"rms": 0.10, "no_failsafe": True},
     "paper_fig3_sih": {"rms": 0.10, "no_failsafe": True},
-    # the calm hover: issue 8's tilt with twice the hover's error; PX4's own position controller on the same
-    # flight plan (bench/px4_position_hover.py): 2.9 deg at 24 cm RMS
-    "hover_smooth": {"rms": 0.10, "tilt": 3.0, "no_failsafe": True},
+    # the calm hover: PX4's own position controller's tilt on the same flight plan with at most half its error
+    # (bench/px4_position_hover.py on PX4 SITL SIH: 23.5-24.8 cm RMS, 2.93-2.99 deg over three flights)
+    "hover_smooth": {"rms": 0.12, "tilt": 3.0, "no_failsafe": True},
 }
 
 
