@@ -29,9 +29,10 @@ gains:                      # tuned for PX4's rate loop, not Table I's (see offb
                             # the hover's gains 4.0 / 8.4, 5.8 deg; slow pole 1.5: 5.8 / 12.2, 4.2 deg; 1.0:
                             # 6.9 / 13.7, 3.5 deg; 1.0 with A_x -0.5, A_v -1.0 (these): 7.7 / 14.3, 2.9 deg.
                             # Slower still (0.8 rad/s, or A_x -0.4 / A_v -0.8): 2.8-2.9 deg for 8-9 cm, so the
-                            # trade flattens here. On PX4 SITL SIH (one flight each, revision 14f31f4): these
-                            # gains 10.7 / 19.3 cm, 2.7 deg (SIH_MASS 1.25: 14.6 / 25.0, 3.4 deg: the slow
-                            # filter absorbs the mass error slowly); slow pole 1.3 with A_x -0.6, A_v -1.2:
+                            # trade flattens here. On PX4 SITL SIH (revisions 14f31f4 and c3fe0fc): these gains
+                            # 10.4-10.7 / 17.9-19.3 cm, 2.7-3.3 deg (SIH_MASS 1.25: 12.5-14.6 / 23.6-25.0, 2.6-3.4
+                            # deg: the slow filter absorbs the mass error slowly); slow pole 1.3 with A_x -0.6, A_v -1.2
+                            # (one flight each):
                             # 7.6 / 12.1, 3.5 deg (mass 1.25: 10.4 / 16.6, 3.1 deg); the hover's gains 4.2 /
                             # 10.3, 8.0 deg. PX4's own position controller on the same flight plan
                             # (bench/px4_position_hover.py, three flights): 23.5-24.8 / 37-43 cm, 2.9-3.0 deg
