@@ -92,7 +92,10 @@ def test_sigint_keeps_finished_runs_and_resume_completes(tmp_path, tiny_file):
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "offboard", "campaign", str(path), "--workers", "1", "--out", str(out),
            "--no-progress"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # the child takes Ctrl-C as a user's shell gives it: a runner that started the tests in the background of a
+    # non-interactive shell has SIGINT ignored, which the child would inherit and then finish the campaign
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     journal = out / JOURNAL
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline and proc.poll() is None:
