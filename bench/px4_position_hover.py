@@ -21,9 +21,6 @@ Exit codes: 0 flown, 1 PX4 refused a command (OFFBOARD, arming) or the link fail
 from __future__ import annotations
 
 import argparse
-import csv
-import gzip
-import io
 import json
 import math
 import sys
@@ -38,7 +35,7 @@ sys.path.insert(0, str(ROOT))
 
 from pymavlink import mavutil  # noqa: E402
 
-from bench.px4_rate_steps import AQ, LPN, PX4_MAIN_OFFBOARD, Recorder, RecorderError, result_name  # noqa: E402
+from bench.px4_rate_steps import AQ, LPN, Recorder, record  # noqa: E402
 from offboard.control.trajectory import smooth_move  # noqa: E402
 
 M = mavutil.mavlink
@@ -54,23 +51,15 @@ class PositionRecorder(Recorder):
 
     def __init__(self, url: str, rate_hz: float, quiet: bool = False) -> None:
         super().__init__(url, rate_hz, quiet)
-        self.ref_fn = None  # (wall s) -> (p, v, a) NED, or None: nothing streamed yet
+        self.ref_fn = None  # (wall s) -> (p, v, a) NED, set by fly_hover before the stream starts
         self.ref_now: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self.yaw = 0.0
 
-    def _send_due(self, now: float) -> None:
-        if now >= self.next_hb:
-            self.conn.mav.heartbeat_send(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0,
-                                         M.MAV_STATE_ACTIVE)
-            self.next_hb = now + 1.0
-        if self.streaming and self.ref_fn is not None and now >= self.next_sp:
-            p, v, a = self.ref_now = self.ref_fn(now)
-            tb = int(self.last[AQ].time_boot_ms) if AQ in self.last else 0
-            self.conn.mav.set_position_target_local_ned_send(
-                tb, self.target[0], self.target[1], M.MAV_FRAME_LOCAL_NED, TYPE_MASK_PVA_YAW,
-                *(float(c) for c in p), *(float(c) for c in v), *(float(c) for c in a), self.yaw, 0.0)
-            self.sent_setpoints += 1
-            self.next_sp = self.next_sp + self.period if now - self.next_sp < self.period else now + self.period
+    def _send_setpoint(self, now: float, time_boot_ms: int) -> None:
+        p, v, a = self.ref_now = self.ref_fn(now)
+        self.conn.mav.set_position_target_local_ned_send(
+            time_boot_ms, self.target[0], self.target[1], M.MAV_FRAME_LOCAL_NED, TYPE_MASK_PVA_YAW,
+            *(float(c) for c in p), *(float(c) for c in v), *(float(c) for c in a), self.yaw, 0.0)
 
     def _handle(self, msg: Any, rx: float) -> None:
         ty = msg.get_type()
@@ -89,14 +78,6 @@ class PositionRecorder(Recorder):
             self.rows.append(["AQ", f"{rx:.3f}", f"{msg.time_boot_ms / 1e3:.3f}", self.phase, *[""] * 9,
                               *(f"{getattr(msg, k):.5f}" for k in ("q1", "q2", "q3", "q4"))])
 
-    def connect_streams(self, wait_s: float) -> None:
-        self.say(f"waiting up to {wait_s:g} s for HEARTBEAT, ATTITUDE_QUATERNION and LOCAL_POSITION_NED")
-        if not self.pump_until(lambda: "HEARTBEAT" in self.last and AQ in self.last and LPN in self.last, wait_s):
-            raise TimeoutError("no HEARTBEAT, ATTITUDE_QUATERNION and LOCAL_POSITION_NED from the autopilot")
-        for name, msgid in ((AQ, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION), (LPN, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED)):
-            res = self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, 1e6 / 250.0)
-            self.say(f"SET_MESSAGE_INTERVAL {name} 250 Hz -> {result_name(res)}")
-
     def fly_hover(self, hover_s: float) -> None:
         lpn, aq = self.last[LPN], self.last[AQ]
         home = np.array([lpn.x, lpn.y, lpn.z], dtype=float)
@@ -109,9 +90,9 @@ class PositionRecorder(Recorder):
         def ref(now: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             if not t_climb:
                 return home, np.zeros(3), np.zeros(3)
-            r = climb.sample(min(now - t_climb[0], CLIMB_S))
             if now - t_climb[0] >= CLIMB_S:
                 return top, np.zeros(3), np.zeros(3)
+            r = climb.sample(now - t_climb[0])
             return r.position, r.velocity, r.acceleration
 
         self.rows.clear()
@@ -122,33 +103,15 @@ class PositionRecorder(Recorder):
         self.next_sp = time.monotonic()
         self.phase = "prestream"
         self.pump(time.monotonic() + 1.5)
-        self.phase = "offboard"
-        res = self.command(M.MAV_CMD_DO_SET_MODE, 1, PX4_MAIN_OFFBOARD)
-        self.say(f"DO_SET_MODE OFFBOARD -> {result_name(res)}")
-        if res != M.MAV_RESULT_ACCEPTED:
-            raise RecorderError(f"OFFBOARD refused: {result_name(res)}")
-        self.phase = "arm"
-        deadline = time.monotonic() + 30.0
-        while (res := self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)) != M.MAV_RESULT_ACCEPTED:
-            if time.monotonic() > deadline:
-                raise RecorderError(f"arming refused for 30 s: {result_name(res)}")
-            self.say(f"arm -> {result_name(res)}; retrying")
-            self.pump(time.monotonic() + 0.5)
-        self.say("armed; climbing")
+        self.offboard_and_arm()
+        self.say("climbing")
         t_climb.append(time.monotonic())
         self.phase = "takeoff"
         self.pump(t_climb[0] + CLIMB_S + SETTLE_S)
         self.phase = "mission"
         self.pump(time.monotonic() + hover_s)
-        hb = self.last.get("HEARTBEAT")
-        if hb is not None and ((hb.custom_mode >> 16) & 0xFF) != PX4_MAIN_OFFBOARD:
-            raise RecorderError(f"PX4 left OFFBOARD during the flight (custom_mode {hb.custom_mode:#x})")
-        self.phase = "land"
-        self.streaming = False
-        res = self.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
-        self.say(f"NAV_LAND -> {result_name(res)}")
-        self.pump(time.monotonic() + 1.0)
-        self.recording = False
+        self.check_offboard()
+        self.land()
 
 
 def figures(rows: list[list[str]]) -> dict[str, Any]:
@@ -178,16 +141,6 @@ def figures(rows: list[list[str]]) -> dict[str, Any]:
     return out
 
 
-def write_rows(path: Path, rows: list[list[str]]) -> None:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(COLUMNS)
-    w.writerows(rows)
-    data = buf.getvalue().encode()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_bytes(gzip.compress(data, compresslevel=9, mtime=0) if path.suffix == ".gz" else data)
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -200,24 +153,11 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     rec = PositionRecorder(args.url, args.rate, quiet=args.quiet)
-    try:
-        rec.connect_streams(args.wait_s)
-    except TimeoutError as e:
-        print(f"px4_position_hover: {e}", file=sys.stderr)
-        return 3
-    code = 0
-    try:
-        rec.fly_hover(args.hover_s)
-        rec.wait_disarmed(40.0)
-    except (RecorderError, OSError) as e:
-        print(f"px4_position_hover: {e}", file=sys.stderr)
-        code = 1
-    finally:
-        rec.streaming = False
-        write_rows(args.out, rec.rows)
-        print(f"px4_position_hover: {len(rec.rows)} rows, {rec.sent_setpoints} setpoints -> {args.out}",
-              file=sys.stderr)
-    print(json.dumps(figures(rec.rows), indent=2))
+    code = record(rec, "px4_position_hover", args.out,
+                  lambda: rec.connect(args.wait_s, need=(AQ, LPN), stream_hz=250.0),
+                  lambda: rec.fly_hover(args.hover_s), 40.0, COLUMNS)
+    if code != 3:  # something was flown (or tried): its figures
+        print(json.dumps(figures(rec.rows), indent=2))
     return code
 
 

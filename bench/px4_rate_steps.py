@@ -105,13 +105,16 @@ class Recorder:
                                          M.MAV_STATE_ACTIVE)
             self.next_hb = now + 1.0
         if self.streaming and now >= self.next_sp:
-            p, q, r, thrust = self.sp
-            tb = int(self.last[AQ].time_boot_ms) if AQ in self.last else 0
-            self.conn.mav.set_attitude_target_send(tb, self.target[0], self.target[1], RATES_ONLY, [1.0, 0.0, 0.0, 0.0],
-                                                   p, q, r, thrust)
+            self._send_setpoint(now, int(self.last[AQ].time_boot_ms) if AQ in self.last else 0)
             self.sent_setpoints += 1
             # a fixed schedule; after a stall (a busy machine) restart it rather than sending a burst
             self.next_sp = self.next_sp + self.period if now - self.next_sp < self.period else now + self.period
+
+    def _send_setpoint(self, now: float, time_boot_ms: int) -> None:
+        """The setpoint in force: SET_ATTITUDE_TARGET with body rates + thrust (a subclass may send another)."""
+        p, q, r, thrust = self.sp
+        self.conn.mav.set_attitude_target_send(time_boot_ms, self.target[0], self.target[1], RATES_ONLY,
+                                               [1.0, 0.0, 0.0, 0.0], p, q, r, thrust)
 
     def _handle(self, msg: Any, rx: float) -> None:
         ty = msg.get_type()
@@ -180,14 +183,19 @@ class Recorder:
         return None
 
     # -- the protocol ---------------------------------------------------------------------------------------
-    def connect(self, wait_s: float) -> None:
-        self.say(f"waiting up to {wait_s:g} s for the autopilot's HEARTBEAT and ATTITUDE_QUATERNION")
-        if not self.pump_until(lambda: "HEARTBEAT" in self.last and AQ in self.last, wait_s):
-            raise TimeoutError("no HEARTBEAT and ATTITUDE_QUATERNION from the autopilot")
+    def connect(self, wait_s: float, need: tuple[str, ...] = (AQ,), stream_hz: float | None = None) -> None:
+        """Wait for the autopilot's HEARTBEAT and the messages ``need``, then ask for ATTITUDE_QUATERNION and
+        LOCAL_POSITION_NED at ``stream_hz`` (default: the setpoint rate)."""
+        hz = self.rate_hz if stream_hz is None else stream_hz
+        names = ("HEARTBEAT", *need)
+        what = ", ".join(names[:-1]) + " and " + names[-1]
+        self.say(f"waiting up to {wait_s:g} s for the autopilot's {what}")
+        if not self.pump_until(lambda: "HEARTBEAT" in self.last and all(m in self.last for m in need), wait_s):
+            raise TimeoutError(f"no {what} from the autopilot")
         self.say(f"autopilot {self.target[0]}/{self.target[1]}")
         for name, msgid in MSG_IDS.items():
-            res = self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, 1e6 / self.rate_hz)
-            self.say(f"SET_MESSAGE_INTERVAL {name} {self.rate_hz:g} Hz -> {result_name(res)}")
+            res = self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, 1e6 / hz)
+            self.say(f"SET_MESSAGE_INTERVAL {name} {hz:g} Hz -> {result_name(res)}")
             if res != M.MAV_RESULT_ACCEPTED:
                 raise RecorderError(f"SET_MESSAGE_INTERVAL {name} refused: {result_name(res)}")
 
@@ -205,6 +213,27 @@ class Recorder:
         self.streaming = True
         self.next_sp = time.monotonic()
         self.hold_phase("prestream", 2.0, (0.0, 0.0, 0.0, 0.0))
+        self.offboard_and_arm()
+        self.hold_phase("climb", 1.5, (0.0, 0.0, 0.0, 0.62))
+        self.hold_phase("hover", 1.5, (0.0, 0.0, 0.0, 0.5))
+        self.check_offboard()
+        for axis, i in (("roll", 0), ("pitch", 1)):
+            for suffix, value, duration in (("+", 1.0, 0.25), ("-", -1.0, 0.25), ("0", 0.0, 1.0)):
+                rates = [0.0, 0.0, 0.0]
+                rates[i] = value
+                self.hold_phase(axis + suffix, duration, (rates[0], rates[1], rates[2], 0.5))
+        self.hold_phase("yaw+", 0.5, (0.0, 0.0, 1.0, 0.5))
+        self.hold_phase("yaw0", 1.0, (0.0, 0.0, 0.0, 0.5))
+        if hover_s > 0:
+            self.hold_phase("hover_noise", hover_s, (0.0, 0.0, 0.0, 0.5))
+        self.phase = "hold"
+        res = self.command(M.MAV_CMD_DO_SET_MODE, 1, 4, 3)
+        self.say(f"DO_SET_MODE Hold -> {result_name(res)}")
+        self.land()
+
+    def offboard_and_arm(self) -> None:
+        """DO_SET_MODE OFFBOARD (phase ``offboard``), then arm (phase ``arm``), retried while PX4 refuses, for
+        up to 30 s. The setpoint stream must already run (PX4 needs it before it accepts OFFBOARD)."""
         self.phase = "offboard"
         res = self.command(M.MAV_CMD_DO_SET_MODE, 1, PX4_MAIN_OFFBOARD)
         self.say(f"DO_SET_MODE OFFBOARD -> {result_name(res)}")
@@ -221,23 +250,15 @@ class Recorder:
             self.say(f"arm -> {result_name(res)}; retrying")
             self.pump(time.monotonic() + 0.5)
         self.say("armed")
-        self.hold_phase("climb", 1.5, (0.0, 0.0, 0.0, 0.62))
-        self.hold_phase("hover", 1.5, (0.0, 0.0, 0.0, 0.5))
+
+    def check_offboard(self) -> None:
+        """Raise if the last HEARTBEAT says PX4 has left OFFBOARD."""
         hb = self.last.get("HEARTBEAT")
         if hb is not None and ((hb.custom_mode >> 16) & 0xFF) != PX4_MAIN_OFFBOARD:
             raise RecorderError(f"PX4 left OFFBOARD (custom_mode {hb.custom_mode:#x})")
-        for axis, i in (("roll", 0), ("pitch", 1)):
-            for suffix, value, duration in (("+", 1.0, 0.25), ("-", -1.0, 0.25), ("0", 0.0, 1.0)):
-                rates = [0.0, 0.0, 0.0]
-                rates[i] = value
-                self.hold_phase(axis + suffix, duration, (rates[0], rates[1], rates[2], 0.5))
-        self.hold_phase("yaw+", 0.5, (0.0, 0.0, 1.0, 0.5))
-        self.hold_phase("yaw0", 1.0, (0.0, 0.0, 0.0, 0.5))
-        if hover_s > 0:
-            self.hold_phase("hover_noise", hover_s, (0.0, 0.0, 0.0, 0.5))
-        self.phase = "hold"
-        res = self.command(M.MAV_CMD_DO_SET_MODE, 1, 4, 3)
-        self.say(f"DO_SET_MODE Hold -> {result_name(res)}")
+
+    def land(self) -> None:
+        """Stop streaming, MAV_CMD_NAV_LAND (phase ``land``), record 1 s more, stop recording."""
         self.streaming = False
         self.phase = "land"
         res = self.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
@@ -261,10 +282,11 @@ def result_name(res: int | None) -> str:
     return entry.name.removeprefix("MAV_RESULT_") if entry is not None else str(res)
 
 
-def write_rows(path: Path, rows: list[list[str]]) -> None:
+def write_rows(path: Path, rows: list[list[str]], columns: list[str] = COLUMNS) -> None:
+    """A CSV of ``columns`` and ``rows``, gzipped (reproducibly: no time stamp) if the name ends in .gz."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(COLUMNS)
+    w.writerow(columns)
     w.writerows(rows)
     data = buf.getvalue().encode()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -272,6 +294,33 @@ def write_rows(path: Path, rows: list[list[str]]) -> None:
         path.write_bytes(gzip.compress(data, compresslevel=9, mtime=0))
     else:
         path.write_bytes(data)
+
+
+def record(rec: Recorder, prog: str, out: Path, connect: Callable[[], None], fly: Callable[[], None],
+           disarm_timeout_s: float, columns: list[str] = COLUMNS) -> int:
+    """Connect, fly, wait for the disarm and write the rows whatever happened; progress and errors on
+    stderr under ``prog``. Returns the exit code: 0 flown, 1 PX4 refused a command or the link failed,
+    3 no vehicle."""
+    try:
+        connect()
+    except TimeoutError as e:
+        print(f"{prog}: {e}", file=sys.stderr)
+        return 3
+    except RecorderError as e:
+        print(f"{prog}: {e}", file=sys.stderr)
+        return 1
+    code = 0
+    try:
+        fly()
+        rec.wait_disarmed(disarm_timeout_s)
+    except (RecorderError, OSError) as e:
+        print(f"{prog}: {e}", file=sys.stderr)
+        code = 1
+    finally:
+        rec.streaming = False
+        write_rows(out, rec.rows, columns)
+        print(f"{prog}: {len(rec.rows)} rows, {rec.sent_setpoints} setpoints -> {out}", file=sys.stderr)
+    return code
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -286,22 +335,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     rec = Recorder(args.url, args.rate, quiet=args.quiet)
-    try:
-        rec.connect(args.wait_s)
-    except TimeoutError as e:
-        print(f"px4_rate_steps: {e}", file=sys.stderr)
-        return 3
-    code = 0
-    try:
-        rec.fly(args.hover_s)
-        rec.wait_disarmed(30.0)
-    except (RecorderError, OSError) as e:
-        print(f"px4_rate_steps: {e}", file=sys.stderr)
-        code = 1
-    finally:
-        rec.streaming = False
-        write_rows(args.out, rec.rows)
-        print(f"px4_rate_steps: {len(rec.rows)} rows, {rec.sent_setpoints} setpoints -> {args.out}", file=sys.stderr)
+    code = record(rec, "px4_rate_steps", args.out, lambda: rec.connect(args.wait_s), lambda: rec.fly(args.hover_s),
+                  30.0)
     if code == 0:
         sys.path.insert(0, str(ROOT))
         from tests.plant_emulator.fidelity import load_rows, step_metrics
