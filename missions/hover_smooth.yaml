@@ -35,7 +35,7 @@ gains:                      # tuned for PX4's rate loop, not Table I's (see offb
                             # (one flight each):
                             # 7.6 / 12.1, 3.5 deg (mass 1.25: 10.4 / 16.6, 3.1 deg); the hover's gains 4.2 /
                             # 10.3, 8.0 deg. PX4's own position controller on the same flight plan
-                            # (bench/px4_position_hover.py, three flights): 23.5-24.8 / 37-43 cm, 2.9-3.0 deg
+                            # (bench/px4_position_hover.py, four flights): 22.1-24.8 / 37-47 cm, 2.9-3.0 deg
   d_omega: 56.0
   bias_compensation: true   # feed e^{-A_v Ts} sigma^ to the filter: no sampling sag (docs/paper-readings.md)
   vertical:                 # the down axis's own gains: its loop closes through the collective thrust (SIH_T_TAU

@@ -33,7 +33,7 @@ TARGETS: dict[str, dict[str, float | bool]] = {
     "figure8": {"rms": 0.10, "no_failsafe": True},
     "paper_fig3_sih": {"rms": 0.10, "no_failsafe": True},
     # the calm hover: PX4's own position controller's tilt on the same flight plan with at most half its error
-    # (bench/px4_position_hover.py on PX4 SITL SIH: 23.5-24.8 cm RMS, 2.93-2.99 deg over three flights)
+    # (bench/px4_position_hover.py on PX4 SITL SIH: 22.1-24.8 cm RMS, 2.93-2.99 deg over four flights)
     "hover_smooth": {"rms": 0.12, "tilt": 3.0, "no_failsafe": True},
 }
 
