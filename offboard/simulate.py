@@ -226,10 +226,10 @@ def run(
         veh = Vehicle(run_sc, physics_hz=physics_hz, rate_loop="first_order", seed=seed)
     elif inner_loop is None and make_vehicle is not None:
         veh = make_vehicle(run_sc, physics_hz, None, seed)  # the scenario's plant: the SIH twin for px4_sih
-        if jit and type(veh).__name__ == "SihVehicle":
-            plant_jit.enable()  # the twin's tick compiled (numba, when installed): the same arithmetic, faster
     else:  # an explicit generic loop ("pid" / "first_order"), also for a px4_sih scenario
         veh = Vehicle(run_sc, physics_hz=physics_hz, rate_loop=inner_loop, seed=seed)
+    if jit:
+        plant_jit.enable()  # the plant's tick compiled (numba, when installed): the same arithmetic, faster
     Ts = 1.0 / rate
     T_end = float(duration if duration is not None else mission.trajectory.duration)
     n = int(round(T_end * rate)) + 1
@@ -295,13 +295,14 @@ def run(
             rates.append(sp.body_rates)
             sig.append(d.sigma_hat)
             zt.append(d.z_tilde)  # max |z~| per step after the run
-            tilt.append(_tilt_deg(veh.true_quaternion))
-            tilt_est.append(_tilt_deg(state.attitude))
+            tilt.append(veh.true_quaternion)  # as tilt angles after the loop
+            tilt_est.append(state.attitude)
             wmeas.append(meas.body_rates)
             e0, e1, e2 = state.position.tolist()
             f0, f1, f2 = r.position.tolist()
             e0, e1, e2 = e0 - f0, e1 - f1, e2 - f2
-            if not e0 * e0 + e1 * e1 + e2 * e2 <= diverge2 or not state.is_finite():
+            # (a NaN position fails this too; a non-finite plant state raises FloatingPointError below)
+            if not e0 * e0 + e1 * e1 + e2 * e2 <= diverge2:
                 diverged, k_last = True, k
                 break
         queue.append(sp)
@@ -330,8 +331,8 @@ def run(
 
     zt_max = [0.0 if z is None else max(abs(x) for x in z.tolist()) for z in zt]
     res = SimResult(name, rate, hist(t_log), hist(pos, 3), hist(ref, 3), hist(thr), hist(rates, 3), hist(sig, 3),
-                    hist(zt_max), tilt_deg=hist(tilt), measured_rates=hist(wmeas, 3),
-                    estimated_tilt_deg=hist(tilt_est))
+                    hist(zt_max), tilt_deg=hist([_tilt_deg(q) for q in tilt]), measured_rates=hist(wmeas, 3),
+                    estimated_tilt_deg=hist([_tilt_deg(q.tolist()) for q in tilt_est]))
     res.summary = summarize(res, mission, sc, inner_loop or "scenario", delay_steps)
     res.summary["diverged"] = diverged
     res.summary["nonfinite_setpoints"] = nonfinite

@@ -10,7 +10,8 @@
   torque ``tau = J_ctrl alpha + w x (J_ctrl w)`` (which cancels the gyroscopic term of (5) when
   J_ctrl = J and E = I; E is not inverted, PX4 does not know it).
 
-Everything here works on Python floats: it runs once per physics step.
+Everything here works on Python floats: it runs once per physics step. The rate loop's arithmetic is the
+kernel :func:`rate_pid_update` (plant_emulator.jit: run as Python, or compiled inside the generic plant's tick).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import math
 
 import numpy as np
 
+from .jit import kernel, python
 from .scenario import ActuatorParams, RateControllerParams
 
 __all__ = [
@@ -88,27 +90,34 @@ class RatePID:
 
     def __init__(self, params: RateControllerParams, torque_max_nm: np.ndarray, dt: float) -> None:
         self.dt = float(dt)
-        self._p = [float(x) for x in params.p]
-        self._i = [float(x) for x in params.i]
-        self._d = [float(x) for x in params.d]
-        self._ff = [float(x) for x in params.ff]
-        self._ilim = [float(x) for x in params.i_limit]
-        self._tmax = [float(x) for x in torque_max_nm]
-        self._j = [[float(x) for x in row] for row in params.inertia]
         fc = params.d_cutoff_hz
         self._d_alpha = 1.0 if fc <= 0 else 1.0 - math.exp(-2.0 * math.pi * fc * self.dt)
+        # the kernel's constants (offsets PID_*)
+        self.constants = [self.dt, self._d_alpha, *(float(x) for x in params.p), *(float(x) for x in params.i),
+                          *(float(x) for x in params.d), *(float(x) for x in params.ff),
+                          *(float(x) for x in params.i_limit), *(float(x) for x in torque_max_nm),
+                          *(float(x) for row in params.inertia for x in row)]
+        self.state = [0.0] * PID_STATE_SIZE  # integrators, last rate, "has a last rate", D filter, saturated
         self.reset()
+
+    @property
+    def integral(self) -> list[float]:
+        """The I terms (3,), rad/s^2 (a copy)."""
+        return self.state[PID_INT:PID_INT + 3]
+
+    @property
+    def saturated(self) -> bool:
+        """Whether the last torque hit its limit on some axis."""
+        return bool(self.state[PID_SAT])
 
     def reset(self) -> None:
         """Zero the integrators and the derivative filter."""
-        self.integral = [0.0, 0.0, 0.0]  # rad/s^2, the I term
-        self._w_prev: list[float] | None = None
-        self._dw = [0.0, 0.0, 0.0]
-        self.saturated = False
+        python(rate_pid_reset)(self.state, 0)
 
     def reset_integral(self) -> None:
         """Zero the integrators only (PX4 does this while landed)."""
-        self.integral[0] = self.integral[1] = self.integral[2] = 0.0
+        s = self.state
+        s[PID_INT] = s[PID_INT + 1] = s[PID_INT + 2] = 0.0
 
     def update(self, w_sp: list[float] | tuple[float, ...], w: list[float] | tuple[float, ...],
                integrate: bool = True) -> tuple[float, float, float]:
@@ -122,41 +131,73 @@ class RatePID:
         Returns:
             (3,) torque, N m, body FRD (after saturation).
         """
-        dt = self.dt
-        prev = self._w_prev if self._w_prev is not None else w
-        a = self._d_alpha
-        dw = self._dw
-        integ = self.integral
-        alpha = [0.0, 0.0, 0.0]
-        for k in range(3):
-            e = w_sp[k] - w[k]
-            if integrate:
-                lim = self._ilim[k]
-                v = integ[k] + self._i[k] * e * dt
-                integ[k] = lim if v > lim else (-lim if v < -lim else v)
-            dw[k] += a * ((w[k] - prev[k]) / dt - dw[k])
-            alpha[k] = self._p[k] * e + integ[k] - self._d[k] * dw[k] + self._ff[k] * w_sp[k]
-        self._w_prev = [w[0], w[1], w[2]]
-        j = self._j
-        wx, wy, wz = w[0], w[1], w[2]
-        hx = j[0][0] * wx + j[0][1] * wy + j[0][2] * wz
-        hy = j[1][0] * wx + j[1][1] * wy + j[1][2] * wz
-        hz = j[2][0] * wx + j[2][1] * wy + j[2][2] * wz
-        # tau = J alpha + w x (J w): cancels (5)'s J^-1 (J w x w) term for J_ctrl = J.
-        t = (
-            j[0][0] * alpha[0] + j[0][1] * alpha[1] + j[0][2] * alpha[2] + (wy * hz - wz * hy),
-            j[1][0] * alpha[0] + j[1][1] * alpha[1] + j[1][2] * alpha[2] + (wz * hx - wx * hz),
-            j[2][0] * alpha[0] + j[2][1] * alpha[1] + j[2][2] * alpha[2] + (wx * hy - wy * hx),
-        )
-        tm = self._tmax
-        out = []
-        sat = False
-        for k in range(3):
-            v = t[k]
-            if v > tm[k]:
-                v, sat = tm[k], True
-            elif v < -tm[k]:
-                v, sat = -tm[k], True
-            out.append(v)
-        self.saturated = sat
-        return out[0], out[1], out[2]
+        return python(rate_pid_update)(self.constants, self.state, 0, float(w_sp[0]), float(w_sp[1]),
+                                       float(w_sp[2]), float(w[0]), float(w[1]), float(w[2]), bool(integrate))
+
+
+# RatePID's constants (dt, D filter gain, P, I, D, FF, I limit, torque limit (3 each), J_ctrl (9, row-major))
+PID_DT, PID_DA, PID_P, PID_I, PID_D, PID_FF, PID_ILIM, PID_TMAX, PID_J = 0, 1, 2, 5, 8, 11, 14, 17, 20
+PID_SIZE = 29
+# and its state: integrators (3), last measured rate (3), whether there is one, D filter (3), saturated
+PID_INT, PID_WPREV, PID_HASPREV, PID_DW, PID_SAT = 0, 3, 6, 7, 10
+PID_STATE_SIZE = 11
+
+
+@kernel
+def rate_pid_reset(x, o):
+    """RatePID.reset on the state x[o:o + PID_STATE_SIZE]."""
+    for i in range(PID_STATE_SIZE):
+        x[o + i] = 0.0
+
+
+@kernel
+def rate_pid_update(c, x, o, sp0, sp1, sp2, w0, w1, w2, integrate):
+    """One RatePID iteration on the state x[o:o + PID_STATE_SIZE]: returns the torque (3 floats, N m)."""
+    dt = c[PID_DT]
+    a = c[PID_DA]
+    if x[o + PID_HASPREV] != 0.0:
+        pv0, pv1, pv2 = x[o + PID_WPREV], x[o + PID_WPREV + 1], x[o + PID_WPREV + 2]
+    else:
+        pv0, pv1, pv2 = w0, w1, w2
+    al0 = _pid_axis(c, x, o, 0, sp0, w0, pv0, dt, a, integrate)
+    al1 = _pid_axis(c, x, o, 1, sp1, w1, pv1, dt, a, integrate)
+    al2 = _pid_axis(c, x, o, 2, sp2, w2, pv2, dt, a, integrate)
+    x[o + PID_WPREV], x[o + PID_WPREV + 1], x[o + PID_WPREV + 2] = w0, w1, w2
+    x[o + PID_HASPREV] = 1.0
+    j = PID_J
+    hx = c[j] * w0 + c[j + 1] * w1 + c[j + 2] * w2
+    hy = c[j + 3] * w0 + c[j + 4] * w1 + c[j + 5] * w2
+    hz = c[j + 6] * w0 + c[j + 7] * w1 + c[j + 8] * w2
+    # tau = J alpha + w x (J w): cancels (5)'s J^-1 (J w x w) term for J_ctrl = J.
+    t0 = c[j] * al0 + c[j + 1] * al1 + c[j + 2] * al2 + (w1 * hz - w2 * hy)
+    t1 = c[j + 3] * al0 + c[j + 4] * al1 + c[j + 5] * al2 + (w2 * hx - w0 * hz)
+    t2 = c[j + 6] * al0 + c[j + 7] * al1 + c[j + 8] * al2 + (w0 * hy - w1 * hx)
+    sat = 0.0
+    m0, m1, m2 = c[PID_TMAX], c[PID_TMAX + 1], c[PID_TMAX + 2]
+    if t0 > m0:
+        t0, sat = m0, 1.0
+    elif t0 < -m0:
+        t0, sat = -m0, 1.0
+    if t1 > m1:
+        t1, sat = m1, 1.0
+    elif t1 < -m1:
+        t1, sat = -m1, 1.0
+    if t2 > m2:
+        t2, sat = m2, 1.0
+    elif t2 < -m2:
+        t2, sat = -m2, 1.0
+    x[o + PID_SAT] = sat
+    return t0, t1, t2
+
+
+@kernel
+def _pid_axis(c, x, o, k, sp, w, pv, dt, a, integrate):
+    """One axis of :func:`rate_pid_update`: updates its integrator and D filter, returns alpha (rad/s^2)."""
+    e = sp - w
+    if integrate:
+        lim = c[PID_ILIM + k]
+        v = x[o + PID_INT + k] + c[PID_I + k] * e * dt
+        x[o + PID_INT + k] = lim if v > lim else (-lim if v < -lim else v)
+    dw = x[o + PID_DW + k] + a * ((w - pv) / dt - x[o + PID_DW + k])
+    x[o + PID_DW + k] = dw
+    return c[PID_P + k] * e + x[o + PID_INT + k] - c[PID_D + k] * dw + c[PID_FF + k] * sp

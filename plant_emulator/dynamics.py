@@ -120,11 +120,13 @@ def quat_to_euler(q: np.ndarray) -> np.ndarray:
     return np.array([roll, pitch, yaw])
 
 
+@kernel
 def yaw_of_quaternion(qw: float, qx: float, qy: float, qz: float) -> float:
     """Heading (rad) of a body -> NED quaternion: atan2(R10, R00)."""
     return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
 
 
+@kernel
 def level_quaternion(qw: float, qx: float, qy: float, qz: float) -> tuple[float, float, float, float]:
     """The level attitude (roll = pitch = 0) with the same heading."""
     psi = yaw_of_quaternion(qw, qx, qy, qz)
@@ -259,6 +261,9 @@ class RigidBody:
     Held inputs (set before :meth:`step`, constant over it): ``thrust_cmd`` T_c (N, already saturated),
     ``torque`` (3,) body torque tau (N m), ``wind`` (3,) NED m/s, ``mass`` (kg), ``rate_sp`` (3,) rad/s
     (only with ``first_order_rates``).
+
+    The arithmetic is the kernels :func:`rigid_body_rhs` and :func:`rigid_body_rk4` (plant_emulator.jit: run
+    as Python or compiled), on the constants :attr:`constants` (offsets ``RB_*``).
     """
 
     def __init__(self, sc: Scenario) -> None:
@@ -275,6 +280,9 @@ class RigidBody:
         self.zeta_v = SineSum(sc.zeta_v)
         self.zeta_w = SineSum(sc.zeta_omega)
         self.rate_tau = float(sc.rate_controller.tau_s)
+        self.constants = [self.g, self.eta, *self.drag, *(x for row in self.J for x in row),
+                          *(x for row in self.Jinv for x in row), *(x for row in self.K for x in row),
+                          self.motor_tau, self.rate_tau]
         # held inputs
         self.thrust_cmd = 0.0
         self.torque = (0.0, 0.0, 0.0)
@@ -282,101 +290,150 @@ class RigidBody:
         self.mass = float(sc.mass_kg)
         self.rate_sp = (0.0, 0.0, 0.0)
         self.first_order_rates = False
+        self._w = [0.0] * RK4_SCRATCH
 
-    # The right-hand side ------------------------------------------------------------------------
-
-    def _make_rhs(self):
-        """Bind constants and held inputs into a fast closure f(s, zv, zw) -> ds (14-tuple)."""
-        g = self.g
-        inv_m = 1.0 / self.mass
-        eta_m = self.eta * inv_m
-        dx, dy, dz = self.drag
-        wx, wy, wz = self.wind
-        tc = self.thrust_cmd
-        lag = self.motor_tau > 0.0
-        inv_mtau = 1.0 / self.motor_tau if lag else 0.0
-        k = self.K
+    def _inputs(self) -> tuple:
         t0, t1, t2 = self.torque
-        # kappa_omega tau, constant over the step (5)
-        kt0 = k[0][0] * t0 + k[0][1] * t1 + k[0][2] * t2
-        kt1 = k[1][0] * t0 + k[1][1] * t1 + k[1][2] * t2
-        kt2 = k[2][0] * t0 + k[2][1] * t1 + k[2][2] * t2
-        (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = self.J
-        (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = self.Jinv
-        fo = self.first_order_rates
-        inv_rtau = 1.0 / self.rate_tau
-        sp0, sp1, sp2 = self.rate_sp
-
-        def rhs(s, zv, zw):
-            _, _, _, vx, vy, vz, qw, qx, qy, qz, p, q, r, thr = s
-            # (2): thrust vector -T R e_z; R e_z = third column of R, written homogeneously in q.
-            ft = eta_m * thr
-            ax = -dx * (vx - wx) * inv_m - ft * 2.0 * (qx * qz + qw * qy) + zv[0]
-            ay = -dy * (vy - wy) * inv_m - ft * 2.0 * (qy * qz - qw * qx) + zv[1]
-            az = -dz * (vz - wz) * inv_m + g - ft * (qw * qw - qx * qx - qy * qy + qz * qz) + zv[2]
-            # (3): q_dot = 1/2 q (x) (0, omega)
-            dqw = -0.5 * (qx * p + qy * q + qz * r)
-            dqx = 0.5 * (qw * p + qy * r - qz * q)
-            dqy = 0.5 * (qw * q + qz * p - qx * r)
-            dqz = 0.5 * (qw * r + qx * q - qy * p)
-            if fo:
-                dp = (sp0 - p) * inv_rtau
-                dq = (sp1 - q) * inv_rtau
-                dr = (sp2 - r) * inv_rtau
-            else:
-                # (5): J^-1 (J w x w) + kappa_omega tau + zeta_omega
-                hx = j00 * p + j01 * q + j02 * r
-                hy = j10 * p + j11 * q + j12 * r
-                hz = j20 * p + j21 * q + j22 * r
-                cx = hy * r - hz * q
-                cy = hz * p - hx * r
-                cz = hx * q - hy * p
-                dp = i00 * cx + i01 * cy + i02 * cz + kt0 + zw[0]
-                dq = i10 * cx + i11 * cy + i12 * cz + kt1 + zw[1]
-                dr = i20 * cx + i21 * cy + i22 * cz + kt2 + zw[2]
-            dthr = (tc - thr) * inv_mtau if lag else 0.0
-            return (vx, vy, vz, ax, ay, az, dqw, dqx, dqy, dqz, dp, dq, dr, dthr)
-
-        return rhs
+        w0, w1, w2 = self.wind
+        s0, s1, s2 = self.rate_sp
+        return (self.mass, float(self.thrust_cmd), t0, t1, t2, w0, w1, w2, bool(self.first_order_rates), s0, s1, s2)
 
     def derivative(self, t: float, s: list[float]) -> tuple[float, ...]:
         """ds/dt (14,) at time t (s) with the held inputs."""
-        return self._make_rhs()(s, self.zeta_v(t), self.zeta_w(t))
+        out = [0.0] * 14
+        m, tc, t0, t1, t2, w0, w1, w2, fo, s0, s1, s2 = self._inputs()
+        kt0, kt1, kt2 = python(torque_accel)(self.constants, t0, t1, t2)
+        zv, zw = self.zeta_v(t), self.zeta_w(t)
+        python(rigid_body_rhs)(self.constants, list(s), 0, m, tc, kt0, kt1, kt2, w0, w1, w2, fo, s0, s1, s2,
+                               zv[0], zv[1], zv[2], zw[0], zw[1], zw[2], out, 0)
+        return tuple(out)
 
     def acceleration(self, t: float, s: list[float]) -> tuple[float, float, float]:
         """v_dot (3,) NED, m/s^2, of (2) at time t with the held inputs."""
         d = self.derivative(t, s)
         return d[3], d[4], d[5]
 
-    # Integration ---------------------------------------------------------------------------------
-
     def step(self, t: float, s: list[float], h: float) -> list[float]:
         """One classical RK4 step of length h (s) from state s at time t; returns the new state
         with a renormalised quaternion. With no motor lag the thrust state is set to T_c."""
-        if self.motor_tau <= 0.0:
-            s = list(s)
-            s[13] = self.thrust_cmd
-        f = self._make_rhs()
-        zv, zw = self.zeta_v, self.zeta_w
-        hh = 0.5 * h
-        tm = t + hh
-        zv0, zw0 = zv(t), zw(t)
-        zvm, zwm = zv(tm), zw(tm)
-        zv1, zw1 = zv(t + h), zw(t + h)
-        k1 = f(s, zv0, zw0)
-        k2 = f([a + hh * b for a, b in zip(s, k1)], zvm, zwm)
-        k3 = f([a + hh * b for a, b in zip(s, k2)], zvm, zwm)
-        k4 = f([a + h * b for a, b in zip(s, k3)], zv1, zw1)
-        h6 = h / 6.0
-        out = [a + h6 * (b + 2.0 * (c + d) + e) for a, b, c, d, e in zip(s, k1, k2, k3, k4)]
-        n = 1.0 / math.sqrt(out[6] * out[6] + out[7] * out[7] + out[8] * out[8] + out[9] * out[9])
-        out[6] *= n
-        out[7] *= n
-        out[8] *= n
-        out[9] *= n
+        out = [float(x) for x in s]
+        python(rigid_body_rk4)(self.constants, out, 0, t, h, *self._inputs(), self.zeta_v.const,
+                               self.zeta_v.terms_list, self.zeta_w.const, self.zeta_w.terms_list, self._w)
         return out
 
 
+# RigidBody.constants: offsets (gravity, eta, drag (3), J, J^-1, kappa_omega = J^-1 E (9 each, row-major),
+# motor tau, first-order rate-loop tau)
+RB_G, RB_ETA, RB_DRAG, RB_J, RB_JI, RB_K, RB_MTAU, RB_RTAU = 0, 1, 2, 5, 14, 23, 32, 33
+RB_SIZE = 34
+RK4_SCRATCH = 70  # the RK4 kernel's scratch: k1..k4 and the stage state, 14 each
+
+
+@kernel
+def torque_accel(c, t0, t1, t2):
+    """kappa_omega tau (3 floats) of (5), constant over a step."""
+    k = RB_K
+    return (c[k] * t0 + c[k + 1] * t1 + c[k + 2] * t2, c[k + 3] * t0 + c[k + 4] * t1 + c[k + 5] * t2,
+            c[k + 6] * t0 + c[k + 7] * t1 + c[k + 8] * t2)
+
+
+@kernel
+def rigid_body_rhs(c, y, oy, mass, tc, kt0, kt1, kt2, wx, wy, wz, fo, sp0, sp1, sp2, zv0, zv1, zv2, zw0, zw1, zw2,
+                   out, oo):
+    """ds/dt of the state y[oy:oy + 14] into out[oo:oo + 14]: (1)-(3), (5) (or the first-order rate loop when
+    ``fo``) and the motor lag, with the held inputs mass (kg), T_c (N), kappa_omega tau (kt, rad/s^2), wind
+    (m/s NED) and rate set point (rad/s), and zeta_v, zeta_omega at the stage time."""
+    vx, vy, vz = y[oy + 3], y[oy + 4], y[oy + 5]
+    qw, qx, qy, qz = y[oy + 6], y[oy + 7], y[oy + 8], y[oy + 9]
+    p, q, r, thr = y[oy + 10], y[oy + 11], y[oy + 12], y[oy + 13]
+    inv_m = 1.0 / mass
+    eta_m = c[RB_ETA] * inv_m
+    dx, dy, dz = c[RB_DRAG], c[RB_DRAG + 1], c[RB_DRAG + 2]
+    # (2): thrust vector -T R e_z; R e_z = third column of R, written homogeneously in q.
+    ft = eta_m * thr
+    out[oo] = vx
+    out[oo + 1] = vy
+    out[oo + 2] = vz
+    out[oo + 3] = -dx * (vx - wx) * inv_m - ft * 2.0 * (qx * qz + qw * qy) + zv0
+    out[oo + 4] = -dy * (vy - wy) * inv_m - ft * 2.0 * (qy * qz - qw * qx) + zv1
+    out[oo + 5] = -dz * (vz - wz) * inv_m + c[RB_G] - ft * (qw * qw - qx * qx - qy * qy + qz * qz) + zv2
+    # (3): q_dot = 1/2 q (x) (0, omega)
+    out[oo + 6] = -0.5 * (qx * p + qy * q + qz * r)
+    out[oo + 7] = 0.5 * (qw * p + qy * r - qz * q)
+    out[oo + 8] = 0.5 * (qw * q + qz * p - qx * r)
+    out[oo + 9] = 0.5 * (qw * r + qx * q - qy * p)
+    if fo:
+        inv_rtau = 1.0 / c[RB_RTAU]
+        out[oo + 10] = (sp0 - p) * inv_rtau
+        out[oo + 11] = (sp1 - q) * inv_rtau
+        out[oo + 12] = (sp2 - r) * inv_rtau
+    else:
+        # (5): J^-1 (J w x w) + kappa_omega tau + zeta_omega
+        j = RB_J
+        hx = c[j] * p + c[j + 1] * q + c[j + 2] * r
+        hy = c[j + 3] * p + c[j + 4] * q + c[j + 5] * r
+        hz = c[j + 6] * p + c[j + 7] * q + c[j + 8] * r
+        cx = hy * r - hz * q
+        cy = hz * p - hx * r
+        cz = hx * q - hy * p
+        i = RB_JI
+        out[oo + 10] = c[i] * cx + c[i + 1] * cy + c[i + 2] * cz + kt0 + zw0
+        out[oo + 11] = c[i + 3] * cx + c[i + 4] * cy + c[i + 5] * cz + kt1 + zw1
+        out[oo + 12] = c[i + 6] * cx + c[i + 7] * cy + c[i + 8] * cz + kt2 + zw2
+    out[oo + 13] = (tc - thr) * (1.0 / c[RB_MTAU]) if c[RB_MTAU] > 0.0 else 0.0
+
+
+@kernel
+def rigid_body_accel(c, s, o, t, mass, tc, wx, wy, wz, zvc, zvt, w):
+    """v_dot (3 floats, m/s^2 NED) of (2) at the state s[o:o + 14] and time t (the torque does not enter it);
+    w: scratch of at least 14."""
+    zv0, zv1, zv2 = sine_sum(zvc, zvt, t)
+    rigid_body_rhs(c, s, o, mass, tc, 0.0, 0.0, 0.0, wx, wy, wz, False, 0.0, 0.0, 0.0, zv0, zv1, zv2, 0.0, 0.0, 0.0,
+                   w, 0)
+    return w[3], w[4], w[5]
+
+
+@kernel
+def rigid_body_rk4(c, s, o, t, h, mass, tc, tq0, tq1, tq2, wx, wy, wz, fo, sp0, sp1, sp2, zvc, zvt, zwc, zwt, w):
+    """One classical RK4 step of length h (s) of the state s[o:o + 14] at time t, in place, with the inputs held
+    (zero-order hold) and zeta at the stage times; the quaternion renormalised after the step. With no motor lag
+    the thrust state is set to T_c first. w: scratch of RK4_SCRATCH floats."""
+    if c[RB_MTAU] <= 0.0:
+        s[o + 13] = tc
+    kt0, kt1, kt2 = torque_accel(c, tq0, tq1, tq2)
+    hh = 0.5 * h
+    tm = t + hh
+    zv0, zv1, zv2 = sine_sum(zvc, zvt, t)
+    zw0, zw1, zw2 = sine_sum(zwc, zwt, t)
+    zm0, zm1, zm2 = sine_sum(zvc, zvt, tm)
+    zn0, zn1, zn2 = sine_sum(zwc, zwt, tm)
+    ze0, ze1, ze2 = sine_sum(zvc, zvt, t + h)
+    zf0, zf1, zf2 = sine_sum(zwc, zwt, t + h)
+    rigid_body_rhs(c, s, o, mass, tc, kt0, kt1, kt2, wx, wy, wz, fo, sp0, sp1, sp2, zv0, zv1, zv2, zw0, zw1, zw2,
+                   w, 0)
+    for i in range(14):
+        w[56 + i] = s[o + i] + hh * w[i]
+    rigid_body_rhs(c, w, 56, mass, tc, kt0, kt1, kt2, wx, wy, wz, fo, sp0, sp1, sp2, zm0, zm1, zm2, zn0, zn1, zn2,
+                   w, 14)
+    for i in range(14):
+        w[56 + i] = s[o + i] + hh * w[14 + i]
+    rigid_body_rhs(c, w, 56, mass, tc, kt0, kt1, kt2, wx, wy, wz, fo, sp0, sp1, sp2, zm0, zm1, zm2, zn0, zn1, zn2,
+                   w, 28)
+    for i in range(14):
+        w[56 + i] = s[o + i] + h * w[28 + i]
+    rigid_body_rhs(c, w, 56, mass, tc, kt0, kt1, kt2, wx, wy, wz, fo, sp0, sp1, sp2, ze0, ze1, ze2, zf0, zf1, zf2,
+                   w, 42)
+    h6 = h / 6.0
+    for i in range(14):
+        s[o + i] = s[o + i] + h6 * (w[i] + 2.0 * (w[14 + i] + w[28 + i]) + w[42 + i])
+    n = 1.0 / math.sqrt(s[o + 6] * s[o + 6] + s[o + 7] * s[o + 7] + s[o + 8] * s[o + 8] + s[o + 9] * s[o + 9])
+    s[o + 6] *= n
+    s[o + 7] *= n
+    s[o + 8] *= n
+    s[o + 9] *= n
+
+
+@kernel
 def rest_on_ground(s: list[float], ground_z: float) -> None:
     """Put the state at rest on the ground (in place): z = ground z, zero velocity and body rates,
     roll and pitch levelled, heading kept. The thrust state is untouched."""

@@ -103,7 +103,7 @@ def enable() -> bool:
         import numba
     except ImportError:
         return False
-    from . import simulator_sih  # noqa: F401  (imports every module that defines a kernel)
+    from . import simulator_sih, vehicle  # noqa: F401  (import every module that defines a kernel)
 
     # numba keys a cached function by its own file only, so a change in a kernel it calls from another module
     # would not recompile it: the cache lives in a directory named after all the kernels' sources instead

@@ -31,7 +31,6 @@ from .types import (
     RateThrustSetpoint,
     Reference,
     VehicleState,
-    finite_floats,
     quat_to_rotmat,
     rotmat_rows,
     skew,
@@ -169,8 +168,7 @@ class _BacksteppingBase:
     def _bad_input(self, state: VehicleState, reference: Reference) -> bool:
         """Any input NaN or inf, or a zero quaternion."""
         r = reference
-        return not (state.is_finite() and finite_floats(r.position, r.velocity, r.acceleration, r.jerk, r.snap,
-                                                        (r.yaw_rate,)))
+        return not (state.is_finite() and r.is_finite())
 
     def _hold(self) -> RateThrustSetpoint:
         """Output for an input that cannot be used (NaN, zero quaternion): level the rates, keep the last

@@ -57,6 +57,7 @@ class SetpointTrajectory:
     _starts: list[np.ndarray] = field(init=False, repr=False)
     _A: np.ndarray = field(init=False, repr=False)
     _terms: list[np.ndarray] = field(init=False, repr=False)
+    _segments: list[tuple[list[np.ndarray], np.ndarray]] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.order < 5:
@@ -84,6 +85,13 @@ class SetpointTrajectory:
             s = self._propagate(starts[-1], self._targets[k - 1], times[k] - times[k - 1])
             starts.append(s)
         self._starts = starts
+        # per segment k, the terms of its response e^{A dt} (s_k - [x_C, 0, ...]) = e^{-omega dt} sum_j dt^j V_kj
+        # with V_kj = terms_j (s_k - [x_C, 0, ...]) (order x 3 each), for sample()'s Horner in dt
+        self._segments = []
+        for s0, target in zip(starts, self._targets):
+            e = s0.copy()
+            e[0] -= target
+            self._segments.append(([m @ e for m in terms], target))
 
     def _expm(self, dt: float) -> np.ndarray:
         """e^{A dt} by the closed form of the class docstring (Horner in dt)."""
@@ -103,7 +111,13 @@ class SetpointTrajectory:
     def sample(self, t: float) -> Reference:
         t = max(0.0, float(t))
         k = int(np.searchsorted(self._times, t, side="right") - 1)
-        s = self._propagate(self._starts[k], self._targets[k], t - self._times[k])
+        dt = t - float(self._times[k])
+        v, target = self._segments[k]
+        acc = v[-1]
+        for m in v[-2::-1]:
+            acc = acc * dt + m
+        s = exp(-self.bandwidth * dt) * acc
+        s[0] += target
         return Reference.trusted(s[0], s[1], s[2], s[3], s[4], float(self.yaw_rate))
 
 

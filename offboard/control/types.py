@@ -31,6 +31,10 @@ def finite_floats(*vectors) -> bool:
     return math.isfinite(total)
 
 
+def _floats(a) -> list[float]:
+    return a.tolist() if isinstance(a, np.ndarray) else list(a)
+
+
 def tilt_cone_scale(x: float, y: float, up: float, tan_max: float) -> float:
     """The factor (<= 1) that brings the horizontal part (x, y) of a thrust vector whose upward part is
     ``up`` (N, >= 0) back into the cone of half-angle atan(tan_max) around vertical, its vertical part kept
@@ -129,11 +133,17 @@ class VehicleState:
 
     def is_finite(self) -> bool:
         """All fields finite and a usable (non-zero) quaternion."""
-        q = self.attitude.tolist()
-        ok = finite_floats(self.position, self.velocity, q, self.body_rates, (self.t,))
-        if ok and self.acceleration is not None:
-            ok = finite_floats(self.acceleration)
-        return ok and q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] > 1e-12
+        acc = self.acceleration
+        try:  # the fields are float arrays (the hot path)
+            q = self.attitude.tolist()
+            total = (self.t + sum(self.position.tolist()) + sum(self.velocity.tolist()) + sum(q)
+                     + sum(self.body_rates.tolist()) + (0.0 if acc is None else sum(acc.tolist())))
+        except AttributeError:  # a field set to a sequence after construction
+            q = _floats(self.attitude)
+            total = (self.t + sum(_floats(self.position)) + sum(_floats(self.velocity)) + sum(q)
+                     + sum(_floats(self.body_rates)) + (0.0 if acc is None else sum(_floats(acc))))
+        # one sum over every entry (inf - inf is NaN; a sum that overflows counts as not finite)
+        return math.isfinite(total) and q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] > 1e-12
 
 
 @dataclass
@@ -158,6 +168,16 @@ class Reference:
         self.jerk = _vec3(self.jerk, "jerk")
         self.snap = _vec3(self.snap, "snap")
         self.yaw_rate = float(self.yaw_rate)
+
+    def is_finite(self) -> bool:
+        """No entry NaN or inf (one sum over every entry; a sum that overflows counts as not finite)."""
+        try:  # the fields are float arrays (the hot path)
+            total = (sum(self.position.tolist()) + sum(self.velocity.tolist()) + sum(self.acceleration.tolist())
+                     + sum(self.jerk.tolist()) + sum(self.snap.tolist()) + self.yaw_rate)
+        except AttributeError:  # a field set to a sequence after construction
+            total = (sum(_floats(self.position)) + sum(_floats(self.velocity)) + sum(_floats(self.acceleration))
+                     + sum(_floats(self.jerk)) + sum(_floats(self.snap)) + self.yaw_rate)
+        return math.isfinite(total)
 
     @staticmethod
     def hold(position) -> Reference:
@@ -189,6 +209,8 @@ class RateThrustSetpoint:
     torque_nm: np.ndarray | None = None
 
     def is_finite(self) -> bool:
+        if self.torque_nm is None and isinstance(self.body_rates, np.ndarray):  # the offboard laws' (hot path)
+            return math.isfinite(sum(self.body_rates.tolist()) + float(self.thrust_n))
         ok = finite_floats(self.body_rates, (float(self.thrust_n),))
         if self.torque_nm is not None:
             ok = ok and finite_floats(self.torque_nm)

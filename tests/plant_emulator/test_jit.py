@@ -104,3 +104,41 @@ def test_module_classes_work_and_agree_compiled():
     py, compiled = _both(run)
     assert np.array_equal(py, compiled)
     assert np.ptp(py[:, 0]) > 0.0 and np.ptp(py[:, -4]) > 0.0  # the drive moved the torque and the gusts
+
+
+def _generic_flight(name: str, rate_loop: str | None, overrides: dict) -> dict[str, np.ndarray]:
+    """The generic plant (vehicle.Vehicle) from the ground: take-off on rate commands, a torque-command leg
+    (the paper's onboard law's path), a thrust cut to the ground and a second take-off, read out every 4 ms."""
+    sc = load_scenario(name, overrides=overrides)
+    v = make_vehicle(sc, physics_hz=1000.0, rate_loop=rate_loop, seed=5)
+    hover = sc.hover_thrust_n
+    rows: dict[str, list] = {"s": [], "m_pos": [], "m_q": [], "m_w": [], "m_acc": [], "m_f": [], "misc": []}
+    for k in range(1300):
+        t = 0.004 * k
+        if 300 <= k < 400:
+            v.command_torques([0.002 * np.sin(5 * t), -0.001, 0.0005], hover * 1.05)
+        elif 600 <= k < 1000:
+            v.command_rates([0.0, 0.0, 0.0], 0.2 * hover)  # down to the ground, rests there
+        else:
+            v.command_rates([0.4 * np.sin(3 * t), 0.3 * np.cos(2 * t), 0.1], hover * (1.15 + 0.1 * np.sin(t)))
+        v.advance(0.004)
+        s, m = v.state, v.measure()
+        rows["s"].append([*s.position, *s.velocity, *s.quaternion, *s.body_rates])
+        for key, val in (("m_pos", m.position), ("m_q", m.quaternion), ("m_w", m.body_rates),
+                         ("m_acc", m.acceleration_ned), ("m_f", m.specific_force_body)):
+            rows[key].append(val)
+        rows["misc"].append([v.t, v.thrust_n, v.mass_kg, float(v.landed), *v.torque_nm, *v.wind_ned])
+    return {k: np.asarray(val) for k, val in rows.items()}
+
+
+@pytest.mark.parametrize("name, rate_loop, overrides", [
+    ("gusty_sih", None, {"actuator": {"torque_tau_s": 0.01}}),  # gusts, a mass step, sensor and gyro noise, ground
+    ("paper_table1_ground", None, {"actuator": {"motor_tau_s": 0.02}}),  # zeta sines, no motor lag -> lag
+    ("paper_table1_ground", "first_order", {}),
+])
+def test_generic_vehicle_is_bit_identical_compiled(name, rate_loop, overrides):
+    py, compiled = _both(lambda: _generic_flight(name, rate_loop, overrides))
+    misc = py["misc"]
+    assert misc[:, 3].max() == 1.0 and misc[:, 3].min() == 0.0  # it rested on the ground and flew
+    for k in py:
+        assert np.array_equal(py[k], compiled[k]), k
