@@ -187,7 +187,7 @@ def run(
     position_every: the position and velocity are refreshed every N control periods and held between.
     rate_noise_std: (3,) body-rate noise std, rad/s (roll, pitch, yaw); rate_noise_tau_s its correlation
         time with "fopdt". Not applied to the SIH twin, which has SIH's gyro noise and PX4's filters.
-    jit: compile the SIH twin's tick with numba when it is installed and the plant is the twin
+    jit: compile the plant's tick (the SIH twin's or the generic plant's) with numba when it is installed
         (``plant_emulator.jit``; the results are the same either way, and the switch stays on for the rest of
         the process).
     """
