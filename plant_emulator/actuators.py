@@ -20,6 +20,7 @@ import math
 
 import numpy as np
 
+from .jit import enabled as jit_enabled
 from .jit import kernel, python
 from .scenario import ActuatorParams, RateControllerParams
 
@@ -131,8 +132,13 @@ class RatePID:
         Returns:
             (3,) torque, N m, body FRD (after saturation).
         """
-        return python(rate_pid_update)(self.constants, self.state, 0, float(w_sp[0]), float(w_sp[1]),
-                                       float(w_sp[2]), float(w[0]), float(w[1]), float(w[2]), bool(integrate))
+        args = (float(w_sp[0]), float(w_sp[1]), float(w_sp[2]), float(w[0]), float(w[1]), float(w[2]), bool(integrate))
+        if jit_enabled():  # the kernel (and the one it calls) compiled: hand it arrays
+            x = np.array(self.state, dtype=float)
+            out = rate_pid_update(np.array(self.constants), x, 0, *args)
+            self.state = x.tolist()
+            return out
+        return rate_pid_update(self.constants, self.state, 0, *args)
 
 
 # RatePID's constants (dt, D filter gain, P, I, D, FF, I limit, torque limit (3 each), J_ctrl (9, row-major))

@@ -24,6 +24,7 @@ import math
 
 import numpy as np
 
+from .jit import enabled as jit_enabled
 from .jit import kernel, python
 from .scenario import Disturbance, Scenario, WindParams, quat_from_euler
 
@@ -316,9 +317,15 @@ class RigidBody:
     def step(self, t: float, s: list[float], h: float) -> list[float]:
         """One classical RK4 step of length h (s) from state s at time t; returns the new state
         with a renormalised quaternion. With no motor lag the thrust state is set to T_c."""
+        zv, zw = self.zeta_v, self.zeta_w
+        if jit_enabled():  # the kernel (and those it calls) compiled: hand it arrays
+            a = np.array(s, dtype=float)
+            rigid_body_rk4(np.array(self.constants), a, 0, t, h, *self._inputs(), zv.const_array, zv.terms_array,
+                           zw.const_array, zw.terms_array, np.zeros(RK4_SCRATCH))
+            return a.tolist()
         out = [float(x) for x in s]
-        python(rigid_body_rk4)(self.constants, out, 0, t, h, *self._inputs(), self.zeta_v.const,
-                               self.zeta_v.terms_list, self.zeta_w.const, self.zeta_w.terms_list, self._w)
+        rigid_body_rk4(self.constants, out, 0, t, h, *self._inputs(), zv.const, zv.terms_list, zw.const,
+                       zw.terms_list, self._w)
         return out
 
 
@@ -433,10 +440,16 @@ def rigid_body_rk4(c, s, o, t, h, mass, tc, tq0, tq1, tq2, wx, wy, wz, fo, sp0, 
     s[o + 9] *= n
 
 
-@kernel
 def rest_on_ground(s: list[float], ground_z: float) -> None:
     """Put the state at rest on the ground (in place): z = ground z, zero velocity and body rates,
-    roll and pitch levelled, heading kept. The thrust state is untouched."""
+    roll and pitch levelled, heading kept. The thrust state is untouched. (The kernel :func:`ground_rest`, run as
+    Python on any indexable state.)"""
+    python(ground_rest)(s, ground_z)
+
+
+@kernel
+def ground_rest(s, ground_z):
+    """:func:`rest_on_ground`'s kernel (inside the generic plant's tick)."""
     s[2] = ground_z
     s[3] = s[4] = s[5] = 0.0
     s[10] = s[11] = s[12] = 0.0

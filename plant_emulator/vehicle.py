@@ -37,6 +37,7 @@ from .dynamics import (
     GustProcess,
     NormalBlocks,
     RigidBody,
+    ground_rest,
     gust_step,
     quat_from_rotvec,
     quat_multiply,
@@ -193,7 +194,7 @@ class Vehicle:
                    *map(float, ini.body_rates), thrust0]
         x[_V_LANDED] = float(bool(ini.landed))
         if ini.landed:
-            python(rest_on_ground)(x, self._gz)
+            rest_on_ground(x, self._gz)
         x[_V_MASS] = float(sc.mass_kg)
         x[_V_TC] = thrust0
         x[_V_GV:_V_GV + 3] = self._gust.value
@@ -498,7 +499,7 @@ def vehicle_ticks(n, x, c, rbc, pc, zvc, zvt, zwc, zwt, ga, gb, gbuf, gi, ybuf, 
                 if x[5] > 0.0:
                     x[5] = 0.0
                 if rigid_body_accel(rbc, x, 0, t + h, mass, tc, wx, wy, wz, zvc, zvt, w)[2] >= 0.0:
-                    rest_on_ground(x, c[_C_GZ])
+                    ground_rest(x, c[_C_GZ])
                     x[_V_LANDED] = 1.0
                     x[_V_PID + PID_INT] = x[_V_PID + PID_INT + 1] = x[_V_PID + PID_INT + 2] = 0.0
         x[_V_K] = k + 1.0

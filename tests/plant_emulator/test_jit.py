@@ -142,3 +142,30 @@ def test_generic_vehicle_is_bit_identical_compiled(name, rate_loop, overrides):
     assert misc[:, 3].max() == 1.0 and misc[:, 3].min() == 0.0  # it rested on the ground and flew
     for k in py:
         assert np.array_equal(py[k], compiled[k]), k
+
+
+@pytest.mark.filterwarnings("error::PendingDeprecationWarning")  # numba's warning when it is handed Python lists
+def test_generic_plant_classes_work_and_agree_compiled():
+    """RigidBody and RatePID used alone (as tests and tools do) give the same output while the kernels are compiled
+    in the process, and hand the compiled kernels arrays."""
+    from plant_emulator.actuators import RatePID
+    from plant_emulator.dynamics import RigidBody
+
+    sc = load_scenario("paper_table1")  # zeta_v and zeta_omega are sine sums
+
+    def run():
+        body = RigidBody(sc)
+        pid = RatePID(sc.rate_controller, sc.actuator.torque_max_nm, 0.001)
+        s = [0.0] * 14
+        s[6], s[13] = 1.0, sc.hover_thrust_n
+        out = []
+        for k in range(200):
+            tq = pid.update((0.3 * np.sin(0.05 * k), -0.1, 0.05), s[10:13])
+            body.torque, body.thrust_cmd = tq, sc.hover_thrust_n * 1.02
+            s = body.step(0.001 * k, s, 0.001)
+            out.append([*s, *tq, *pid.integral, *body.derivative(0.001 * k, s)])
+        return np.array(out)
+
+    py, compiled = _both(run)
+    assert np.array_equal(py, compiled)
+    assert np.ptp(py[:, 10]) > 0.0  # the drive moved the roll rate
