@@ -11,15 +11,24 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import multiprocessing
+import os
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, TextIO
 
 from .runner import RunTask, execute
 
 IN_FLIGHT_PER_WORKER = 2
+
+# One BLAS / OpenMP thread per worker process, as Dask's Nanny gives its workers (its config
+# distributed.nanny.pre-spawn-environ). A run's matrices are tiny; with the default thread pool, OpenBLAS's
+# threads spin for about 0.1 s of CPU after the law's design computations at the start of every run, on
+# the cores the other workers need (measured: a 202-run hop campaign on 2 workers took 16.5 s of wall time
+# with the default, 9.1 s with one thread). A value the user has set is kept.
+WORKER_ENVIRON = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 
 
 @dataclass
@@ -34,8 +43,29 @@ def run_serial(tasks: Iterable[RunTask]) -> Iterator[dict[str, Any]]:
         yield execute(t)
 
 
+@contextmanager
+def worker_environ(env: dict[str, str] | None = None) -> Iterator[dict[str, str]]:
+    """``env`` (default :data:`WORKER_ENVIRON`) in ``os.environ`` for what this process spawns meanwhile,
+    each variable only where it is not set already; the environment is restored on exit. Yields what was
+    set."""
+    added = {k: v for k, v in (WORKER_ENVIRON if env is None else env).items() if k not in os.environ}
+    os.environ.update(added)
+    try:
+        yield added
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
+
+
 def run_processes(tasks: list[RunTask], workers: int) -> Iterator[dict[str, Any]]:
-    """A local pool of ``workers`` processes (spawned: a clean interpreter each)."""
+    """A local pool of ``workers`` processes (spawned: a clean interpreter each, with
+    :data:`WORKER_ENVIRON`; the pool starts its processes as the first tasks are submitted, and this
+    process's environment is restored when the pool is shut down)."""
+    with worker_environ():
+        yield from _run_pool(tasks, workers)
+
+
+def _run_pool(tasks: list[RunTask], workers: int) -> Iterator[dict[str, Any]]:
     ctx = multiprocessing.get_context("spawn")
     ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
     it = iter(tasks)
