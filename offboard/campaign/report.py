@@ -142,10 +142,28 @@ def param_columns(rows: list[dict]) -> list[str]:
     return cols
 
 
+THRUST_DEMAND = "thrust_demand"  # derived: mass_ratio / kappa_v_ratio
+
+
+def with_thrust_demand(runs: list[dict], cols: list[str]) -> tuple[list[dict], list[str]]:
+    """Where both the mass and kappa_v vary, each run with its ``thrust_demand`` = mass_ratio /
+    kappa_v_ratio (the hover throttle over the nominal one: what is left of the rotors' margin), and the
+    column added after the parameters'; otherwise the inputs unchanged."""
+    if not {"p_mass_ratio", "p_kappa_v_ratio"} <= set(cols):
+        return runs, cols
+    out = []
+    for r in runs:
+        m, k = r.get("p_mass_ratio"), r.get("p_kappa_v_ratio")
+        out.append({**r, THRUST_DEMAND: m / k if m is not None and k else None})
+    return out, [*cols, THRUST_DEMAND]
+
+
 def where_it_fails(failing: list[dict], runs: list[dict], cols: list[str], bins: int = 4) -> list[str]:
-    """For each varied parameter, the share of runs failing the 2x criterion per quantile bin."""
+    """For each varied parameter (and the derived thrust demand, :func:`with_thrust_demand`), the share of
+    runs failing the 2x criterion per quantile bin."""
     lines = []
     fail_ids = {r["run_id"] for r in failing}
+    runs, cols = with_thrust_demand(runs, cols)
     for k in cols:
         vals = np.array([r.get(k) if r.get(k) is not None else np.nan for r in runs], dtype=float)
         if np.all(np.isnan(vals)):
@@ -164,7 +182,8 @@ def where_it_fails(failing: list[dict], runs: list[dict], cols: list[str], bins:
                 sel = [r for r, v in zip(runs, vals) if (lo <= v <= hi if i == bins - 1 else lo <= v < hi)]
                 f = sum(1 for r in sel if r["run_id"] in fail_ids)
                 cells.append(f"[{lo:.3g}, {hi:.3g}]: {f}/{len(sel)}")
-        lines.append(f"| {k.removeprefix('p_')} | " + " · ".join(cells) + " |")
+        label = "thrust_demand (mass_ratio / kappa_v_ratio)" if k == THRUST_DEMAND else k.removeprefix("p_")
+        lines.append(f"| {label} | " + " · ".join(cells) + " |")
     return lines
 
 
