@@ -11,6 +11,9 @@
    installed).
 3. Scaling: the same small campaign (hop_sih, l1 + pid) on a local process pool of 1 and 2 workers and
    on a Dask LocalCluster of 1 and 2 workers: sim-s per wall-s, per core (wall includes process start-up).
+   For the local pool also the worker processes' whole CPU time next to the runs' own (their threads'):
+   the difference is start-up and any CPU burnt outside the runs (e.g. BLAS threads spinning), which the
+   machine's speed does not hide the way it hides a wall-time difference.
 
 Numbers, not assertions: the machine's load (printed) changes them.
 """
@@ -19,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import sys
 import tempfile
@@ -85,6 +89,12 @@ def plant_alone() -> None:
         jit.enable()
 
 
+def _children_cpu() -> float:
+    """CPU time (user + system) of this process's finished child processes, s."""
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
 def scaling(samples: int) -> None:
     print(f"== scaling: hop_sih, l1 + pid, {samples} samples + nominal ==")
     data = {"name": "bench", "seed": 1, "missions": [str(CAMPAIGN_DIR / "hop_sih.yaml")], "controllers": ["l1", "pid"],
@@ -96,10 +106,13 @@ def scaling(samples: int) -> None:
     try:
         for kind, n in (("processes", 1), ("processes", 2), ("dask", 1), ("dask", 2)):
             out = tmp / f"{kind}{n}"
+            extra = ""
             if kind == "processes":
+                ch0 = _children_cpu()
                 t0 = time.perf_counter()
                 r = run_campaign(c, out, workers=n, processes=True, progress=False, report=False)
                 wall = time.perf_counter() - t0
+                extra = f"; the worker processes' whole CPU {_children_cpu() - ch0:.1f} s"
             else:
                 from distributed import Client, LocalCluster
 
@@ -115,7 +128,7 @@ def scaling(samples: int) -> None:
             results[(kind, n)] = rows
             print(f"  {kind:9s} x{n}: {r.flown} runs, {sim:.0f} sim-s in {wall:.1f} wall-s -> {sim / wall:6.1f} "
                   f"sim-s/wall-s, {sim / wall / n:6.1f} per core   (runs' CPU {cpu:.1f} s -> {sim / cpu:.1f} "
-                  f"sim-s/CPU-s)")
+                  f"sim-s/CPU-s{extra})")
         ref = results[("processes", 1)]
         same = all(
             all(a[k] == b[k] for k in a if k not in ("cpu_s", "wall_s", "worker"))
