@@ -25,9 +25,11 @@ IN_FLIGHT_PER_WORKER = 2
 
 # One BLAS / OpenMP thread per worker process, as Dask's Nanny gives its workers (its config
 # distributed.nanny.pre-spawn-environ). A run's matrices are tiny; with the default thread pool, OpenBLAS's
-# threads spin for about 0.1 s of CPU after the law's design computations at the start of every run, on
-# the cores the other workers need (measured: a 202-run hop campaign on 2 workers took 16.5 s of wall time
-# with the default, 9.1 s with one thread). A value the user has set is kept.
+# threads spin for about 0.1 s of CPU after SciPy's expm discretises the law's filters at the start of every run, on
+# the cores the other workers need (measured on a 202-run hop campaign with one worker: 30.4-32.2 s of
+# the worker's CPU for 19.1-20.9 s of runs with the default, 17.7-19.4 s for 16.8-18.5 s with one thread;
+# docs/campaigns.md).
+# A value the user has set is kept.
 WORKER_ENVIRON = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 
 
