@@ -641,8 +641,24 @@ def test_px4_refuses_without_setpoint_stream_exit_4(tmp_path, emulator):
 # ---- failsafes in the air ----------------------------------------------------------------------------
 
 
-def _mission_then(rec: Recorder, delay_s: float, fn) -> None:
-    rec.on("phase mission", lambda: threading.Timer(delay_s, fn).start())
+def _after_sim(srv, delay_s: float, fn) -> None:
+    """Call ``fn`` once the emulator's clock has run ``delay_s`` simulated seconds past now (from a thread).
+    In lockstep the flight runs as fast as the machine allows (10-20x real time here), so a wall-clock delay
+    would land anywhere in a 2-3 s flight, or after it on a fast machine."""
+    t0 = srv.sim_time
+
+    def wait() -> None:
+        give_up = time.monotonic() + 60.0
+        while srv.sim_time < t0 + delay_s and time.monotonic() < give_up:
+            time.sleep(0.001)
+        fn()
+
+    threading.Thread(target=wait, daemon=True).start()
+
+
+def _mission_then(rec: Recorder, srv, delay_s: float, fn) -> None:
+    """``fn`` ``delay_s`` simulated seconds into the mission phase."""
+    rec.on("phase mission", lambda: _after_sim(srv, delay_s, fn))
 
 
 @pytest.mark.parametrize("safe_action", ["hold", "land"])
@@ -661,7 +677,7 @@ def test_telemetry_loss_triggers_the_safe_action(tmp_path, emulator, safe_action
             if srv.status().failsafe:
                 failsafe_seen.set()
 
-    _mission_then(rec, 0.2, lambda: srv.cut_link(srv.sim_time, 2.0))
+    _mission_then(rec, srv, 0.2, lambda: srv.cut_link(srv.sim_time, 2.0))
     threading.Thread(target=watch, daemon=True).start()
     try:
         res = session(short_mission(tmp_path, duration=6.0), port, tmp_path, rec, safe_action=safe_action).run()
@@ -685,7 +701,7 @@ def test_a_failsafe_while_landing_asks_for_land(tmp_path, emulator):
     Land, the safe action of a vehicle already on its way down."""
     srv, port = emulator()
     rec = Recorder()
-    rec.on("phase land", lambda: threading.Timer(0.3, lambda: srv.cut_link(srv.sim_time, 1.5)).start())
+    rec.on("phase land", lambda: _after_sim(srv, 0.3, lambda: srv.cut_link(srv.sim_time, 1.5)))
     res = session(short_mission(tmp_path, duration=2.0), port, tmp_path, rec).run()
     assert res.exit_code == ExitCode.FAILSAFE
     assert res.summary["failsafe"].startswith("telemetry "), res.summary["failsafe"]
@@ -700,7 +716,7 @@ def test_the_stale_watchdog_at_its_default_limit(tmp_path, emulator, cut_s, trip
     link tests use 1-1.5 s outages.)"""
     srv, port = emulator()
     rec = Recorder()
-    _mission_then(rec, 0.3, lambda: srv.cut_link(srv.sim_time, cut_s))
+    _mission_then(rec, srv, 0.3, lambda: srv.cut_link(srv.sim_time, cut_s))
     sess = session(short_mission(tmp_path, duration=3.0), port, tmp_path, rec)
     assert sess.stale_limit == pytest.approx(0.1)
     res = sess.run()
@@ -720,7 +736,7 @@ def test_the_vehicle_clock_gap_check_alone(tmp_path, emulator, drop_s, trips):
     only the vehicle-clock gap check can see it: 50 ms passes, 250 ms stops the flight with its reason."""
     srv, port = emulator()
     rec = Recorder()
-    _mission_then(rec, 0.3, lambda: srv.drop_stream("ATTITUDE_QUATERNION", srv.sim_time, drop_s))
+    _mission_then(rec, srv, 0.3, lambda: srv.drop_stream("ATTITUDE_QUATERNION", srv.sim_time, drop_s))
     res = session(short_mission(tmp_path, duration=3.0), port, tmp_path, rec).run()
     if trips:
         assert res.exit_code == ExitCode.FAILSAFE
@@ -735,7 +751,7 @@ def test_the_silence_watchdog_alone(tmp_path, emulator):
     wall-clock silence watchdog can stop commanding, at its 100 ms limit."""
     srv, port = emulator()
     rec = Recorder()
-    _mission_then(rec, 0.3, lambda: srv.cut_link(srv.sim_time, 1e6))
+    _mission_then(rec, srv, 0.3, lambda: srv.cut_link(srv.sim_time, 1e6))
     t0 = time.perf_counter()
     res = session(short_mission(tmp_path, duration=3.0), port, tmp_path, rec).run()
     assert res.exit_code == ExitCode.FAILSAFE
@@ -752,7 +768,7 @@ def test_heartbeat_loss_at_its_default_limit(tmp_path, emulator, silent_s, trips
     exact reason. The watchdog is at 400 ms: real time on a loaded test machine."""
     srv, port = emulator(lockstep=False, estimator_startup_s=1.0)
     rec = Recorder()
-    _mission_then(rec, 0.3, lambda: srv.drop_stream("HEARTBEAT", srv.sim_time, silent_s))
+    _mission_then(rec, srv, 0.3, lambda: srv.drop_stream("HEARTBEAT", srv.sim_time, silent_s))
     # the 1 s drop ends 1.3 s into the mission; 3.5 s after the last heartbeat before it has passed by 4.3 s
     res = session(short_mission(tmp_path, duration=7.0 if trips else 4.5), port, tmp_path, rec,
                   stale_limit_s=0.4).run()
@@ -768,7 +784,7 @@ def test_disarmed_in_the_air_stops_commanding(tmp_path, emulator):
     with the reason, and sends no setpoint after it."""
     srv, port = emulator()
     rec = Recorder()
-    _mission_then(rec, 0.5, lambda: srv.call(lambda px4: px4.commander.disarm(srv.sim_time, forced=True)))
+    _mission_then(rec, srv, 0.5, lambda: srv.call(lambda px4: px4.commander.disarm(srv.sim_time, forced=True)))
     res = session(short_mission(tmp_path, duration=6.0), port, tmp_path, rec).run()
     assert res.exit_code == ExitCode.FAILSAFE
     assert res.summary["failsafe"] == "vehicle disarmed in the air (kill switch or PX4 failsafe)"
@@ -778,7 +794,7 @@ def test_disarmed_in_the_air_stops_commanding(tmp_path, emulator):
 def test_position_dropout_triggers_hold(tmp_path, emulator):
     srv, port = emulator()
     rec = Recorder()
-    _mission_then(rec, 0.2, lambda: srv.drop_stream("LOCAL_POSITION_NED", srv.sim_time, 1.0))
+    _mission_then(rec, srv, 0.2, lambda: srv.drop_stream("LOCAL_POSITION_NED", srv.sim_time, 1.0))
     res = session(short_mission(tmp_path, duration=6.0), port, tmp_path, rec).run()
     assert res.exit_code == ExitCode.FAILSAFE
     assert "position sample" in res.summary["failsafe"]
@@ -791,7 +807,7 @@ def test_geofence_breach_triggers_hold(tmp_path, emulator):
     reset), which puts the vehicle outside it: stop commanding, Hold."""
     srv, port = emulator()
     rec = Recorder()
-    _mission_then(rec, 0.3, lambda: srv.call(lambda px4: setattr(px4.streams, "local_z_offset_m", -0.5)))
+    _mission_then(rec, srv, 0.3, lambda: srv.call(lambda px4: setattr(px4.streams, "local_z_offset_m", -0.5)))
     extra = "limits: {geofence: {min: [-3.0, -3.0, -1.2], max: [3.0, 3.0, 1.0]}}"
     res = session(short_mission(tmp_path, "fence", extra), port, tmp_path, rec).run()
     assert res.exit_code == ExitCode.FAILSAFE
@@ -812,7 +828,7 @@ def test_estimated_height_drift_does_not_stop_the_landing(tmp_path, emulator, dr
     def drift() -> None:
         srv.call(lambda px4: setattr(px4.streams, "local_z_offset_m", drift_m))
 
-    _mission_then(rec, 0.5, drift)
+    _mission_then(rec, srv, 0.5, drift)
     extra = "limits: {geofence: {min: [-3.0, -3.0, -3.0], max: [3.0, 3.0, 0.5]}}"
     res = session(short_mission(tmp_path, "drift", extra, duration=5.0), port, tmp_path, rec).run()
     assert res.exit_code == ExitCode.OK, res.reason
@@ -837,7 +853,7 @@ def test_landing_timeout_at_its_default_limit(tmp_path, emulator, ground_back_s,
     disarms by itself on the ground first, which is a landing, not a disarm in the air."""
     srv, port = emulator(params={"COM_DISARM_LAND": disarm_land_s})
     rec = Recorder()
-    _mission_then(rec, 0.5, lambda: srv.call(lambda px4: setattr(px4.streams, "local_z_offset_m", -0.8)))
+    _mission_then(rec, srv, 0.5, lambda: srv.call(lambda px4: setattr(px4.streams, "local_z_offset_m", -0.8)))
     sess_box: list[FlightSession] = []
 
     def no_ground() -> None:
@@ -873,7 +889,7 @@ def test_tracking_error_limit_and_warning(tmp_path, emulator, jump_m, limit_m, w
     srv, port = emulator()
     rec = Recorder()
     if jump_m:
-        _mission_then(rec, 0.5, lambda: srv.call(lambda px4: setattr(px4.streams, "local_z_offset_m", jump_m)))
+        _mission_then(rec, srv, 0.5, lambda: srv.call(lambda px4: setattr(px4.streams, "local_z_offset_m", jump_m)))
     extra = f"limits: {{max_position_error_m: {limit_m}, warn_position_error_m: {warn_m}}}"
     res = session(short_mission(tmp_path, "track", extra, duration=5.0), port, tmp_path, rec).run()
     warned = [e for e in rec.events if "WARNING: tracking error" in e]
@@ -905,7 +921,7 @@ def test_a_take_off_that_does_not_happen_ends_disarmed_on_the_ground(tmp_path, e
 def test_px4_leaving_offboard_stops_commanding_and_never_fights(tmp_path, emulator):
     srv, port = emulator()
     rec = Recorder()
-    _mission_then(rec, 0.3, lambda: srv.call(lambda px4: px4.request_nav(NavState.AUTO_LOITER, srv.sim_time)))
+    _mission_then(rec, srv, 0.3, lambda: srv.call(lambda px4: px4.request_nav(NavState.AUTO_LOITER, srv.sim_time)))
     res = session(short_mission(tmp_path, duration=8.0), port, tmp_path, rec).run()
     assert res.exit_code == ExitCode.FAILSAFE
     assert "left OFFBOARD" in res.reason and "AUTO.LOITER" in res.reason
@@ -917,8 +933,8 @@ def test_second_signal_asks_for_hold(tmp_path, emulator):
     srv, port = emulator()
     rec = Recorder()
     sess = session(short_mission(tmp_path, duration=8.0), port, tmp_path, rec)
-    _mission_then(rec, 0.3, sess.request_stop)
-    rec.on("phase land", lambda: threading.Timer(0.3, sess.request_stop).start())
+    _mission_then(rec, srv, 0.3, sess.request_stop)
+    rec.on("phase land", lambda: _after_sim(srv, 0.3, sess.request_stop))
     res = sess.run()
     assert res.exit_code == ExitCode.INTERRUPTED
     assert "second signal" in res.reason
