@@ -740,7 +740,9 @@ def test_the_vehicle_clock_gap_check_alone(tmp_path, emulator, drop_s, trips):
     res = session(short_mission(tmp_path, duration=3.0), port, tmp_path, rec).run()
     if trips:
         assert res.exit_code == ExitCode.FAILSAFE
-        assert re.fullmatch(r"telemetry gap of 2[5-9]\d ms \(vehicle clock; limit 100 ms\)",
+        # the 250 ms drop seen as a gap of at least about that (down to two of the stream's 4 ms samples less:
+        # 252 ms on an idle machine, 248 in a CI run under load)
+        assert re.fullmatch(r"telemetry gap of 2(4[2-9]|[5-9]\d) ms \(vehicle clock; limit 100 ms\)",
                             res.summary["failsafe"]), res.summary["failsafe"]
     else:
         assert res.exit_code == ExitCode.OK, res.reason

@@ -53,7 +53,7 @@ def test_reboot_in_flight_stops_commanding_and_says_so(tmp_path, emulator):
         sent_at_reboot.append(sess.link.stats.setpoints_sent)
         srv.reboot(down_s=2.5)
 
-    _mission_then(rec, 0.5, reboot)
+    _mission_then(rec, srv, 0.5, reboot)
     sess = _session(short_mission(tmp_path, duration=10.0), port, tmp_path, rec, abort_linger_s=8.0)
     res = sess.run()
     assert res.exit_code == ExitCode.FAILSAFE, res.reason
@@ -139,7 +139,7 @@ def test_a_daemon_refuses_an_armed_vehicle_and_sends_nothing(tmp_path, emulator)
     over: exit 4 at the first heartbeat, no stream request, no setpoint, no command."""
     srv, port = emulator()
     rec = Recorder()
-    _mission_then(rec, 0.2, lambda: srv.call(lambda px4: px4.request_nav(NavState.AUTO_LOITER, srv.sim_time)))
+    _mission_then(rec, srv, 0.2, lambda: srv.call(lambda px4: px4.request_nav(NavState.AUTO_LOITER, srv.sim_time)))
     first = _session(short_mission(tmp_path, duration=6.0), port, tmp_path, rec).run()
     assert first.exit_code == ExitCode.FAILSAFE and srv.status().armed  # left holding in the air
     rx_before = srv.call(lambda px4: dict(px4.counters))
@@ -178,7 +178,7 @@ def test_a_log_that_fails_in_flight_is_a_failsafe(tmp_path, emulator):
     def fill_disk() -> None:  # from now on the kernel refuses the CSV's writes (ENOSPC)
         log._csv = open("/dev/full", "w", buffering=1 << 16)
 
-    _mission_then(rec, 0.3, fill_disk)
+    _mission_then(rec, srv, 0.3, fill_disk)
     res = _session(short_mission(tmp_path, duration=6.0), port, tmp_path, rec, log=log).run()
     assert res.exit_code == ExitCode.FAILSAFE, res.reason
     assert res.summary["failsafe"].startswith("flight log write failed"), res.summary["failsafe"]
