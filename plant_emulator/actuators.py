@@ -117,8 +117,7 @@ class RatePID:
 
     def reset_integral(self) -> None:
         """Zero the integrators only (PX4 does this while landed)."""
-        s = self.state
-        s[PID_INT] = s[PID_INT + 1] = s[PID_INT + 2] = 0.0
+        python(rate_pid_reset_integral)(self.state, 0)
 
     def update(self, w_sp: list[float] | tuple[float, ...], w: list[float] | tuple[float, ...],
                integrate: bool = True) -> tuple[float, float, float]:
@@ -154,6 +153,12 @@ def rate_pid_reset(x, o):
     """RatePID.reset on the state x[o:o + PID_STATE_SIZE]."""
     for i in range(PID_STATE_SIZE):
         x[o + i] = 0.0
+
+
+@kernel
+def rate_pid_reset_integral(x, o):
+    """RatePID.reset_integral on the state x[o:o + PID_STATE_SIZE]: the integrators only."""
+    x[o + PID_INT] = x[o + PID_INT + 1] = x[o + PID_INT + 2] = 0.0
 
 
 @kernel

@@ -440,6 +440,21 @@ def rigid_body_rk4(c, s, o, t, h, mass, tc, tq0, tq1, tq2, wx, wy, wz, fo, sp0, 
     s[o + 9] *= n
 
 
+@kernel
+def mass_steps_due(t, mc_t, mc_m, x, i_mass, i_next):
+    """Apply the scenario's mass steps due at t (s): to the masses mc_m (kg) at the times mc_t (s), a step
+    being due from 1 ns before its time; x[i_mass] is the current mass, x[i_next] the index of the next step.
+    True if one was applied."""
+    changed = False
+    i = int(x[i_next])
+    while i < len(mc_t) and t >= mc_t[i] - 1e-9:
+        x[i_mass] = mc_m[i]
+        i += 1
+        changed = True
+    x[i_next] = float(i)
+    return changed
+
+
 def rest_on_ground(s: list[float], ground_z: float) -> None:
     """Put the state at rest on the ground (in place): z = ground z, zero velocity and body rates,
     roll and pitch levelled, heading kept. The thrust state is untouched. (The kernel :func:`ground_rest`, run as

@@ -41,7 +41,7 @@ import numpy as np
 from . import jit
 from .control_allocator import CA_PARAMS, ControlAllocator, allocate_into
 from .control_allocator import INT_PARAMS as CA_INT_PARAMS
-from .dynamics import GustProcess, NormalBlocks, SineSum, gust_step, sine_sum
+from .dynamics import GustProcess, NormalBlocks, SineSum, gust_step, mass_steps_due, sine_sum
 from .jit import kernel
 from .mc_rate_control import MC_RATE_PARAMS, RateControl, rate_control_update
 from .scenario import Scenario
@@ -305,7 +305,7 @@ class SihVehicle:
 
     def _mass_changes_at(self, t: float) -> None:
         mc_t, mc_m = (np.array(self._mc[0]), np.array(self._mc[1])) if self._jit else self._mc
-        if mass_changes_at(t, mc_t, mc_m, self._x):
+        if mass_steps_due(t, mc_t, mc_m, self._x, _X_MASS, _X_MCI):
             self._params["SIH_MASS"] = self._mass = float(self._x[_X_MASS])
 
     def _imu_ticks_available(self) -> int:
@@ -487,19 +487,6 @@ def rotvec_quat(qw, qx, qy, qz, a0, a1, a2):
 
 
 @kernel
-def mass_changes_at(t, mc_t, mc_m, x):
-    """Apply the scenario's mass changes due at t (s) to x; True if one was applied."""
-    changed = False
-    i = int(x[_X_MCI])
-    while i < len(mc_t) and t >= mc_t[i] - 1e-9:
-        x[_X_MASS] = mc_m[i]
-        i += 1
-        changed = True
-    x[_X_MCI] = float(i)
-    return changed
-
-
-@kernel
 def imu_update(x, c, fcoef, buf, i):
     """sih.cpp's gyro and accelerometer at the tick (with SIH's noise from buf[i:i + 6] when on), the
     accelerometer as vehicle_imu's mean of two samples, and the gyro through ``sensors``' filters.
@@ -576,7 +563,7 @@ def sih_ticks(n, x, c, fcoef, rgains, mix, act, eff_rows, eff_n, zv_c, zv_t, zw_
     dt = c[_C_DT]
     for _ in range(n):
         t = (x[_X_K] + 1.0) * dt
-        mass_changes_at(t, mc_t, mc_m, x)
+        mass_steps_due(t, mc_t, mc_m, x, _X_MASS, _X_MCI)
         # simulator_sih: read_motors (the outputs of the previous tick), forces, equations of motion
         a = c[_C_AMOT]
         for j in range(4):

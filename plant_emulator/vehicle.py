@@ -24,12 +24,12 @@ import numpy as np
 
 from . import jit
 from .actuators import (
-    PID_INT,
     PID_STATE_SIZE,
     RatePID,
     first_order_alpha,
     normalized_to_thrust_n,
     rate_pid_reset,
+    rate_pid_reset_integral,
     rate_pid_update,
 )
 from .dynamics import (
@@ -39,6 +39,7 @@ from .dynamics import (
     RigidBody,
     ground_rest,
     gust_step,
+    mass_steps_due,
     quat_from_rotvec,
     quat_multiply,
     quat_to_rotmat,
@@ -188,6 +189,8 @@ class Vehicle:
         self._gm_vel = np.zeros(3)
         self._gyro_n = NormalBlocks(r_rng, 3)
         self._mass_changes = tuple(sc.mass_changes)
+        self._mc_t = [float(m[0]) for m in self._mass_changes]  # the steps' times (s) and masses (kg)
+        self._mc_m = [float(m[1]) for m in self._mass_changes]
         thrust0 = float(min(ini.thrust_n, self._tmax))
         x = [0.0] * _V_SIZE
         x[0:14] = [*map(float, ini.position), *map(float, ini.velocity), *map(float, ini.quaternion),
@@ -215,12 +218,10 @@ class Vehicle:
         if self._args is None:
             conv = (lambda v: np.array(v, dtype=float)) if self._jit else (lambda v: [float(a) for a in v])
             b, g = self._body, self._gust
-            mc_t = [m[0] for m in self._mass_changes]
-            mc_m = [m[1] for m in self._mass_changes]
             self._args = (conv(self._c), conv(b.constants), conv(self._pid.constants), conv(b.zeta_v.const),
                           b.zeta_v.terms_array if self._jit else b.zeta_v.terms_list, conv(b.zeta_w.const),
                           b.zeta_w.terms_array if self._jit else b.zeta_w.terms_list, conv(g.a), conv(g.b),
-                          conv(mc_t), conv(mc_m), conv([0.0] * RK4_SCRATCH))
+                          conv(self._mc_t), conv(self._mc_m), conv([0.0] * RK4_SCRATCH))
         return self._args
 
     def _vals(self, a: int, b: int) -> list[float]:
@@ -287,12 +288,7 @@ class Vehicle:
             raise FloatingPointError(f"vehicle state became non-finite at t = {self.t:.4f} s: {self._vals(0, 14)}")
 
     def _apply_mass_changes(self, t: float) -> None:
-        mc, x = self._mass_changes, self._x
-        i = int(x[_V_MCI])
-        while i < len(mc) and t >= mc[i][0] - 1e-9:
-            x[_V_MASS] = float(mc[i][1])
-            i += 1
-        x[_V_MCI] = float(i)
+        python(mass_steps_due)(t, self._mc_t, self._mc_m, self._x, _V_MASS, _V_MCI)
 
     # Read-out ------------------------------------------------------------------------------------
     @property
@@ -439,15 +435,10 @@ def vehicle_ticks(n, x, c, rbc, pc, zvc, zvt, zwc, zwt, ga, gb, gbuf, gi, ybuf, 
     (dynamics.rigid_body_rk4), ground contact, and the gust. Returns the next (gi, yi)."""
     h = c[_C_H]
     rce = int(c[_C_RCE])
-    nmc = len(mct)
     for _ in range(n):
         k = x[_V_K]
         t = k * h
-        mci = int(x[_V_MCI])
-        while mci < nmc and t >= mct[mci] - 1e-9:
-            x[_V_MASS] = mcm[mci]
-            mci += 1
-        x[_V_MCI] = mci
+        mass_steps_due(t, mct, mcm, x, _V_MASS, _V_MCI)
         landed = x[_V_LANDED] != 0.0
         rates = x[_V_MODE] == 0.0
         # Torques: rate loop (offboard) or direct (onboard law); saturation, then optional lag.
@@ -455,7 +446,7 @@ def vehicle_ticks(n, x, c, rbc, pc, zvc, zvt, zwc, zwt, ga, gb, gbuf, gi, ybuf, 
             if c[_C_PID] != 0.0:
                 if int(k) % rce == 0:
                     if landed:
-                        x[_V_PID + PID_INT] = x[_V_PID + PID_INT + 1] = x[_V_PID + PID_INT + 2] = 0.0
+                        rate_pid_reset_integral(x, _V_PID)
                     if c[_C_GN] != 0.0:
                         g0 = x[10] + c[_C_GB] + c[_C_GSD] * ybuf[yi]
                         g1 = x[11] + c[_C_GB + 1] + c[_C_GSD + 1] * ybuf[yi + 1]
@@ -501,7 +492,7 @@ def vehicle_ticks(n, x, c, rbc, pc, zvc, zvt, zwc, zwt, ga, gb, gbuf, gi, ybuf, 
                 if rigid_body_accel(rbc, x, 0, t + h, mass, tc, wx, wy, wz, zvc, zvt, w)[2] >= 0.0:
                     ground_rest(x, c[_C_GZ])
                     x[_V_LANDED] = 1.0
-                    x[_V_PID + PID_INT] = x[_V_PID + PID_INT + 1] = x[_V_PID + PID_INT + 2] = 0.0
+                    rate_pid_reset_integral(x, _V_PID)
         x[_V_K] = k + 1.0
         if c[_C_GUST] != 0.0:
             gust_step(ga, gb, x, _V_GV, gbuf, gi)
