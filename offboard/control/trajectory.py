@@ -54,10 +54,9 @@ class SetpointTrajectory:
     start: np.ndarray | None = None
     _times: np.ndarray = field(init=False, repr=False)
     _targets: np.ndarray = field(init=False, repr=False)
-    _starts: list[np.ndarray] = field(init=False, repr=False)
     _A: np.ndarray = field(init=False, repr=False)
     _terms: list[np.ndarray] = field(init=False, repr=False)
-    _segments: list[tuple[list[np.ndarray], np.ndarray]] = field(init=False, repr=False)
+    _segments: list[list[np.ndarray]] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.order < 5:
@@ -84,14 +83,13 @@ class SetpointTrajectory:
         for k in range(1, len(times)):
             s = self._propagate(starts[-1], self._targets[k - 1], times[k] - times[k - 1])
             starts.append(s)
-        self._starts = starts
         # per segment k, the terms of its response e^{A dt} (s_k - [x_C, 0, ...]) = e^{-omega dt} sum_j dt^j V_kj
         # with V_kj = terms_j (s_k - [x_C, 0, ...]) (order x 3 each), for sample()'s Horner in dt
         self._segments = []
         for s0, target in zip(starts, self._targets):
             e = s0.copy()
             e[0] -= target
-            self._segments.append(([m @ e for m in terms], target))
+            self._segments.append([m @ e for m in terms])
 
     def _expm(self, dt: float) -> np.ndarray:
         """e^{A dt} by the closed form of the class docstring (Horner in dt)."""
@@ -112,12 +110,12 @@ class SetpointTrajectory:
         t = max(0.0, float(t))
         k = int(np.searchsorted(self._times, t, side="right") - 1)
         dt = t - float(self._times[k])
-        v, target = self._segments[k]
+        v = self._segments[k]
         acc = v[-1]
         for m in v[-2::-1]:
             acc = acc * dt + m
         s = exp(-self.bandwidth * dt) * acc
-        s[0] += target
+        s[0] += self._targets[k]
         return Reference.trusted(s[0], s[1], s[2], s[3], s[4], float(self.yaw_rate))
 
 

@@ -31,10 +31,6 @@ def finite_floats(*vectors) -> bool:
     return math.isfinite(total)
 
 
-def _floats(a) -> list[float]:
-    return a.tolist() if isinstance(a, np.ndarray) else list(a)
-
-
 def tilt_cone_scale(x: float, y: float, up: float, tan_max: float) -> float:
     """The factor (<= 1) that brings the horizontal part (x, y) of a thrust vector whose upward part is
     ``up`` (N, >= 0) back into the cone of half-angle atan(tan_max) around vertical, its vertical part kept
@@ -138,12 +134,11 @@ class VehicleState:
             q = self.attitude.tolist()
             total = (self.t + sum(self.position.tolist()) + sum(self.velocity.tolist()) + sum(q)
                      + sum(self.body_rates.tolist()) + (0.0 if acc is None else sum(acc.tolist())))
+            ok = math.isfinite(total)  # one sum over every entry (inf - inf is NaN; an overflow counts as not finite)
         except AttributeError:  # a field set to a sequence after construction
-            q = _floats(self.attitude)
-            total = (self.t + sum(_floats(self.position)) + sum(_floats(self.velocity)) + sum(q)
-                     + sum(_floats(self.body_rates)) + (0.0 if acc is None else sum(_floats(acc))))
-        # one sum over every entry (inf - inf is NaN; a sum that overflows counts as not finite)
-        return math.isfinite(total) and q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] > 1e-12
+            q = list(self.attitude)
+            ok = finite_floats(self.position, self.velocity, q, self.body_rates, (self.t,), () if acc is None else acc)
+        return ok and q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] > 1e-12
 
 
 @dataclass
@@ -175,8 +170,8 @@ class Reference:
             total = (sum(self.position.tolist()) + sum(self.velocity.tolist()) + sum(self.acceleration.tolist())
                      + sum(self.jerk.tolist()) + sum(self.snap.tolist()) + self.yaw_rate)
         except AttributeError:  # a field set to a sequence after construction
-            total = (sum(_floats(self.position)) + sum(_floats(self.velocity)) + sum(_floats(self.acceleration))
-                     + sum(_floats(self.jerk)) + sum(_floats(self.snap)) + self.yaw_rate)
+            return finite_floats(self.position, self.velocity, self.acceleration, self.jerk, self.snap,
+                                 (self.yaw_rate,))
         return math.isfinite(total)
 
     @staticmethod

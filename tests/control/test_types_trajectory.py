@@ -1,3 +1,5 @@
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -34,6 +36,21 @@ def test_state_validation():
     s = VehicleState(0.0, [0, 0, 0], [0, 0, 0], attitude=[0, 0, 0, 0])
     assert not s.is_finite()
     assert not VehicleState(0.0, [np.nan, 0, 0], [0, 0, 0]).is_finite()
+
+
+def test_is_finite_with_fields_set_to_sequences_after_construction():
+    s = VehicleState(0.0, [0, 0, 0], [0, 0, 0], acceleration=[0, 0, 0])
+    s.velocity = [0.0, 1.0, 0.0]  # not an array: the checks take the general path
+    assert s.is_finite()
+    s.acceleration = (0.0, math.inf, 0.0)
+    assert not s.is_finite()
+    s.acceleration, s.attitude = None, (0.0, 0.0, 0.0, 0.0)
+    assert not s.is_finite()  # finite, but a zero quaternion
+    r = Reference(position=[1, 2, 3])
+    r.jerk = [0.0, 0.0, 0.0]
+    assert r.is_finite()
+    r.snap = [0.0, math.nan, 0.0]
+    assert not r.is_finite()
 
 
 def _num_derivative(traj, t, h=1e-4):
