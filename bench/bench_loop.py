@@ -32,11 +32,12 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from offboard.flight import FlightSession, SessionConfig  # noqa: E402
 from offboard.flightlog import FlightLog  # noqa: E402
 from offboard.fly import free_udp_port  # noqa: E402
 from offboard.link import LinkConfig  # noqa: E402
 from offboard.mission import load  # noqa: E402
+from offboard.programs.takeoff_land import FlySession as FlightSession  # noqa: E402
+from offboard.session.config import SessionConfig  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

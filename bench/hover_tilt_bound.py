@@ -30,8 +30,8 @@ import numpy as np
 from scipy import sparse
 from scipy.optimize import linprog
 
-from offboard.flight import euler_deg
 from offboard.plotlog import read_log
+from offboard.session.truth import euler_deg
 
 G = 9.81
 FS = 50.0  # Hz: HIL_STATE_QUATERNION's rate, the truth's

@@ -24,7 +24,7 @@ says per row whether the position was new, predicted or held. ``--truth`` asks P
 truth (HIL_STATE_QUATERNION), logs it to truth.csv and scores the flight against it in the summary.
 
 A bad mission, vehicle or scenario file is reported with the field, the value and what was expected,
-exit code 2, before anything is sent. Exit codes: see :class:`offboard.flight.ExitCode`.
+exit code 2, before anything is sent. Exit codes: see :class:`offboard.session.config.ExitCode`.
 """
 
 from __future__ import annotations
@@ -40,10 +40,11 @@ import sys
 import time
 from pathlib import Path
 
-from .flight import ExitCode, FlightSession, SessionConfig, StatusInfo
 from .flightlog import FlightLog
 from .link import LinkConfig, SigningConfig
 from .mission import CONTROLLERS, Mission, MissionError, load
+from .programs.takeoff_land import FlySession
+from .session.config import ExitCode, SessionConfig, StatusInfo
 
 DEFAULT_URL = "udpin:0.0.0.0:14540"
 EMULATOR_WAIT_S = 60.0  # the built-in emulator answers at once: a bound, so that a broken one is not waited for
@@ -435,7 +436,7 @@ def fly_main(args: argparse.Namespace) -> int:
     link_cfg = LinkConfig(url=url, target_system=args.sysid, signing=signing,
                           position_source="odometry" if args.odometry else "local_position_ned",
                           position_mode=args.position_mode, truth=args.truth)
-    session = FlightSession(mission, link_cfg, cfg, log=log, on_event=console.event, on_status=console.status,
+    session = FlySession(mission, link_cfg, cfg, log=log, on_event=console.event, on_status=console.status,
                             meta=meta)
     try:
         if emulator is not None:

@@ -44,6 +44,8 @@ class SetpointTrajectory:
     setpoints: list of (t_s, (3,) position m), times strictly increasing, the first at t = 0.
     bandwidth: omega in rad/s; order: n >= 5 so that x, ..., x^(4) are continuous.
     start: (3,) where the filter rests at t = 0 (default: the first set point).
+    start_velocity: (3,) the filter's velocity at t = 0 (default: at rest); its higher derivatives start at
+    zero. A reference that takes over a moving vehicle starts from its velocity.
     """
 
     setpoints: list[tuple[float, np.ndarray]]
@@ -52,6 +54,7 @@ class SetpointTrajectory:
     duration: float = 10.0
     yaw_rate: float = 0.0
     start: np.ndarray | None = None
+    start_velocity: np.ndarray | None = None
     _times: np.ndarray = field(init=False, repr=False)
     _targets: np.ndarray = field(init=False, repr=False)
     _A: np.ndarray = field(init=False, repr=False)
@@ -79,6 +82,8 @@ class SetpointTrajectory:
         # filter state (order x 3) at each set-point change; rest at the first set point
         s = np.zeros((self.order, 3))
         s[0] = self._targets[0] if self.start is None else np.asarray(self.start, dtype=float).reshape(3)
+        if self.start_velocity is not None:
+            s[1] = np.asarray(self.start_velocity, dtype=float).reshape(3)
         starts = [s]
         for k in range(1, len(times)):
             s = self._propagate(starts[-1], self._targets[k - 1], times[k] - times[k - 1])

@@ -40,11 +40,13 @@ import yaml
 from offboard import fly
 from offboard.control.level import leveling_rates
 from offboard.control.types import VehicleState
-from offboard.flight import ExitCode, FlightSession, SessionConfig
 from offboard.flightlog import FlightLog
 from offboard.fly import free_udp_port
 from offboard.link import LinkConfig
 from offboard.mission import load
+from offboard.programs.takeoff_land import FlySession as FlightSession
+from offboard.session.config import ExitCode, SessionConfig
+from offboard.session.safety import SafetyView, Stage
 from plant_emulator.mathlib import qmul
 from plant_emulator.px4 import NavState
 
@@ -138,18 +140,20 @@ def session(mission_path: Path, port: int, tmp_path: Path, rec: Recorder, link_k
     (0.0, -4.01, "body rate 4.01 rad/s > limits.max_body_rate_rad_s 4"),
 ])
 def test_tilt_and_body_rate_limits_at_their_thresholds(tilt_deg, rate, why):
-    """missions/hover.yaml's limits (35 deg, 4 rad/s), just below and just above, with the exact reason."""
+    """missions/hover.yaml's limits (35 deg, 4 rad/s), just below and just above, with the exact reason:
+    the session's envelope checks, run as the session runs them."""
     sess = FlightSession(load(ROOT / "missions" / "hover.yaml"), LinkConfig(),
                          SessionConfig(install_signal_handlers=False))
-    sess.home = np.zeros(3)
     h = math.radians(tilt_deg) / 2.0
     st = VehicleState(t=0.0, position=np.zeros(3), velocity=np.zeros(3),
                       attitude=np.array([math.cos(h), math.sin(h), 0.0, 0.0]), body_rates=np.array([0.0, rate, 0.0]))
-    assert sess._limits_violation(st) == why
+    view = SafetyView(state=st, home=np.zeros(3))
+    trip = sess.monitor.run(Stage.ENVELOPE, view)
+    assert (trip.reason if trip else "") == (f"limit: {why}" if why else "")
 
 
 def test_truth_tracking_error_interpolates_the_reference_over_its_window():
-    from offboard.flight import truth_tracking_error
+    from offboard.session.truth import truth_tracking_error
 
     ref_t = [1.0 + 0.004 * k for k in range(501)]  # the control ticks of a 2 s window, reference x = t
     ref_p = [(t, 0.0, -1.0) for t in ref_t]
@@ -194,12 +198,12 @@ def test_takeoff_levels_until_the_thrust_can_lift_the_vehicle():
     dips again in the air does not hand the vehicle back to the levelling law."""
     sess = FlightSession(load(ROOT / "missions" / "hover.yaml"), LinkConfig(),
                          SessionConfig(install_signal_handlers=False))
-    sess._liftoff_thrust = False
+    sess.ground.reset_liftoff()
     h = sess.hover_n
-    assert sess._before_liftoff(0.5 * h) is True
-    assert sess._before_liftoff(0.999 * h) is True
-    assert sess._before_liftoff(1.0 * h) is False
-    assert sess._before_liftoff(0.3 * h) is False
+    assert sess.ground.before_liftoff(0.5 * h) is True
+    assert sess.ground.before_liftoff(0.999 * h) is True
+    assert sess.ground.before_liftoff(1.0 * h) is False
+    assert sess.ground.before_liftoff(0.3 * h) is False
 
 
 def test_leveling_rates_remove_the_tilt():
@@ -223,7 +227,7 @@ def test_leveling_rates_remove_the_tilt():
 
 
 def test_euler_angles_of_the_truth_quaternion():
-    from offboard.flight import euler_deg
+    from offboard.session.truth import euler_deg
 
     half = math.radians(30.0) / 2
     assert euler_deg((math.cos(half), math.sin(half), 0.0, 0.0)) == pytest.approx((30.0, 0.0, 0.0))

@@ -23,9 +23,10 @@ from pathlib import Path
 
 import pytest
 
-from offboard.flight import ExitCode, FlightSession
 from offboard.flightlog import FlightLog, LogWriteError
 from offboard.link import LinkConfig, MavLink, RebootInfo
+from offboard.programs.takeoff_land import FlySession as FlightSession
+from offboard.session.config import ExitCode
 from plant_emulator.px4 import NavState
 from tests.offboard.test_flight import Recorder, _env, _mission_then, session, short_mission
 

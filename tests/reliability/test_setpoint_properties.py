@@ -23,9 +23,11 @@ import time
 import numpy as np
 
 from offboard.control.types import RateThrustSetpoint, VehicleState
-from offboard.flight import FlightSession, Phase, SessionConfig
 from offboard.link import LinkConfig, LinkStats, PendingCommand, Tick, VehicleStatus
 from offboard.mission import load
+from offboard.programs.takeoff_land import FlySession as FlightSession
+from offboard.programs.takeoff_land import Phase
+from offboard.session.config import SessionConfig
 from tests.offboard.test_flight import ROOT
 
 N_TICKS = 20_000
