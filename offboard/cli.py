@@ -1,6 +1,8 @@
 """``offboard``: fly, simulate, design and plot L1 adaptive offboard missions.
 
     offboard fly MISSION [--connect URL] ...     fly a mission (built-in emulator when no vehicle is given)
+    offboard serve MISSION [--connect URL] ...   the companion daemon: the pilot engages it in the air
+    offboard shadow MISSION [--connect URL] ...  the law on a live vehicle, never commanding it
     offboard simulate MISSION ...                in-process closed loop, no MAVLink
     offboard design MISSION ...                  the L1 design report: norms, bounds, sampled-data stability
     offboard plot LOGDIR [--out FILE.png]        plot a flight log
@@ -74,11 +76,19 @@ def build_parser() -> argparse.ArgumentParser:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
 
-    from . import design, fly, plotlog
+    from . import design, fly, plotlog, serve
 
     p = sub.add_parser("fly", help="fly a mission on PX4 (or the built-in emulator) over MAVLink")
     fly.add_arguments(p)
     p.set_defaults(func=fly.fly_main)
+
+    p = sub.add_parser("serve", help="the companion daemon: shadow, engage on the pilot's OFFBOARD switch, hand back")
+    serve.add_arguments(p)
+    p.set_defaults(func=serve.serve_main)
+
+    p = sub.add_parser("shadow", help="run the law on a live vehicle without ever commanding it, log both")
+    serve.add_arguments(p, shadow=True)
+    p.set_defaults(func=lambda a: serve.serve_main(a, shadow=True))
 
     p = sub.add_parser("simulate", help="in-process closed-loop simulation, no MAVLink")
     _simulate_arguments(p)

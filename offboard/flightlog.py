@@ -59,6 +59,8 @@ CSV_COLUMNS: tuple[str, ...] = (
     "pos_age_ms",  # age of the position sample at this step, vehicle clock
     "pos_source",  # new (sample not used before) | predicted (last sample propagated with the IMU) | held
     "vbias_x", "vbias_y", "vbias_z",  # the velocity observer's bias b^, m/s (vx - vbias is what the law used)
+    "px4_sp_p", "px4_sp_q", "px4_sp_r",  # PX4's own rate setpoint (ATTITUDE_TARGET), rad/s: serve and shadow only
+    "px4_thrust",  # PX4's own normalized collective thrust (ATTITUDE_TARGET) in Position mode, 0..1
 )  # fmt: skip
 
 TRUTH_COLUMNS: tuple[str, ...] = (
@@ -103,6 +105,49 @@ def unique_dir(root: Path, name: str) -> Path:
 
 class LogWriteError(OSError):
     """The flight log cannot be written (no space, read-only or missing directory)."""
+
+
+class EventLog:
+    """A service's own ``events.log`` (``offboard serve``: its engagements have their own flight logs
+    beside it) and its ``summary.json``. Writes never raise after the constructor; :attr:`failed` says why."""
+
+    def __init__(self, directory: str | os.PathLike) -> None:
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self.path = self.directory / "events.log"
+        self.failed: str | None = None
+        try:
+            self._f = open(self.path, "a", buffering=1)
+        except OSError as e:
+            raise LogWriteError(e.errno, f"cannot write {self.path}: {e.strerror or e}") from e
+        self.closed = False
+
+    def event(self, text: str, t_vehicle: float | None = None) -> None:
+        if self.closed:
+            return
+        stamp = time.strftime("%Y-%m-%dT%H:%M:%S") + f".{int(time.time() * 1000) % 1000:03d}"
+        tv = f"{t_vehicle:.3f}" if t_vehicle is not None and math.isfinite(t_vehicle) else "-"
+        try:
+            self._f.write(f"{stamp} t={tv} {text}\n")
+        except OSError as e:
+            if self.failed is None:
+                self.failed = f"events.log: {e.strerror or e}"
+
+    def write_summary(self, summary: dict) -> Path:
+        path = self.directory / "summary.json"
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(summary, indent=2, default=_json_default) + "\n")
+        os.replace(tmp, path)
+        return path
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            self._f.close()
+        except OSError:
+            pass
 
 
 class FlightLog:

@@ -336,6 +336,23 @@ class ImuSample:
 
 
 @dataclass
+class AttitudeTargetSample:
+    """One ATTITUDE_TARGET: what PX4's own controllers ask for (streams/ATTITUDE_TARGET.hpp).
+
+    In Position mode (mc_pos_control): q is its attitude setpoint, the rates mc_att_control's output, and
+    thrust the normalized collective thrust (0..1) handed to the control allocator. In body-rate OFFBOARD
+    nothing publishes an attitude setpoint: q and thrust are stale (those of the last manual mode) and only
+    the rates follow the offboard setpoints. t: its time_boot_ms (s; the attitude setpoint's own stamp).
+    """
+
+    t: float
+    q: np.ndarray
+    rates: np.ndarray
+    thrust: float
+    rx: float
+
+
+@dataclass
 class TruthSample:
     """One HIL_STATE_QUATERNION (PX4 SIH's ground truth), in SI units.
 
@@ -489,10 +506,37 @@ class VehicleStatus:
     heartbeats: int = 0
     ext_state_rx: float = -math.inf
     heartbeat_seq: int = 0  # increments per heartbeat, to tell "a heartbeat newer than X"
+    # CURRENT_MODE (PX4 builds with the development dialect, SITL among them): the mode flown and the user's
+    # intended mode (vehicle_status.nav_state_user_intention), which differ while a failsafe overrides it
+    current_mode: PX4Mode | None = None
+    intended_mode: PX4Mode | None = None
+    current_mode_rx: float = -math.inf
+    current_mode_seq: int = 0
+    # SYS_STATUS: onboard_control_sensors_present / _enabled / _health bit fields (MAV_SYS_STATUS_SENSOR)
+    sensors_present: int = 0
+    sensors_enabled: int = 0
+    sensors_health: int = 0
+    sys_status_rx: float = -math.inf
 
     @property
     def is_px4(self) -> bool:
         return self.autopilot == mavlink.MAV_AUTOPILOT_PX4
+
+    @property
+    def failsafe(self) -> bool:
+        """PX4's HEARTBEAT system_status is MAV_STATE_CRITICAL while armed with a failsafe action in effect
+        (streams/HEARTBEAT.hpp: ``armed ? (failsafe ? CRITICAL : ACTIVE)``; a pilot's own mode change ends it)."""
+        return self.armed and self.system_status == mavlink.MAV_STATE_CRITICAL
+
+    @property
+    def rc_present(self) -> bool:
+        """A pilot's manual control (an RC receiver or a MAVLink joystick) is alive: SYS_STATUS's
+        RC_RECEIVER bit present and healthy (PX4 sets it from manual_control_setpoint; up to ~2 s late)."""
+        bit = mavlink.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+        return bool(self.sensors_present & bit) and bool(self.sensors_health & bit)
+
+    def sensor_ok(self, bit: int) -> bool:
+        return bool(self.sensors_present & bit) and bool(self.sensors_enabled & bit) and bool(self.sensors_health & bit)
 
 
 @dataclass(frozen=True)
@@ -589,6 +633,8 @@ class LinkStats:
     position_predicted: int = 0
     position_held: int = 0
     truth_samples: int = 0
+    mavlink1_frames: int = 0  # autopilot heartbeats in MAVLink 1 framing (0xFE): PX4 links start v1 until they hear v2
+    mavlink2_frames: int = 0  # ... in MAVLink 2 framing (0xFD)
     reboots: int = 0  # vehicle clock restarts after a heartbeat silence (see LinkConfig.reboot_silence_s)
     heartbeat_returns: int = 0  # heartbeats back after a silence of at least LinkConfig.reboot_silence_s
 
@@ -598,6 +644,8 @@ class LinkStats:
 # --------------------------------------------------------------------------------------------------
 
 _SERIAL_PREFIXES = ("/dev/", "COM", "com")
+_ARMING_COMMANDS = frozenset({mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_CMD_NAV_TAKEOFF,
+                              mavlink.MAV_CMD_NAV_TAKEOFF_LOCAL, mavlink.MAV_CMD_DO_FLIGHTTERMINATION})
 
 
 def _check_udp_port_free(url: str) -> None:
@@ -674,6 +722,13 @@ class MavLink:
         #: prediction horizon (s, vehicle clock); the flight session sets it to its watchdog limit
         self.predict_max_s = float(self.config.predict_max_s)
         self._truth: deque[TruthSample] = deque(maxlen=100_000)
+        #: the newest ATTITUDE_TARGET (what PX4's own controllers ask for; None before one)
+        self.attitude_target: AttitudeTargetSample | None = None
+        #: PARAM_VALUE answers by name (decoded: INT32 parameters arrive bit-cast in the float field)
+        self.params: dict[str, float | int] = {}
+        self.param_types: dict[str, int] = {}
+        #: the newest ESTIMATOR_STATUS: (flags, vel_ratio, pos_horiz_ratio, pos_vert_ratio, mag_ratio, rx)
+        self.estimator_status: tuple[int, float, float, float, float, float] | None = None
         self._truth_origin: tuple[float, float, float] | None = None
         q = mavlink
         self._handlers = {
@@ -686,11 +741,18 @@ class MavLink:
             q.MAVLINK_MSG_ID_COMMAND_ACK: self._on_command_ack,
             q.MAVLINK_MSG_ID_STATUSTEXT: self._on_statustext,
             q.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: self._on_hil_state,
+            q.MAVLINK_MSG_ID_ATTITUDE_TARGET: self._on_attitude_target,
+            q.MAVLINK_MSG_ID_CURRENT_MODE: self._on_current_mode,
+            q.MAVLINK_MSG_ID_SYS_STATUS: self._on_sys_status,
+            q.MAVLINK_MSG_ID_PARAM_VALUE: self._on_param_value,
+            q.MAVLINK_MSG_ID_ESTIMATOR_STATUS: self._on_estimator_status,
         }
         self._new_tick: list[AttitudeSample] = []
         self._udp = False
         # UDP: the autopilot's (host, port), pinned at its first valid heartbeat (see _read_udp)
         self.autopilot_address: tuple[str, int] | None = None
+        #: a program that must never arm, take off or disarm (``offboard serve``) sets this: such commands raise
+        self.forbid_arming = False
         self._silence_s: float | None = None  # the heartbeat came back after this silence (s), clock not seen yet
         self.last_reboot: RebootInfo | None = None
         self.last_silence_s = 0.0  # the last heartbeat silence of at least reboot_silence_s, s
@@ -911,6 +973,13 @@ class MavLink:
     def _on_heartbeat(self, msg) -> None:
         if not self._is_autopilot_heartbeat(msg):
             return
+        try:  # the frame's first byte: 0xFD MAVLink 2, 0xFE MAVLink 1
+            if msg.get_msgbuf()[0] == 0xFE:
+                self.stats.mavlink1_frames += 1
+            else:
+                self.stats.mavlink2_frames += 1
+        except (AttributeError, IndexError, TypeError):
+            pass
         s = self.status
         s.system, s.component = msg.get_srcSystem(), msg.get_srcComponent()
         s.autopilot, s.mav_type = msg.autopilot, msg.type
@@ -1059,6 +1128,84 @@ class MavLink:
                                        lat_deg=lat, lon_deg=lon, alt_m=alt, rx=time.perf_counter()))
         self.stats.truth_samples += 1
         self._count_rx("HIL_STATE_QUATERNION", t)
+
+    def _on_attitude_target(self, msg) -> None:
+        q = tuple(float(c) for c in msg.q)
+        w = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate)
+        thrust = float(msg.thrust)
+        if not math.isfinite(thrust) or not 0.0 <= thrust <= 1.0 or not _finite(*q):
+            self.stats.dropped_nonfinite += 1
+            return
+        rates = np.array([float(c) if math.isfinite(c) else 0.0 for c in w])  # PX4 sends NaN for an ignored axis
+        self.attitude_target = AttitudeTargetSample(t=msg.time_boot_ms * 1e-3, q=np.array(q), rates=rates,
+                                                    thrust=thrust, rx=time.perf_counter())
+        tv = self.latest_vehicle_t
+        if tv is not None:  # its own stamp is the setpoint's, stale in OFFBOARD: count it on the newest time
+            self._count_rx("ATTITUDE_TARGET", tv)
+
+    def _on_current_mode(self, msg) -> None:
+        s = self.status
+        s.current_mode = decode_px4_custom_mode(msg.custom_mode)
+        s.intended_mode = decode_px4_custom_mode(msg.intended_custom_mode)
+        s.current_mode_rx = time.perf_counter()
+        s.current_mode_seq += 1
+        tv = self.latest_vehicle_t
+        if tv is not None:
+            self._count_rx("CURRENT_MODE", tv)
+
+    def _on_sys_status(self, msg) -> None:
+        s = self.status
+        s.sensors_present = int(msg.onboard_control_sensors_present)
+        s.sensors_enabled = int(msg.onboard_control_sensors_enabled)
+        s.sensors_health = int(msg.onboard_control_sensors_health)
+        s.sys_status_rx = time.perf_counter()
+
+    def _on_param_value(self, msg) -> None:
+        name = msg.param_id
+        if isinstance(name, bytes):
+            name = name.decode("ascii", "replace")
+        name = str(name).rstrip("\x00")
+        ptype = int(msg.param_type)
+        value: float | int = float(msg.param_value)
+        if ptype in (mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_UINT32, mavlink.MAV_PARAM_TYPE_INT8,
+                     mavlink.MAV_PARAM_TYPE_UINT8, mavlink.MAV_PARAM_TYPE_INT16, mavlink.MAV_PARAM_TYPE_UINT16):
+            # PX4 copies the integer's bytes into the float field (mavlink_parameters.cpp send_param)
+            value = struct.unpack("<i", struct.pack("<f", float(msg.param_value)))[0]
+        self.params[name] = value
+        self.param_types[name] = ptype
+
+    def _on_estimator_status(self, msg) -> None:
+        self.estimator_status = (int(msg.flags), float(msg.vel_ratio), float(msg.pos_horiz_ratio),
+                                 float(msg.pos_vert_ratio), float(msg.mag_ratio), time.perf_counter())
+
+    def request_param(self, name: str) -> None:
+        """PARAM_REQUEST_READ by name (param_index -1); the answer lands in :attr:`params`. PX4 answers on
+        the same link, only when target_system is its own id, and not at all for an unknown name."""
+        sysid, compid = self.target
+        try:
+            self._conn.mav.param_request_read_send(sysid, compid, name.encode("ascii")[:16], -1)
+        except OSError:
+            pass
+
+    def read_params(self, names: Sequence[str], timeout_s: float = 3.0, retries: int = 2,
+                    on_tick: Callable[[Tick], None] | None = None) -> dict[str, float | int | None]:
+        """Read parameters by name (blocking, polling the link): value per name, None when PX4 did not
+        answer (an unknown name gets no answer) within the attempts."""
+        want = [n for n in names]
+        for name in want:
+            self.params.pop(name, None)
+        for _attempt in range(retries + 1):
+            missing = [n for n in want if n not in self.params]
+            if not missing:
+                break
+            for n in missing:
+                self.request_param(n)
+            deadline = time.perf_counter() + timeout_s / (retries + 1)
+            while time.perf_counter() < deadline and any(n not in self.params for n in want):
+                tick = self.poll(0.02)
+                if tick is not None and on_tick is not None:
+                    on_tick(tick)
+        return {n: self.params.get(n) for n in want}
 
     def pop_truth(self) -> list[TruthSample]:
         """The truth samples received since the last call (oldest first)."""
@@ -1303,6 +1450,8 @@ class MavLink:
         self, command: int, *params: float, timeout_s: float | None = None, retries: int | None = None
     ) -> PendingCommand:
         """Send COMMAND_LONG now and track its ACK; :meth:`poll` retries it (confirmation 0, 1, 2, ...)."""
+        if self.forbid_arming and int(command) in _ARMING_COMMANDS:
+            raise LinkError(f"{command_name(command)} refused: this program never arms, takes off or disarms")
         pc = PendingCommand(
             command=int(command),
             params=tuple(float(x) for x in params),

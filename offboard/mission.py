@@ -28,6 +28,9 @@ VEHICLE_DIR = Path(__file__).resolve().parent / "vehicles"
 MISSION_DIR = Path(__file__).resolve().parents[1] / "missions"
 
 CONTROLLERS = ("l1", "l1-paper", "l1-onboard", "backstepping", "pid")
+#: what ``offboard serve`` does when an engaged mission's trajectory has ended (``offboard fly`` lands):
+#: hold its last point until the pilot switches away, ask PX4 for Hold (AUTO.LOITER), or ask PX4 for Land
+ON_END = ("hold", "px4_hold", "land")
 
 
 class MissionError(ValueError):
@@ -393,6 +396,7 @@ class Mission:
     limits: Limits
     flight: FlightPlan
     source: str | None = None
+    on_end: str = "hold"
 
     def controller_config(self, rate_hz: float | None = None) -> ControllerConfig:
         gains = replace(self.gains, max_body_rate=min(self.gains.max_body_rate, self.limits.max_body_rate_rad_s))
@@ -462,9 +466,11 @@ def parse_mission(data: Any, source: str | None = None, vehicle_override: str | 
     design = _parse_dataclass(n.node("design"), DesignInputs)
     limits = _parse_limits(n.node("limits"))
     flight = _parse_dataclass(n.node("flight"), FlightPlan)
+    on_end = n.string("on_end", "hold", choices=ON_END)
     n.done()
     _check_feasible(trajectory, limits, flight, vehicle.nominal, source)
-    return Mission(name, desc, trajectory, rate, ctrl, scenario, vehicle, gains, design, limits, flight, source)
+    return Mission(name, desc, trajectory, rate, ctrl, scenario, vehicle, gains, design, limits, flight, source,
+                   on_end)
 
 
 def _check_feasible(traj: Trajectory, limits: Limits, flight: FlightPlan, nom: NominalModel,

@@ -288,6 +288,26 @@ class L1OffboardController(_BacksteppingBase):
             sigma_hat, np.array((zt0, zt1, zt2)), np.array((td0, td1, td2)), np.array((zx0, zx1, zx2)), sat)
         return RateThrustSetpoint(body_rates=rates, thrust_n=T_cmd)
 
+    def shadow(self, state: VehicleState, applied_thrust_n: float) -> RateThrustSetpoint:
+        """One period in shadow: another controller (PX4's own, in Position mode) flies the vehicle and
+        ``applied_thrust_n`` is the collective thrust it applies (N).
+
+        The law runs on a reference that follows the vehicle (its position and velocity: z_x = z_v = 0) with
+        its thrust magnitude T held at the applied thrust, so that T_vec = -T R e_z is the thrust vector
+        the vehicle actually gets. The predictor (58) and the adaptation (61)-(64) then estimate the sigma
+        that this thrust vector balances, and C^_v brings T_d (16) to it: when the law takes over, with the
+        reference starting at the vehicle's state, z_t = T_vec - T_d is near zero and the first setpoint
+        continues PX4's thrust and attitude instead of stepping. Returns the setpoint the law would send
+        now: its rates (23) and the applied thrust advanced by one period of T' (23).
+        """
+        ref = Reference(position=state.position, velocity=state.velocity)
+        if self._bad_input(state, ref) or not math.isfinite(applied_thrust_n):
+            return self._hold()
+        if not self._initialised:
+            self.reset(state, ref)
+        self.T = min(max(float(applied_thrust_n), self.T_min), self.T_max)
+        return self.update(state, ref)
+
 
 class L1OnboardController(_BacksteppingBase):
     """The full law of the paper, (8)-(40) with (58)-(64), commanding torques and the thrust magnitude.

@@ -646,8 +646,8 @@ class Session:
         return None
 
     def _row(self, tick: Tick, s: VehicleState | None, ref: Reference | None, rates, thrust_n: float,
-             u: float | None, latency: float, sigma=None, zt=None, err=None, log_origin: np.ndarray | None = None
-             ) -> list:
+             u: float | None, latency: float, sigma=None, zt=None, err=None, log_origin: np.ndarray | None = None,
+             px4=None) -> list:
         st = self.link.status
         row: list = [tick.t, self._t_mission(tick), self.phase.value, st.mode.name if st.heartbeats else "",
                      st.armed]
@@ -668,6 +668,7 @@ class Session:
                 tick.position_source if tick.state is not None else None]
         vobs = self.telemetry.vobs
         row += vobs.bias.tolist() if vobs.config.enabled else [None] * 3
+        row += [*px4.rates.tolist(), px4.thrust] if px4 is not None else [None] * 4  # PX4's ATTITUDE_TARGET
         return row
 
     # ---- ground truth ------------------------------------------------------------------------

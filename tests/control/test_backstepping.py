@@ -259,3 +259,45 @@ def test_max_tilt_bounds_the_thrust_vector_asked_for():
     assert np.array_equal(a, b) and a.max() < 2.5
     with pytest.raises(ValueError, match="max_tilt_deg"):
         L1Gains(max_tilt_deg=0.0)
+
+
+def _hover_mission_law():
+    from pathlib import Path
+
+    from offboard.mission import load
+
+    m = load(Path(__file__).resolve().parents[2] / "missions" / "hover.yaml")
+    return m.build_controller("l1", 250.0), m.vehicle.nominal
+
+
+@pytest.mark.parametrize("tilt_deg,thrust_ratio", [(0.0, 1.3), (6.0, 1.0), (4.0, 0.8)])
+def test_shadow_warm_up_makes_the_switch_bumpless(tilt_deg, thrust_ratio):
+    """Another controller holds the vehicle still, tilted against a steady wind and with a thrust the
+    nominal model gets wrong (a heavier or lighter vehicle). The law in shadow, fed the applied thrust, takes
+    over with the reference at the vehicle's state: its first setpoint continues that thrust (within 1 %) with
+    rates near zero. A law started cold at the switch steps to the nominal hover thrust and levels the vehicle."""
+    law, nom = _hover_mission_law()
+    cold, _ = _hover_mission_law()
+    h = np.radians(tilt_deg) / 2
+    q = [np.cos(h), np.sin(h), 0.0, 0.0]  # rolled: the thrust vector leans east against a wind from the east
+    applied = thrust_ratio * nom.hover_thrust_n / np.cos(np.radians(tilt_deg))
+    Ts = 1.0 / 250.0
+    for k in range(750):  # 3 s of shadow
+        s = VehicleState(k * Ts, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], q, [0.0, 0.0, 0.0])
+        law.shadow(s, applied)
+    s = VehicleState(750 * Ts, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], q, [0.0, 0.0, 0.0])
+    ref = Reference.hold([0.0, 0.0, 0.0])
+    sp = law.update(s, ref)
+    assert sp.thrust_n == pytest.approx(applied, rel=0.01)
+    assert np.max(np.abs(sp.body_rates[:2])) < 0.02
+    cold.reset(s, ref)
+    sp_cold = cold.update(s, ref)
+    step = abs(sp_cold.thrust_n - applied) / nom.hover_thrust_n
+    assert step > 0.05 or np.max(np.abs(sp_cold.body_rates[:2])) > 0.1  # what the warm-up avoids
+
+
+def test_shadow_ignores_a_non_finite_applied_thrust():
+    law, nom = _hover_mission_law()
+    s = _hover_state()
+    sp = law.shadow(s, float("nan"))
+    assert np.all(np.isfinite(sp.body_rates)) and np.isfinite(sp.thrust_n)
