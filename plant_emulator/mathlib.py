@@ -1,6 +1,8 @@
-"""Quaternion and Euler helpers of PX4's ``src/lib/matrix`` (``Quaternion``, ``Dcm``, ``Euler``) and
-``src/lib/mathlib``, as the emulated modules use them: pure floats, because they run at the control
-rate (numpy's per-call overhead would dominate).
+"""Quaternion and Euler helpers of PX4's ``src/lib/matrix`` (``Quaternion``, ``Dcm``, ``Euler``),
+``src/lib/mathlib`` (``math/Functions.hpp``: expo, deadzone, sqrt_linear; ``math/filter/AlphaFilter.hpp``;
+``lib/slew_rate/SlewRate.hpp``) and ``src/lib/hysteresis`` (``systemlib::Hysteresis``), as the emulated
+modules use them: pure floats, because they run at the control rate (numpy's per-call overhead would
+dominate).
 
 Conventions: quaternions (w, x, y, z) rotating body FRD vectors into NED, ZYX Euler angles.
 """
@@ -9,7 +11,8 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["euler", "qmul", "qrot_inv", "quat_from_body_z_yaw", "quat_from_rotmat", "wrap_pi"]
+__all__ = ["AlphaFilter", "Hysteresis", "SlewRate", "constrain", "deadzone", "euler", "expo", "expo_deadzone",
+           "qmul", "qrot_inv", "quat_from_body_z_yaw", "quat_from_rotmat", "quat_from_yaw", "sqrt_linear", "wrap_pi"]
 
 
 def qmul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float, float]:
@@ -86,3 +89,101 @@ def quat_from_body_z_yaw(bz: tuple[float, float, float], yaw: float) -> tuple[fl
 def wrap_pi(a: float) -> float:
     """matrix::wrap_pi: an angle into [-pi, pi)."""
     return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def quat_from_yaw(yaw: float) -> tuple[float, float, float, float]:
+    """The level attitude with heading yaw."""
+    return (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+
+
+def constrain(x: float, lo: float, hi: float) -> float:
+    """math::constrain."""
+    return lo if x < lo else hi if x > hi else x
+
+
+def expo(value: float, e: float) -> float:
+    """math::expo: (1 - e) x + e x^3 on x, e clipped to [-1, 1] and [0, 1]."""
+    x = constrain(value, -1.0, 1.0)
+    ec = constrain(e, 0.0, 1.0)
+    return (1 - ec) * x + ec * x * x * x
+
+
+def deadzone(value: float, dz: float) -> float:
+    """math::deadzone: zero within +-dz, rescaled linearly to reach +-1 at +-1 outside it."""
+    x = constrain(value, -1.0, 1.0)
+    dzc = constrain(dz, 0.0, 0.99)
+    if abs(x) <= dzc:
+        return 0.0
+    return (x - math.copysign(dzc, x)) / (1 - dzc)
+
+
+def expo_deadzone(value: float, e: float, dz: float) -> float:
+    """math::expo_deadzone: expo of the deadzoned value."""
+    return expo(deadzone(value, dz), e)
+
+
+def sqrt_linear(value: float) -> float:
+    """math::sqrt_linear: 0 below 0, sqrt below 1, linear above."""
+    if value < 0.0:
+        return 0.0
+    return math.sqrt(value) if value < 1.0 else value
+
+
+class AlphaFilter:
+    """AlphaFilter<float>: first-order low pass, alpha = dt / (tau + dt) set per sample."""
+
+    def __init__(self, state: float = 0.0) -> None:
+        self.alpha = 0.0
+        self.state = state
+
+    def set_parameters(self, dt: float, tau: float) -> None:
+        den = tau + dt
+        if den > 1e-7:
+            self.alpha = dt / den
+
+    def reset(self, state: float) -> None:
+        self.state = state
+
+    def update(self, sample: float) -> float:
+        self.state += self.alpha * (sample - self.state)
+        return self.state
+
+
+class SlewRate:
+    """SlewRate<float>: the value follows its target at most ``slew_rate`` per second."""
+
+    def __init__(self, value: float = 0.0) -> None:
+        self.slew_rate = 0.0
+        self.value = value
+
+    def update(self, target: float, dt: float) -> float:
+        step = self.slew_rate * dt
+        self.value = constrain(target, self.value - step, self.value + step)
+        return self.value
+
+
+class Hysteresis:
+    """systemlib::Hysteresis: the state follows a requested change only after it has been requested for the
+    change's time (``time_from_false`` to become true, ``time_from_true`` to become false; seconds)."""
+
+    def __init__(self, state: bool = False, time_from_false: float = 0.0, time_from_true: float = 0.0) -> None:
+        self.state = state
+        self.requested = state
+        self.time_from_false = time_from_false
+        self.time_from_true = time_from_true
+        self._since = 0.0
+
+    def set_state_and_update(self, new_state: bool, now: float) -> None:
+        if new_state != self.state:
+            if new_state != self.requested:
+                self.requested = new_state
+                self._since = now
+        else:
+            self.requested = self.state
+        self.update(now)
+
+    def update(self, now: float) -> None:
+        if self.requested != self.state:
+            wait = self.time_from_true if self.state else self.time_from_false
+            if now >= self._since + wait - 1e-9:
+                self.state = self.requested
