@@ -1,24 +1,43 @@
 """PX4's commander module (``src/modules/commander``: ``Commander.cpp``, ``UserModeIntention.cpp``,
-``ModeUtil/mode_requirements.cpp``, ``HealthAndArmingChecks/checks/offboardCheck.cpp``, the failsafe
-framework ``failsafe/framework.cpp``, ``HomePosition.cpp``) and the nav-state layout of
-``px4_custom_mode.h`` / ``commander_helper.cpp``.
+``HealthAndArmingChecks/checks/{offboardCheck,rcAndDataLinkCheck,modeCheck}.cpp``, ``HomePosition.cpp``),
+with its mode utilities in :mod:`plant_emulator.commander_mode_util` and its failsafe state machine in
+:mod:`plant_emulator.commander_failsafe`.
 
-* Navigation states with PX4's numbering and HEARTBEAT ``custom_mode`` layout (main mode bits 16-23,
-  sub mode bits 24-31), base_mode flags as PX4's ``get_mavlink_navigation_mode`` sets them.
-* User mode intention like ``UserModeIntention::change``: while disarmed every mode change is
-  accepted; while armed the mode must be able to run (OFFBOARD needs a proof of life younger than
-  COM_OF_LOSS_T; manual modes need RC, which the emulator never has; Mission needs a mission, never
-  uploaded). Arming is refused (TEMPORARILY_REJECTED) while the estimator is not ready, in a mode that
-  cannot run or that prevents arming (Land, RTL, ...).
+* Health checks (each commander cycle; PX4 runs them at 10 Hz or on a status change, so it reacts up to
+  0.1 s later than the thresholds here): the estimator (EKF2 started: attitude, position, altitude, home
+  valid), the offboard signal (``offboardCheck``: a setpoint younger than COM_OF_LOSS_T), manual control
+  (``rcAndDataLinkCheck``: manual_control_setpoint valid and published within COM_RC_LOSS_T), which make
+  the failsafe flags; a mode can run when its requirements are met (``modeCheck``: manual modes also need
+  manual control), it can arm when it can run and does not prevent arming, and the estimator is up.
+* User mode intention (``UserModeIntention::change``): while disarmed every mode change is accepted;
+  armed, the mode must be able to run (POSCTL may fall back to ALTCTL's requirements with COM_POSCTL_NAVL 0
+  for a pilot's switch). A refused change says "Switching to <mode> is currently not available". Disarming
+  returns to the last mode that does not prevent arming. ACRO, ORBIT, Mission and Follow Target are not
+  emulated: they never run.
+* Mode and failsafe (``handleModeIntentionAndFailsafe``): the failsafe state machine gets the user's
+  intention and the flags; the reported nav state is its action's mode (the intention while there is none);
+  ``vehicle_status.failsafe`` is an action other than None / Warn. A failsafe's Disarm disarms (forced),
+  Terminate terminates. A command's mode change takes effect in the cycle it is handled (PX4: the next
+  commander cycle, about 10 ms later).
+* Manual control (``manualControlCheck``): the throttle stick position for the arming checks (above centre:
+  throttle > 0.2, low: < -0.8); armed, sticks moving in an auto mode (COM_RC_OVERRIDE bit 0) or in Offboard
+  (bit 1) switch to Position ("Pilot took over using sticks"), or ask the failsafe state machine for a
+  takeover while a failsafe is active; disarmed, the first valid MAVLink input selects Position if no mode
+  change ever happened. Stick gestures arrive as action requests (``executeActionRequest``).
+* Arming (``Commander::arm``): in a manual mode with manual control present, climb-rate modes (Altitude,
+  Position) refuse a throttle above centre ("Arming denied: throttle above center"), the others a throttle
+  that is not low ("Arming denied: high throttle"); the stick gesture outside a manual mode is refused
+  ("Arming denied: switch to manual mode first"); then ``canArm(nav_state)`` ("Arming denied: Resolve
+  system health failures first"). Disarming in flight is refused unless forced, or by the RC in a manual
+  thrust mode (Stabilized, Manual) with COM_DISARM_MAN.
 * Commands Commander::handle_command answers: COMPONENT_ARM_DISARM (21196 forces a disarm), DO_SET_MODE,
   NAV_TAKEOFF / NAV_LAND / NAV_RETURN_TO_LAUNCH, DO_FLIGHTTERMINATION, RUN_PREARM_CHECKS,
   PREFLIGHT_REBOOT_SHUTDOWN; UNSUPPORTED for the rest.
-* Offboard loss (COM_OF_LOSS_T) -> COM_OBL_RC_ACT, with COM_FAIL_ACT_T's hold delay before Land /
-  RTL; the failsafe clears on a mode change or disarm (``ClearCondition::OnModeChangeOrDisarm``).
-* Auto-disarm: COM_DISARM_LAND after a landing, COM_DISARM_PRFLT without take-off.
-* Home position set on arming.
+* Auto-disarm: COM_DISARM_LAND after a landing, COM_DISARM_PRFLT without take-off. Home set on arming.
 
-Parameters: COM_OF_LOSS_T, COM_OBL_RC_ACT, COM_FAIL_ACT_T, COM_DISARM_LAND, COM_DISARM_PRFLT.
+Parameters: COM_OF_LOSS_T, COM_RC_LOSS_T, COM_RC_IN_MODE, COM_RC_OVERRIDE, COM_POSCTL_NAVL, COM_DISARM_MAN,
+COM_DISARM_LAND, COM_DISARM_PRFLT, and the failsafe's (COM_OBL_RC_ACT, NAV_RCL_ACT, COM_RCL_EXCEPT,
+COM_FAIL_ACT_T).
 """
 
 from __future__ import annotations
@@ -26,7 +45,23 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+from .commander_failsafe import Action, Failsafe, FailsafeFlags, mode_can_run, mode_from_action
+from .commander_mode_util import (
+    CLIMB_RATE_MODES,
+    MAIN_MODE,
+    MANUAL_MODES,
+    NAV_INFO,
+    NAV_STATE_NAMES,
+    PREVENTS_ARMING,
+    ControlMode,
+    NavState,
+    control_mode,
+    custom_mode_of,
+    mode_name,
+    nav_state_from_custom_mode,
+)
 from .land_detector import LandDetector
+from .manual_control import ACTION_ARM, ACTION_DISARM, ManualControl
 from .mathlib import euler
 from .mavlink_main import (
     ACCEPTED,
@@ -40,126 +75,48 @@ from .mavlink_main import (
     mavlink,
 )
 from .mavlink_parameters import ParamStore
-from .uorb import Sample
+from .uorb import SOURCE_RC, Sample
 
 __all__ = [
     "CLIMB_RATE_MODES",
     "Commander",
     "FORCE_DISARM_MAGIC",
     "MAIN_MODE",
+    "MANUAL_MODES",
     "NAV_INFO",
-    "NEEDS_RC",
-    "NavState",
+    "NOT_EMULATED",
     "PREVENTS_ARMING",
+    "NavState",
     "custom_mode_of",
     "mode_name",
     "nav_state_from_custom_mode",
 ]
 
 FORCE_DISARM_MAGIC = 21196
-
-
-class NavState:
-    """PX4 ``vehicle_status.nav_state`` values (the subset the emulator knows)."""
-
-    MANUAL = 0
-    ALTCTL = 1
-    POSCTL = 2
-    AUTO_MISSION = 3
-    AUTO_LOITER = 4
-    AUTO_RTL = 5
-    ACRO = 10
-    DESCEND = 12
-    TERMINATION = 13
-    OFFBOARD = 14
-    STAB = 15
-    AUTO_TAKEOFF = 17
-    AUTO_LAND = 18
-    AUTO_FOLLOW_TARGET = 19
-    AUTO_PRECLAND = 20
-    ORBIT = 21
-
-
-#: PX4 main modes (px4_custom_mode.h)
-MAIN_MODE = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}
-SUB_AUTO = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6, "FOLLOW_TARGET": 8,
-            "PRECLAND": 9}
-
-_AUTO_FLAGS = (mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
-               | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED)
-_MANUAL = mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-_STAB = mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
-_GUIDED = mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-
-#: nav_state -> (main mode, sub mode, base_mode flags, name)
-NAV_INFO: dict[int, tuple[int, int, int, str]] = {
-    NavState.MANUAL: (1, 0, _MANUAL | _STAB, "MANUAL"),
-    NavState.ALTCTL: (2, 0, _MANUAL | _STAB, "ALTCTL"),
-    NavState.POSCTL: (3, 0, _MANUAL | _STAB | _GUIDED, "POSCTL"),
-    NavState.ORBIT: (3, 1, _MANUAL | _STAB | _GUIDED, "ORBIT"),
-    NavState.AUTO_MISSION: (4, 4, _AUTO_FLAGS, "MISSION"),
-    NavState.AUTO_LOITER: (4, 3, _AUTO_FLAGS, "HOLD"),
-    NavState.AUTO_RTL: (4, 5, _AUTO_FLAGS, "RTL"),
-    NavState.AUTO_TAKEOFF: (4, 2, _AUTO_FLAGS, "TAKEOFF"),
-    NavState.AUTO_LAND: (4, 6, _AUTO_FLAGS, "LAND"),
-    NavState.DESCEND: (4, 6, _AUTO_FLAGS, "DESCEND"),
-    NavState.AUTO_FOLLOW_TARGET: (4, 8, _AUTO_FLAGS, "FOLLOW_TARGET"),
-    NavState.AUTO_PRECLAND: (4, 9, _AUTO_FLAGS, "PRECLAND"),
-    NavState.ACRO: (5, 0, _MANUAL, "ACRO"),
-    NavState.OFFBOARD: (6, 0, _AUTO_FLAGS, "OFFBOARD"),
-    NavState.STAB: (7, 0, _MANUAL | _STAB, "STABILIZED"),
-    NavState.TERMINATION: (1, 0, _MANUAL, "TERMINATION"),
-}
-
-#: Modes that prevent arming (mode_requirements: prevent_arming).
-PREVENTS_ARMING = {NavState.AUTO_LAND, NavState.AUTO_RTL, NavState.DESCEND, NavState.AUTO_PRECLAND,
-                   NavState.TERMINATION, NavState.AUTO_FOLLOW_TARGET}
-#: Modes that need manual control input (RC / joystick) - never available in the emulator.
-NEEDS_RC = {NavState.MANUAL, NavState.ALTCTL, NavState.POSCTL, NavState.ORBIT, NavState.ACRO, NavState.STAB}
-#: Modes the built-in controller flies with a climb-rate loop (land detector "climb rate enabled").
-CLIMB_RATE_MODES = {NavState.AUTO_LOITER, NavState.AUTO_LAND, NavState.DESCEND, NavState.AUTO_TAKEOFF,
-                    NavState.AUTO_RTL, NavState.AUTO_PRECLAND}
-
-
-def custom_mode_of(nav_state: int) -> int:
-    """HEARTBEAT custom_mode of a nav state: main mode << 16 | sub mode << 24."""
-    main, sub, _, _ = NAV_INFO.get(nav_state, (0, 0, 0, "?"))
-    return (main << 16) | (sub << 24)
-
-
-def mode_name(nav_state: int) -> str:
-    """Short name of a nav state (HOLD, OFFBOARD, LAND, ...)."""
-    return NAV_INFO.get(nav_state, (0, 0, 0, f"NAV{nav_state}"))[3]
-
-
-def nav_state_from_custom_mode(custom_mode: int) -> int | None:
-    """The nav state a HEARTBEAT custom_mode denotes (None if unknown)."""
-    main = (custom_mode >> 16) & 0xFF
-    sub = (custom_mode >> 24) & 0xFF
-    for nav, (m, s, _, _) in NAV_INFO.items():
-        if m == main and s == sub and nav not in (NavState.DESCEND, NavState.TERMINATION):
-            return nav
-    return None
+#: Modes PX4 has that the emulator cannot fly: they never run here.
+NOT_EMULATED = frozenset({NavState.ACRO, NavState.ORBIT, NavState.AUTO_MISSION, NavState.AUTO_FOLLOW_TARGET})
+_RC_REASONS = ("RC",)
 
 
 class Commander:
     """Modes, arming, failsafes, auto-disarm and home (see the module docstring).
 
     Args:
-        params: the parameter store (COM_*).
+        params: the parameter store (COM_*, NAV_*).
         land: the land detector (read: landed / maybe landed; forced landed on disarm).
-        out: where STATUSTEXTs go.
+        out: where STATUSTEXTs go (every link).
         estimator_ready: ``f(t) -> bool``, the estimator's position is valid (arming, mode checks).
         measure: the current :class:`~plant_emulator.uorb.Sample` (home on arming).
-        on_enter_nav: ``f(nav, prev, t)``, called when a nav state is entered (the flight tasks start).
+        on_enter_nav: ``f(nav, prev, t)``, called when the reported nav state changes (the flight tasks start).
         on_armed: ``f(t, nav)``, called on arming after home is set (motors start, setpoints apply).
         on_disarmed: ``f()``, called on disarming (motors stop, offboard setpoint dropped).
+        manual_control: the manual_control module (its published manual_control_setpoint); None: no sticks.
     """
 
     def __init__(self, params: ParamStore, land: LandDetector, out: MavlinkOutput,
                  estimator_ready: Callable[[float], bool], measure: Callable[[], Sample],
                  on_enter_nav: Callable[[int, int, float], None], on_armed: Callable[[float, int], None],
-                 on_disarmed: Callable[[], None]) -> None:
+                 on_disarmed: Callable[[], None], manual_control: ManualControl | None = None) -> None:
         self.params = params
         self.land = land
         self.out = out
@@ -168,20 +125,42 @@ class Commander:
         self.on_enter_nav = on_enter_nav
         self.on_armed = on_armed
         self.on_disarmed = on_disarmed
+        self.manual_control = manual_control
         self.armed = False
+        # UserModeIntention
         self.user_nav = NavState.AUTO_LOITER
         self.nav_after_disarm = NavState.AUTO_LOITER
-        self.failsafe = False
-        self.failsafe_nav = NavState.AUTO_LOITER
-        self._failsafe_action_nav: int | None = None
-        self._failsafe_action_t = 0.0
+        self._had_mode_change = False
+        self.ever_had_mode_change = False
+        #: the reported navigation state (vehicle_status.nav_state)
+        self._nav_state = NavState.AUTO_LOITER
+        self.failsafe_sm = Failsafe(params, lambda text: self._log(text, mavlink.MAV_SEVERITY_CRITICAL))
+        self.flags = FailsafeFlags()
+        self._user_override_request = False
         self._arm_t = 0.0
         self._taken_off = False
         self._landed_since: float | None = 0.0
-        #: the last proof of life of an offboard setpoint stream (sim time)
+        self._last_disarmed_t: float | None = None
+        #: the last proof of life of an offboard setpoint stream (sim time) and the kind of that setpoint
+        #: ("rates", "attitude", "local": offboard_control_mode)
         self.last_proof_of_life = -math.inf
+        self.offboard_kind: str | None = None
+        # manual control (manualControlCheck)
+        self._mc_generation = 0
+        self.throttle_above_center = False
+        self.throttle_low = False
         self.home: tuple[float, float, float] | None = None
         self.home_yaw = 0.0
+        #: vehicle_status publications: at 2 Hz and on each change of mode, intention, arming or failsafe
+        self.status_generation = 0
+        self._status_key: tuple[int, int, bool, bool] | None = None
+        self._status_t = -math.inf
+        self._last_reject_print = -math.inf
+
+    def _log(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        """mavlink_log_info / _critical: commander's texts end in a tab (the marker of a text that also went
+        out as an event), which PX4 v1.15.2 sends in the STATUSTEXT (measured on SITL)."""
+        self.out.statustext(text + "\t", severity)
 
     # ---------------------------------------------------------------------------------------------
     # State
@@ -189,69 +168,162 @@ class Commander:
     @property
     def nav_state(self) -> int:
         """The reported navigation state (the failsafe's while one is active)."""
-        return self.failsafe_nav if self.failsafe else self.user_nav
+        return self._nav_state
 
-    def proof_of_life(self, t: float) -> None:
-        """An accepted offboard setpoint arrived (offboard_control_mode)."""
+    @property
+    def failsafe(self) -> bool:
+        """vehicle_status.failsafe: the failsafe state machine's action is neither None nor Warn."""
+        return self.failsafe_sm.in_failsafe
+
+    @property
+    def user_takeover(self) -> bool:
+        """vehicle_status.failsafe_and_user_took_over."""
+        return self.failsafe_sm.user_takeover_active
+
+    def proof_of_life(self, t: float, kind: str = "rates") -> None:
+        """An accepted offboard setpoint arrived (offboard_control_mode with its kind)."""
         self.last_proof_of_life = t
+        self.offboard_kind = kind
 
     def offboard_available(self, t: float) -> bool:
         """offboardCheck: a proof of life younger than COM_OF_LOSS_T."""
         return t < self.last_proof_of_life + max(0.0, self.params.values["COM_OF_LOSS_T"]) - EPS_T
 
+    def manual_control_present(self, t: float) -> bool:
+        """rcAndDataLinkCheck: manual_control_setpoint valid and published within COM_RC_LOSS_T."""
+        mc = self.manual_control
+        if mc is None:
+            return False
+        sp = mc.setpoint
+        return sp.valid and t - sp.timestamp <= float(self.params.values["COM_RC_LOSS_T"]) + EPS_T
+
+    def health(self, t: float) -> FailsafeFlags:
+        """The failsafe flags of the health checks at time t."""
+        ready = self.estimator_ready(t)
+        f = self.flags
+        f.angular_velocity_invalid = f.attitude_invalid = f.local_position_invalid = \
+            f.local_position_invalid_relaxed = f.global_position_invalid = f.local_altitude_invalid = \
+            f.home_position_invalid = not ready
+        f.auto_mission_missing = True
+        f.offboard_control_signal_lost = not self.offboard_available(t)
+        f.manual_control_signal_lost = not self.manual_control_present(t)
+        return f
+
     def can_run(self, nav: int, t: float) -> bool:
-        """Whether a mode's requirements are met now."""
-        if nav in NEEDS_RC or nav in (NavState.AUTO_MISSION, NavState.AUTO_FOLLOW_TARGET):
+        """Whether a mode's requirements are met now (HealthAndArmingChecks::canRun)."""
+        if nav in NOT_EMULATED:
             return False
-        if nav == NavState.TERMINATION:
-            return True
-        if not self.estimator_ready(t):
+        flags = self.health(t)
+        if nav in MANUAL_MODES and flags.manual_control_signal_lost:
             return False
-        if nav == NavState.OFFBOARD:
-            return self.offboard_available(t)
-        return True
+        return mode_can_run(flags, nav)
+
+    def can_arm(self, nav: int, t: float) -> bool:
+        """HealthAndArmingChecks::canArm: the estimator is up, the mode can run and does not prevent arming."""
+        return self.estimator_ready(t) and nav not in PREVENTS_ARMING and self.can_run(nav, t)
 
     def prearm_ok(self, t: float) -> bool:
-        """The pre-arm checks pass (SYS_STATUS's PREARM_CHECK health bit)."""
-        nav = self.nav_state
-        return nav not in PREVENTS_ARMING and self.can_run(nav, t)
+        """vehicle_status.pre_flight_checks_pass (SYS_STATUS's PREARM_CHECK bit, HEARTBEAT STANDBY)."""
+        return self.can_arm(self.nav_state, t)
 
     # ---------------------------------------------------------------------------------------------
-    # Mode changes, arming
+    # Mode changes
     # ---------------------------------------------------------------------------------------------
-    def request_nav(self, nav: int, t: float) -> bool:
-        """UserModeIntention::change: always allowed while disarmed; while armed the mode must be able
-        to run. Never out of TERMINATION. An accepted change clears an active failsafe."""
+    def change_intention(self, nav: int, t: float, allow_fallback: bool = False, force: bool = False) -> bool:
+        """UserModeIntention::change."""
+        self.ever_had_mode_change = True
+        self._had_mode_change = True
+        allow = force or not self.armed or self.can_run(nav, t)
+        if not allow and allow_fallback and int(self.params.values["COM_POSCTL_NAVL"]) == 0 \
+                and nav == NavState.POSCTL:
+            allow = self.can_run(NavState.ALTCTL, t)
+        if allow:
+            self.user_nav = nav
+            if nav not in PREVENTS_ARMING:
+                self.nav_after_disarm = nav
+        return allow
+
+    def request_nav(self, nav: int, t: float, allow_fallback: bool = False) -> bool:
+        """A mode change asked for by a command or the pilot: the intention changes (or "Switching to ...
+        is currently not available"), then the mode and failsafe update runs at once. Asking for the mode
+        the vehicle is in restarts its flight task (except OFFBOARD)."""
         if self.nav_state == NavState.TERMINATION:
             return False
-        if self.armed and not self.can_run(nav, t):
-            self.out.statustext(f"Switching to {mode_name(nav).lower()} is currently not possible",
-                                mavlink.MAV_SEVERITY_CRITICAL)
-            return False
         prev = self.nav_state
-        self.user_nav = nav
-        if nav not in PREVENTS_ARMING:
-            self.nav_after_disarm = nav
-        self.failsafe = False
-        self._failsafe_action_nav = None
-        if nav != prev or nav != NavState.OFFBOARD:
+        ok = self.change_intention(nav, t, allow_fallback)
+        if not ok and t > self._last_reject_print + 1.0:  # printRejectMode: at most once a second
+            self._last_reject_print = t
+            self._log(f"Switching to {NAV_STATE_NAMES.get(nav, mode_name(nav))} is currently not "
+                                "available", mavlink.MAV_SEVERITY_CRITICAL)
+        self.update_mode(t)
+        if ok and self.nav_state == prev == nav and nav != NavState.OFFBOARD:
             self.on_enter_nav(nav, prev, t)
-        return True
+        return ok
 
     def takeoff_complete(self) -> None:
-        """The take-off reached its altitude: continue in Hold (navigator's takeoff -> loiter)."""
+        """The take-off reached its altitude: continue in Hold (Commander::checkForMissionUpdate). The flight
+        task continues into Hold itself (its hold target is the take-off target)."""
         self.user_nav = NavState.AUTO_LOITER
         self.nav_after_disarm = NavState.AUTO_LOITER
+        self.ever_had_mode_change = self._had_mode_change = True
+        if self._nav_state == NavState.AUTO_TAKEOFF:
+            self._nav_state = NavState.AUTO_LOITER
 
-    def arm(self, t: float) -> int:
-        """Arm (MAV_RESULT). Commander::arm: one check, HealthAndArmingChecks::canArm(nav_state), covers the
-        estimator (EKF2 not initialised yet) and the mode's requirements (OFFBOARD: a fresh setpoint stream),
-        with one text for all of them."""
+    def update_mode(self, t: float) -> None:
+        """handleModeIntentionAndFailsafe: the failsafe state machine, then the reported nav state."""
+        flags = self.health(t)
+        changed = self._had_mode_change
+        self._had_mode_change = False
+        fs = self.failsafe_sm
+        uim = self.user_nav
+        new_uim = fs.update(t, self.armed, uim, changed, self._user_override_request, flags)
+        self._user_override_request = False
+        if new_uim != uim:  # forced by the failsafe state machine (a stick takeover)
+            self.change_intention(new_uim, t, force=True)
+            self._had_mode_change = False
+        nav = mode_from_action(fs.selected_action, self.user_nav)
+        if fs.selected_action == Action.DISARM:
+            self.disarm(t, forced=True, reason="failsafe")
+            nav = self.user_nav
+        elif fs.selected_action == Action.TERMINATE:
+            nav = NavState.TERMINATION
+            if self.armed:
+                self.disarm(t, forced=True, reason="failsafe")
+        self._set_nav(nav, t)
+        key = (self._nav_state, self.user_nav, self.armed, fs.in_failsafe)
+        if key != self._status_key or t >= self._status_t + 0.5 - EPS_T:
+            self._status_key = key
+            self._status_t = t
+            self.status_generation += 1
+
+    def _set_nav(self, nav: int, t: float) -> None:
+        prev = self._nav_state
+        if nav != prev:
+            self._nav_state = nav
+            self.on_enter_nav(nav, prev, t)
+
+    # ---------------------------------------------------------------------------------------------
+    # Arming
+    # ---------------------------------------------------------------------------------------------
+    def arm(self, t: float, reason: str = "external command") -> int:
+        """Arm (MAV_RESULT): Commander::arm's checks (module docstring)."""
         if self.armed:
             return ACCEPTED
         nav = self.nav_state
-        if nav in PREVENTS_ARMING or not self.can_run(nav, t):
-            self.out.statustext("Arming denied: Resolve system health failures first", mavlink.MAV_SEVERITY_CRITICAL)
+        cm = control_mode(nav, self.offboard_kind)
+        mc_present = self.manual_control_present(t)
+        if cm & ControlMode.MANUAL:
+            if cm & ControlMode.CLIMB_RATE and mc_present and self.throttle_above_center:
+                self._log("Arming denied: throttle above center", mavlink.MAV_SEVERITY_CRITICAL)
+                return TEMPORARILY_REJECTED
+            if not cm & ControlMode.CLIMB_RATE and mc_present and not self.throttle_low:
+                self._log("Arming denied: high throttle", mavlink.MAV_SEVERITY_CRITICAL)
+                return TEMPORARILY_REJECTED
+        elif reason in _RC_REASONS:
+            self._log("Arming denied: switch to manual mode first", mavlink.MAV_SEVERITY_CRITICAL)
+            return TEMPORARILY_REJECTED
+        if not self.can_arm(nav, t):
+            self._log("Arming denied: Resolve system health failures first", mavlink.MAV_SEVERITY_CRITICAL)
             return TEMPORARILY_REJECTED
         self.armed = True
         self._arm_t = t
@@ -261,64 +333,74 @@ class Commander:
         self.home = m.pos
         self.home_yaw = euler(m.q)[2]
         self.on_armed(t, nav)
-        self.out.statustext("Armed by external command")
+        self._log(f"Armed by {reason}")
+        self.update_mode(t)
         return ACCEPTED
 
-    def disarm(self, t: float, forced: bool = False, reason: str = "command") -> int:
-        """Disarm (MAV_RESULT): refused in flight unless forced (param2 = 21196)."""
+    def disarm(self, t: float, forced: bool = False, reason: str = "external command") -> int:
+        """Disarm (MAV_RESULT): refused in flight unless forced (param2 = 21196), or by the RC in a manual
+        thrust mode with COM_DISARM_MAN."""
         if not self.armed:
             return ACCEPTED
-        if not forced and not (self.land.landed or self.land.maybe_landed):
-            self.out.statustext("Disarming denied: not landed", mavlink.MAV_SEVERITY_CRITICAL)
-            return TEMPORARILY_REJECTED
+        if not forced:
+            landed = self.land.landed or self.land.maybe_landed
+            cm = control_mode(self.nav_state, self.offboard_kind)
+            manual_thrust = bool(cm & ControlMode.MANUAL) and not cm & ControlMode.CLIMB_RATE
+            by_rc = reason in _RC_REASONS
+            if not landed and not (manual_thrust and by_rc and int(self.params.values["COM_DISARM_MAN"])):
+                if not by_rc:
+                    self._log("Disarming denied: not landed", mavlink.MAV_SEVERITY_CRITICAL)
+                return TEMPORARILY_REJECTED
         self.armed = False
-        self.failsafe = False
-        self._failsafe_action_nav = None
-        self.user_nav = self.nav_after_disarm
+        self._last_disarmed_t = t
+        self.user_nav = self.nav_after_disarm  # UserModeIntention::onDisarm
         self.on_disarmed()
         self.land.force_landed()  # "when not armed, consider to be landed"
-        self.out.statustext(f"Disarmed by {reason}")
+        self._log(f"Disarmed by {reason}")
+        if reason != "failsafe":
+            self.update_mode(t)
         return ACCEPTED
 
+    def execute_action_request(self, action: int, t: float) -> None:
+        """executeActionRequest for the stick gestures of manual_control (source RC stick gesture)."""
+        if action == ACTION_ARM:
+            self.arm(t, reason="RC")
+        elif action == ACTION_DISARM:
+            self.disarm(t, reason="RC")
+
     # ---------------------------------------------------------------------------------------------
-    # Failsafes
+    # The commander cycle
     # ---------------------------------------------------------------------------------------------
-    def _trigger_failsafe(self, t: float, reason: str) -> None:
-        act = int(self.params.get("COM_OBL_RC_ACT", 5))
-        # 0 Position / 1 Altitude / 2 Manual need RC: without it PX4 descends (Land); 3 Return;
-        # 4 Land; 5 Hold; 6 Terminate; 7 Disarm.
-        action_nav = {0: NavState.AUTO_LAND, 1: NavState.AUTO_LAND, 2: NavState.AUTO_LAND, 3: NavState.AUTO_RTL,
-                      4: NavState.AUTO_LAND, 5: NavState.AUTO_LOITER}.get(act)
-        self.out.statustext(f"Failsafe activated: {reason}", mavlink.MAV_SEVERITY_CRITICAL)
-        if act in (6, 7):
-            self.disarm(t, forced=True, reason="failsafe")
-            if act == 6:
-                self.user_nav = NavState.TERMINATION
+    def manual_control_check(self, t: float) -> None:
+        """Commander::manualControlCheck on a new manual_control_setpoint publication."""
+        mc = self.manual_control
+        if mc is None or mc.generation == self._mc_generation:
             return
-        if action_nav is None:
-            action_nav = NavState.AUTO_LOITER
-        prev = self.nav_state
-        self.failsafe = True
-        delay = max(0.0, self.params.get("COM_FAIL_ACT_T", 5.0))
-        if action_nav != NavState.AUTO_LOITER and delay > 0 and not self.land.landed:
-            self.failsafe_nav = NavState.AUTO_LOITER
-            self._failsafe_action_nav = action_nav
-            self._failsafe_action_t = t + delay
-        else:
-            self.failsafe_nav = action_nav
-            self._failsafe_action_nav = None
-        self.on_enter_nav(self.failsafe_nav, prev, t)
+        self._mc_generation = mc.generation
+        sp = mc.setpoint
+        if not sp.valid:
+            return
+        self.throttle_above_center = sp.throttle > 0.2
+        self.throttle_low = sp.throttle < -0.8
+        if self.armed:
+            cm = control_mode(self.nav_state, self.offboard_kind)
+            if sp.sticks_moving and not cm & ControlMode.MANUAL:
+                ov = int(self.params.values["COM_RC_OVERRIDE"])
+                enabled = bool((cm & ControlMode.AUTO and ov & 1) or (cm & ControlMode.OFFBOARD and ov & 2))
+                if enabled:
+                    if self.failsafe_sm.selected_action <= Action.WARN:
+                        if self.change_intention(NavState.POSCTL, t, allow_fallback=True):
+                            self._log("Pilot took over using sticks")
+                    else:
+                        self._user_override_request = True
+        elif not self.ever_had_mode_change and sp.data_source > SOURCE_RC:
+            # "if there's never been a mode change force position control as initial state"
+            self.change_intention(NavState.POSCTL, t, force=True)
 
     def update_failsafes(self, t: float) -> None:
-        """The failsafe checks of one commander cycle: offboard signal lost while the user wants
-        OFFBOARD; the delayed action of an active failsafe (COM_FAIL_ACT_T)."""
-        if self.armed and self.user_nav == NavState.OFFBOARD and not self.failsafe and not self.offboard_available(t):
-            self._trigger_failsafe(t, "offboard control signal lost")
-        if self.failsafe and self._failsafe_action_nav is not None and t >= self._failsafe_action_t - EPS_T:
-            prev = self.failsafe_nav
-            self.failsafe_nav = self._failsafe_action_nav
-            self._failsafe_action_nav = None
-            self.on_enter_nav(self.failsafe_nav, prev, t)
+        """One commander cycle: manual control check, then the mode and failsafe update."""
+        self.manual_control_check(t)
+        self.update_mode(t)
 
     def update_land_detected(self, t: float, was_landed: bool) -> None:
         """After a land detector update: take-off / landing times, then auto-disarm."""
@@ -326,8 +408,11 @@ class Commander:
         if self.armed and was_landed and not land.landed:
             self._taken_off = True
             self._landed_since = None
+            self._log("Takeoff detected")
         elif land.landed and not was_landed:
             self._landed_since = t
+            if self.armed:
+                self._log("Landing detected")
         if self.armed:
             pv = self.params.values
             t_land = pv["COM_DISARM_LAND"]
@@ -350,36 +435,32 @@ class Commander:
             action = lroundf(p[0])
             if action not in (0, 1):
                 # PX4: "Unsupported ARM_DISARM param" and cmd_result stays UNSUPPORTED -> no ack at all
-                self.out.statustext(f"Unsupported ARM_DISARM param: {p[0]:.3f}", mavlink.MAV_SEVERITY_CRITICAL)
+                self._log(f"Unsupported ARM_DISARM param: {p[0]:.3f}", mavlink.MAV_SEVERITY_CRITICAL)
                 return None
             forced = lroundf(p[1]) == FORCE_DISARM_MAGIC
-            return self.arm(t) if action == 1 else self.disarm(t, forced=forced, reason="command")
+            return self.arm(t) if action == 1 else self.disarm(t, forced=forced)
         if cmd == C.MAV_CMD_DO_SET_MODE:
             return self.do_set_mode(c_int(p[0]) & 0xFF, c_int(p[1]) & 0xFF, c_int(p[2]) & 0xFF, t)
         if cmd == C.MAV_CMD_NAV_LAND:
             ok = self.request_nav(NavState.AUTO_LAND, t)
             if ok:
-                self.out.statustext("Landing at current position")
+                self._log("Landing at current position")
             return ACCEPTED if ok else TEMPORARILY_REJECTED
         if cmd == C.MAV_CMD_NAV_TAKEOFF:
             return ACCEPTED if self.request_nav(NavState.AUTO_TAKEOFF, t) else TEMPORARILY_REJECTED
         if cmd == C.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             ok = self.request_nav(NavState.AUTO_RTL, t)
             if ok:
-                self.out.statustext("Returning to launch")
+                self._log("Returning to launch")
             return ACCEPTED if ok else TEMPORARILY_REJECTED
         if cmd == C.MAV_CMD_DO_FLIGHTTERMINATION:
-            res = DENIED
-            if p[0] > 0.5:
-                if not self.armed:
-                    res = DENIED
-                else:
-                    self.user_nav = NavState.TERMINATION
-                    self.failsafe = False
-                    self.disarm(t, forced=True, reason="flight termination")
-                    self.user_nav = NavState.TERMINATION
-                    res = ACCEPTED
-            return res
+            if p[0] > 0.5 and self.armed:
+                self.user_nav = NavState.TERMINATION
+                self.disarm(t, forced=True, reason="flight termination")
+                self.user_nav = self.nav_after_disarm = NavState.TERMINATION
+                self._set_nav(NavState.TERMINATION, t)
+                return ACCEPTED
+            return DENIED
         if cmd == C.MAV_CMD_RUN_PREARM_CHECKS:
             return ACCEPTED
         if cmd == C.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
@@ -405,7 +486,7 @@ class Commander:
                                9: NavState.AUTO_PRECLAND}.get(sub)
                     if desired is None:
                         denied = True
-                        self.out.statustext("Unsupported auto mode", mavlink.MAV_SEVERITY_CRITICAL)
+                        self._log("Unsupported auto mode", mavlink.MAV_SEVERITY_CRITICAL)
                 else:
                     desired = NavState.AUTO_MISSION
             elif main == 5:

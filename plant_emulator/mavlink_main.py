@@ -28,6 +28,7 @@ __all__ = [
     "FrameEncoder",
     "INT32",
     "MSG_ATTITUDE_QUATERNION",
+    "MavlinkLog",
     "MSG_SET_ATTITUDE_TARGET",
     "MavlinkOutput",
     "NAN",
@@ -166,14 +167,31 @@ class FrameEncoder:
         return frame + block + hashlib.sha256(sg.secret_key + frame + block).digest()[:6]
 
 
-class MavlinkOutput:
-    """The instance's sending side: the pymavlink encoder (``mav``), the framer (``enc``) and the
-    queue of replies produced between two events (``(msgid, bytes)``, sent by the server in order)."""
+class MavlinkLog:
+    """``mavlink_log`` (``systemlib/mavlink_log``): a STATUSTEXT goes out on every MAVLink instance, each
+    framed with its own sequence counter."""
 
     def __init__(self) -> None:
+        self.outputs: list[MavlinkOutput] = []
+
+    def statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        """Queue a STATUSTEXT (truncated to 50 characters) on every instance."""
+        for o in self.outputs:
+            o.send(o.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
+
+
+class MavlinkOutput:
+    """The instance's sending side: the pymavlink encoder (``mav``), the framer (``enc``) and the
+    queue of replies produced between two events (``(msgid, bytes)``, sent by the server in order).
+    With a :class:`MavlinkLog`, STATUSTEXTs go to every instance registered with it."""
+
+    def __init__(self, log: MavlinkLog | None = None) -> None:
         self.mav = mavlink.MAVLink(None, srcSystem=SYSID, srcComponent=COMPID)
         self.enc = FrameEncoder(self.mav)
         self.outbox: list[tuple[int, bytes]] = []
+        self.log = log
+        if log is not None:
+            log.outputs.append(self)
 
     def send(self, msg: Any) -> None:
         """Queue a pymavlink message object."""
@@ -186,8 +204,11 @@ class MavlinkOutput:
         return out
 
     def statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
-        """Queue a STATUSTEXT (truncated to 50 characters)."""
-        self.send(self.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
+        """Queue a STATUSTEXT (truncated to 50 characters), on every instance of the log if there is one."""
+        if self.log is not None:
+            self.log.statustext(text, severity)
+        else:
+            self.send(self.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
 
     def ack(self, command: int, result: int, src: tuple[int, int]) -> None:
         """Queue a COMMAND_ACK addressed to the sender."""

@@ -18,6 +18,11 @@ target checks, and where each goes.
   module answers SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL, REQUEST_MESSAGE, GET_HOME_POSITION,
   REQUEST_AUTOPILOT_CAPABILITIES and REQUEST_PROTOCOL_VERSION itself; the rest goes to commander.
   COMMAND_INT with x = y = 0x7FF80000 (NaN sent as an int) is DENIED.
+* MANUAL_CONTROL (``handle_message_manual_control``): addressed to this system or 0, it becomes a
+  ``manual_control_input`` of source SOURCE_MAVLINK_0 + the link's instance id: pitch = x / 1000,
+  roll = y / 1000, throttle = z / 1000 * 2 - 1 (z 0..1000, 500 centre), yaw = r / 1000, valid, stamped with the
+  time it arrived; :mod:`plant_emulator.manual_control` decides what it is used for (COM_RC_IN_MODE). PX4
+  takes it on any link.
 * SET_MODE (the message) as DO_SET_MODE; TIMESYNC (``MavlinkTimesync``: answers requests with
   tc1 = our time) and PING (answered when addressed to all); the parameter and mission protocols
   (:mod:`plant_emulator.mavlink_parameters`, :mod:`plant_emulator.mavlink_mission`).
@@ -33,6 +38,7 @@ from collections.abc import Callable
 from typing import Any
 
 from .commander import Commander
+from .manual_control import ManualControl
 from .mavlink_main import (
     ACCEPTED,
     COMPID,
@@ -49,7 +55,7 @@ from .mavlink_main import (
 from .mavlink_mission import MavlinkMissionManager
 from .mavlink_parameters import MavlinkParametersManager, ParamStore
 from .mavlink_streams import MavlinkStreams
-from .uorb import OffboardSetpoint
+from .uorb import SOURCE_MAVLINK_0, ManualControlSetpoint, OffboardSetpoint
 
 __all__ = ["MavlinkReceiver"]
 
@@ -70,12 +76,19 @@ class MavlinkReceiver:
         local_z_offset_m: the offset of reported local z, removed from SET_POSITION_TARGET_LOCAL_NED.z.
         accept_broadcast_commands: also accept ordinary commands with target_system 0 (PX4 does not).
         counters: the shared counters (rx, setpoints, setpoints_ignored, commands, bad_messages).
+        manual_control: where MANUAL_CONTROL goes (None: ignored).
+        instance_id: the MAVLink instance's id (manual_control_input's data_source SOURCE_MAVLINK_0 + it).
+        link: the link's name in the recorder ("onboard", "gcs").
+        recorder: ``record(kind, t, link, msg, accepted)`` for each SET_ATTITUDE_TARGET, COMMAND_LONG and
+            COMMAND_INT received (kind "setpoint" / "command"), or None.
     """
 
     def __init__(self, out: MavlinkOutput, params: ParamStore, commander: Commander, streams: MavlinkStreams,
                  params_manager: MavlinkParametersManager, mission_manager: MavlinkMissionManager,
                  on_setpoint: Callable[[OffboardSetpoint, float], None], *, local_z_offset_m: float,
-                 accept_broadcast_commands: bool, counters: dict[str, int]) -> None:
+                 accept_broadcast_commands: bool, counters: dict[str, int], manual_control: ManualControl | None = None,
+                 instance_id: int = 0, link: str = "onboard",
+                 recorder: Callable[[str, float, str, Any, bool], None] | None = None) -> None:
         self.out = out
         self.params = params
         self.commander = commander
@@ -84,6 +97,10 @@ class MavlinkReceiver:
         self.local_z_offset_m = local_z_offset_m
         self.accept_broadcast_commands = accept_broadcast_commands
         self.counters = counters
+        self.manual_control = manual_control
+        self.instance_id = int(instance_id)
+        self.link = link
+        self.recorder = recorder
         M = mavlink
         pm, mm = params_manager, mission_manager
         self.handlers: dict[int, Callable[[Any, float, tuple[int, int]], None]] = {
@@ -100,6 +117,7 @@ class MavlinkReceiver:
             M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: mm.on_mission_request_list,
             M.MAVLINK_MSG_ID_MISSION_COUNT: mm.on_mission_count,
             M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: mm.on_mission_clear_all,
+            M.MAVLINK_MSG_ID_MANUAL_CONTROL: self.on_manual_control,
         }
 
     def handle(self, msg: Any, t: float) -> None:
@@ -127,6 +145,12 @@ class MavlinkReceiver:
         return ts in (0, SYSID) and tc in (0, COMPID)
 
     def on_set_attitude_target(self, msg: Any, t: float, src: tuple[int, int]) -> None:
+        n = self.counters["setpoints"]
+        self._set_attitude_target(msg, t)
+        if self.recorder is not None:
+            self.recorder("setpoint", t, self.link, msg, self.counters["setpoints"] != n)
+
+    def _set_attitude_target(self, msg: Any, t: float) -> None:
         if self.params.values["MAV_FWDEXTSP"] != 1 or not self._target_ok_setpoint(msg.target_system,
                                                                                    msg.target_component):
             self.counters["setpoints_ignored"] += 1
@@ -143,7 +167,7 @@ class MavlinkReceiver:
             # Newer PX4 ignores a rate setpoint without thrust (older ones applied zero thrust).
             self.counters["setpoints_ignored"] += 1
             return
-        self.commander.proof_of_life(t)
+        self.commander.proof_of_life(t, "attitude" if attitude else "rates")
         thrust = to_float(msg.thrust)
         multicopter = self.params.values["MAV_TYPE"] in _MULTICOPTER_TYPES
         if attitude:
@@ -205,13 +229,13 @@ class MavlinkReceiver:
         vel = (pick(8, msg.vx), pick(16, msg.vy), pick(32, msg.vz))
         acc = (pick(64, msg.afx), pick(128, msg.afy), pick(256, msg.afz))
         if acc != (None, None, None) and tm & 512:
-            self.out.statustext("SET_POSITION_TARGET_LOCAL_NED force not supported", mavlink.MAV_SEVERITY_CRITICAL)
+            self.out.statustext("SET_POSITION_TARGET_LOCAL_NED force not supported\t", mavlink.MAV_SEVERITY_CRITICAL)
             return
         if pos == (None, None, None) and vel == (None, None, None) and acc == (None, None, None):
-            self.out.statustext("SET_POSITION_TARGET_LOCAL_NED invalid", mavlink.MAV_SEVERITY_CRITICAL)
+            self.out.statustext("SET_POSITION_TARGET_LOCAL_NED invalid\t", mavlink.MAV_SEVERITY_CRITICAL)
             self.counters["setpoints_ignored"] += 1
             return
-        self.commander.proof_of_life(t)
+        self.commander.proof_of_life(t, "local")
         self.counters["setpoints"] += 1
         yaw = pick(1024, msg.yaw)
         yr = pick(2048, msg.yaw_rate)
@@ -239,6 +263,8 @@ class MavlinkReceiver:
         """PX4's handle_message_command_both: target check, the mavlink module's own commands, the rest
         to Commander::handle_command; the ack carries the result (no ack when there is none)."""
         self.counters["commands"] += 1
+        if self.recorder is not None:
+            self.recorder("command", t, self.link, (cmd, tuple(p), ts, tc, src), True)
         C = mavlink
         if cmd in (C.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, C.MAV_CMD_REQUEST_PROTOCOL_VERSION):
             target_ok = ts in (0, SYSID)
@@ -276,6 +302,17 @@ class MavlinkReceiver:
         cm = int(msg.custom_mode)
         res = self.commander.do_set_mode(int(msg.base_mode) & 0xFF, (cm >> 16) & 0xFF, (cm >> 24) & 0xFF, t)
         self.out.ack(mavlink.MAV_CMD_DO_SET_MODE, res, src)
+
+    # -- manual control ------------------------------------------------------------------------------
+    def on_manual_control(self, msg: Any, t: float, src: tuple[int, int]) -> None:
+        """handle_message_manual_control."""
+        if self.manual_control is None or int(msg.target) not in (0, SYSID):
+            return
+        inp = ManualControlSetpoint(roll=int(msg.y) / 1000.0, pitch=int(msg.x) / 1000.0, yaw=int(msg.r) / 1000.0,
+                                    throttle=int(msg.z) / 1000.0 * 2.0 - 1.0, buttons=int(msg.buttons),
+                                    data_source=SOURCE_MAVLINK_0 + self.instance_id, timestamp_sample=t, timestamp=t,
+                                    valid=True)
+        self.manual_control.input(inp, self.instance_id, t)
 
     # -- timesync / ping -----------------------------------------------------------------------------
     def on_timesync(self, msg: Any, t: float, src: tuple[int, int]) -> None:

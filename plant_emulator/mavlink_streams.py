@@ -1,14 +1,24 @@
-"""PX4's mavlink streams (``src/modules/mavlink/mavlink_stream.cpp``, ``streams/*.hpp``, the onboard
-mode's stream list in ``mavlink_main.cpp``, and ``set_message_interval`` / ``request_message`` of
-``mavlink_receiver.cpp``): the stream scheduler and the message builders.
+"""PX4's mavlink streams (``src/modules/mavlink/mavlink_stream.cpp``, ``streams/*.hpp``, the stream lists of
+``Mavlink::configure_streams_to_default`` in ``mavlink_main.cpp``, and ``set_message_interval`` /
+``request_message`` of ``mavlink_receiver.cpp``): the stream scheduler and the message builders, one set per
+MAVLink instance (link).
 
 Default rates of the onboard link (``mavlink start -m onboard``), Hz: HEARTBEAT 1, SYS_STATUS 5,
 EXTENDED_SYS_STATE 5, BATTERY_STATUS 0.5, TIMESYNC 10, ALTITUDE 10, ATTITUDE_TARGET 10,
 GLOBAL_POSITION_INT 50, ODOMETRY 30, LOCAL_POSITION_NED 30, ATTITUDE 100, HIGHRES_IMU 50,
-ATTITUDE_QUATERNION 50, HOME_POSITION off (sent on arming and on request). PX4 v1.15.2 SITL delivered
-98 / 49.5 / 49 / 49 / 29.5 / 29.5 / 10 / 5 / 5 / 1 Hz of ATTITUDE / HIGHRES_IMU / ATTITUDE_QUATERNION /
-GLOBAL_POSITION_INT / LOCAL_POSITION_NED / ODOMETRY / ATTITUDE_TARGET / EXTENDED_SYS_STATE / SYS_STATUS
-/ HEARTBEAT: the nominal rates less its scheduler's jitter, which the emulator does not model.
+ATTITUDE_QUATERNION 50, CURRENT_MODE 0.5, HOME_POSITION off (sent on arming and on request). PX4 v1.15.2
+SITL delivered 98 / 49.5 / 49 / 49 / 29.5 / 29.5 / 10 / 5 / 5 / 1 Hz of ATTITUDE / HIGHRES_IMU /
+ATTITUDE_QUATERNION / GLOBAL_POSITION_INT / LOCAL_POSITION_NED / ODOMETRY / ATTITUDE_TARGET /
+EXTENDED_SYS_STATE / SYS_STATUS / HEARTBEAT: the nominal rates less its scheduler's jitter, which the
+emulator does not model.
+
+The GCS link (``mavlink start -u 18570 -r 4000000`` in SITL's ``px4-rc.mavlink``: MAVLINK_MODE_NORMAL) has
+the normal mode's rates, Hz: HEARTBEAT 1, SYS_STATUS 1, EXTENDED_SYS_STATE 1, BATTERY_STATUS 0.5, ALTITUDE 1,
+ATTITUDE 15, ATTITUDE_QUATERNION 10, ATTITUDE_TARGET 2, GLOBAL_POSITION_INT 5, LOCAL_POSITION_NED 1,
+HOME_POSITION 0.5, CURRENT_MODE 0.5 (TIMESYNC, HIGHRES_IMU and ODOMETRY off); SITL's start script then sets
+ATTITUDE, ATTITUDE_QUATERNION, ATTITUDE_TARGET, GLOBAL_POSITION_INT and LOCAL_POSITION_NED to 50 Hz
+(``mavlink stream -r 50 -s ... -u 18570``; :data:`SITL_GCS_STREAM_RATES`), which the emulator applies by
+default as PX4 SITL does.
 
 Scheduling (``MavlinkStream::update``): a stream is due one interval after its last send. A stream tied
 to a uORB topic (:attr:`Stream.topic`: vehicle_attitude for ATTITUDE and ATTITUDE_QUATERNION,
@@ -18,7 +28,28 @@ due before its topic updated, it waits for the update and sends then. So no stre
 topic, and none is sent before the estimator publishes (:mod:`plant_emulator.estimator`). The message
 carries the topic's sample and its timestamp (time_boot_ms / time_usec of the publication). Streams are
 sent at multiples of ``min(control period, fastest stream interval)``, the emulated mavlink loop; the
-mean rate is exact.
+mean rate is exact. A stream whose ``send()`` has nothing new (ATTITUDE_TARGET, CURRENT_MODE) tries again
+at the next loop.
+
+Content as PX4 v1.15.2 sends it:
+
+* HEARTBEAT (``streams/HEARTBEAT.hpp``): base_mode from vehicle_control_mode (MANUAL_INPUT for manual
+  modes, STABILIZE for attitude control, AUTO | STABILIZE | GUIDED for auto modes; OFFBOARD with rate
+  setpoints has none), custom_mode of the reported nav state; system_status armed: CRITICAL during a
+  failsafe else ACTIVE; disarmed: STANDBY when the pre-flight checks pass else UNINIT; TERMINATION:
+  FLIGHT_TERMINATION.
+* CURRENT_MODE (id 436, the development dialect PX4 builds with; ``streams/CURRENT_MODE.hpp``): custom_mode of
+  the nav state, intended_custom_mode of the user's intention (they differ during a failsafe),
+  standard_mode; sent when vehicle_status was published (at 2 Hz and on each change).
+* SYS_STATUS (``streams/SYS_STATUS.hpp`` from commander's health report): PREARM_CHECK health while the
+  current mode can arm; RC_RECEIVER (a MAVLink joystick counts as the remote control) enabled always,
+  present and healthy while manual control is present (``rcAndDataLinkCheck``, ``modeCheck``).
+* ATTITUDE_TARGET (``streams/ATTITUDE_TARGET.hpp``): sent when vehicle_attitude_setpoint was published since
+  the last send: q = its q_d, thrust = |thrust_body|, time_boot_ms = its timestamp, the body rates of the
+  latest vehicle_rates_setpoint, type_mask 0. When vehicle_attitude_setpoint has not been published for
+  500 ms (OFFBOARD with rate setpoints: nothing publishes it), it is sent when vehicle_rates_setpoint was
+  published, still with the last attitude setpoint's q, thrust and time: the rates are current, the thrust
+  is not; in the first 500 ms nothing is sent.
 
 SET_MESSAGE_INTERVAL: HEARTBEAT cannot be changed, unknown ids fail, < 0 disables, 0 restores the
 default, > 0 sets the interval (at most the physics rate). REQUEST_MESSAGE sends a stream's message once
@@ -28,11 +59,13 @@ default, > 0 sets the interval (at most the physics rate). REQUEST_MESSAGE sends
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+import os
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from .commander import NAV_INFO, Commander
+from .commander import NAV_INFO, Commander, NavState
+from .commander_mode_util import base_mode_flags, custom_mode_of, standard_mode
 from .estimator import Ekf2
 from .land_detector import LandDetector
 from .mathlib import euler, qrot_inv
@@ -41,7 +74,33 @@ from .mavlink_parameters import ParamStore
 from .mc_att_control import RateSetpointOutput
 from .uorb import Sample, Topic
 
-__all__ = ["MavlinkStreams", "Stream"]
+__all__ = ["MSG_CURRENT_MODE", "NORMAL_STREAM_RATES", "ONBOARD_STREAM_RATES", "SITL_GCS_STREAM_RATES", "MavlinkStreams",
+           "Stream"]
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import development as _development  # noqa: E402
+
+#: CURRENT_MODE (development.xml, id 436): not in pymavlink's common dialect
+_CURRENT_MODE_CLS = _development.MAVLink_current_mode_message
+MSG_CURRENT_MODE = int(_CURRENT_MODE_CLS.id)
+
+#: default rates (Hz) of ``mavlink start -m onboard`` (configure_streams_to_default, MAVLINK_MODE_ONBOARD),
+#: the streams the emulator builds; 0: available but off
+ONBOARD_STREAM_RATES: dict[str, float] = {
+    "HEARTBEAT": 1.0, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "BATTERY_STATUS": 0.5, "TIMESYNC": 10.0,
+    "ALTITUDE": 10.0, "ATTITUDE_TARGET": 10.0, "GLOBAL_POSITION_INT": 50.0, "ODOMETRY": 30.0,
+    "LOCAL_POSITION_NED": 30.0, "ATTITUDE": 100.0, "HIGHRES_IMU": 50.0, "HOME_POSITION": 0.0, "CURRENT_MODE": 0.5,
+    "ATTITUDE_QUATERNION": 50.0}
+#: default rates (Hz) of MAVLINK_MODE_NORMAL (a GCS link)
+NORMAL_STREAM_RATES: dict[str, float] = {
+    "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "BATTERY_STATUS": 0.5, "TIMESYNC": 0.0,
+    "ALTITUDE": 1.0, "ATTITUDE_TARGET": 2.0, "GLOBAL_POSITION_INT": 5.0, "ODOMETRY": 0.0, "LOCAL_POSITION_NED": 1.0,
+    "ATTITUDE": 15.0, "HIGHRES_IMU": 0.0, "HOME_POSITION": 0.5, "CURRENT_MODE": 0.5, "ATTITUDE_QUATERNION": 10.0}
+#: what PX4 SITL's ``init.d-posix/px4-rc.mavlink`` sets on its GCS link after starting it (``mavlink stream -r 50
+#: -s NAME -u 18570``; POSITION_TARGET_LOCAL_NED, SERVO_OUTPUT_RAW_0, RC_CHANNELS, OPTICAL_FLOW_RAD are not emulated)
+SITL_GCS_STREAM_RATES: dict[str, float] = {
+    "LOCAL_POSITION_NED": 50.0, "GLOBAL_POSITION_INT": 50.0, "ATTITUDE": 50.0, "ATTITUDE_QUATERNION": 50.0,
+    "ATTITUDE_TARGET": 50.0}
 
 
 @dataclass
@@ -58,15 +117,22 @@ class Stream:
     interval: float = 0.0
     next_due: float = 0.0
     sent_generation: int = 0
+    #: ``send()`` may have nothing to send: then it tries again at the next loop (the interval not spent)
+    retry: bool = False
 
 
 class MavlinkStreams:
-    """The streams of one MAVLink instance (see the module docstring)."""
+    """The streams of one MAVLink instance (see the module docstring).
+
+    ``rates``: the default stream rates (Hz) by name (:data:`ONBOARD_STREAM_RATES` when None);
+    ``on_heartbeat``: ``f(t, nav_state, custom_mode, base_mode, system_status)`` for each HEARTBEAT built
+    (the recorder)."""
 
     def __init__(self, out: MavlinkOutput, params: ParamStore, commander: Commander, land: LandDetector,
                  output: RateSetpointOutput, ekf: Ekf2, now: Callable[[], float], *, loop_dt: float,
                  max_stream_hz: float, ground_z: float, local_z_offset_m: float, origin: tuple[float, float, float],
-                 flight_sw_version: tuple[int, int, int]) -> None:
+                 flight_sw_version: tuple[int, int, int], rates: Mapping[str, float] | None = None,
+                 on_heartbeat: Callable[[float, int, int, int, int], None] | None = None) -> None:
         self.out = out
         self.mav = out.mav
         self.enc = out.enc
@@ -83,6 +149,13 @@ class MavlinkStreams:
         self.origin_lat_deg, self.origin_lon_deg, self.origin_alt_m = origin
         self.flight_sw_version = flight_sw_version
         self.suppressed: Callable[[str, float], bool] | None = None
+        self.on_heartbeat = on_heartbeat
+        self.default_rates = dict(ONBOARD_STREAM_RATES if rates is None else rates)
+        # the ATTITUDE_TARGET stream's subscriptions and CURRENT_MODE's vehicle_status subscription
+        self._at_att_gen = 0
+        self._at_rates_gen = 0
+        self._at_last_att_t = 0.0
+        self._cm_status_gen = 0
         self._build_streams()
         self.next_stream_t = 0.0
         self._loop_dt = self.dt_ctrl
@@ -94,22 +167,29 @@ class MavlinkStreams:
         e = self.ekf
         att, lpos, gpos, odom, imu = (e.vehicle_attitude, e.vehicle_local_position, e.vehicle_global_position,
                                       e.vehicle_odometry, e.sensor_combined)
+        r = self.default_rates
         streams = [
-            S("HEARTBEAT", M.MAVLINK_MSG_ID_HEARTBEAT, 1.0, self._b_heartbeat),
-            S("SYS_STATUS", M.MAVLINK_MSG_ID_SYS_STATUS, 5.0, self._b_sys_status),
-            S("EXTENDED_SYS_STATE", M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 5.0, self._b_extended_sys_state),
-            S("BATTERY_STATUS", M.MAVLINK_MSG_ID_BATTERY_STATUS, 0.5, self._b_battery_status),
-            S("TIMESYNC", M.MAVLINK_MSG_ID_TIMESYNC, 10.0, self._b_timesync),
-            S("ALTITUDE", M.MAVLINK_MSG_ID_ALTITUDE, 10.0, self._b_altitude, lpos),
-            S("ATTITUDE_TARGET", M.MAVLINK_MSG_ID_ATTITUDE_TARGET, 10.0, self._b_attitude_target),
-            S("GLOBAL_POSITION_INT", M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 50.0, self._b_global_position_int, gpos),
-            S("ODOMETRY", M.MAVLINK_MSG_ID_ODOMETRY, 30.0, self._b_odometry, odom),
-            S("LOCAL_POSITION_NED", M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 30.0, self._b_local_position_ned, lpos),
-            S("ATTITUDE", M.MAVLINK_MSG_ID_ATTITUDE, 100.0, self._b_attitude, att),
-            S("HIGHRES_IMU", M.MAVLINK_MSG_ID_HIGHRES_IMU, 50.0, self._b_highres_imu, imu),
-            S("HOME_POSITION", M.MAVLINK_MSG_ID_HOME_POSITION, 0.0, self._b_home_position),
+            S("HEARTBEAT", M.MAVLINK_MSG_ID_HEARTBEAT, r["HEARTBEAT"], self._b_heartbeat),
+            S("SYS_STATUS", M.MAVLINK_MSG_ID_SYS_STATUS, r["SYS_STATUS"], self._b_sys_status),
+            S("EXTENDED_SYS_STATE", M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, r["EXTENDED_SYS_STATE"],
+              self._b_extended_sys_state),
+            S("BATTERY_STATUS", M.MAVLINK_MSG_ID_BATTERY_STATUS, r["BATTERY_STATUS"], self._b_battery_status),
+            S("TIMESYNC", M.MAVLINK_MSG_ID_TIMESYNC, r["TIMESYNC"], self._b_timesync),
+            S("ALTITUDE", M.MAVLINK_MSG_ID_ALTITUDE, r["ALTITUDE"], self._b_altitude, lpos),
+            S("ATTITUDE_TARGET", M.MAVLINK_MSG_ID_ATTITUDE_TARGET, r["ATTITUDE_TARGET"], self._b_attitude_target,
+              retry=True),
+            S("CURRENT_MODE", MSG_CURRENT_MODE, r["CURRENT_MODE"], self._b_current_mode, retry=True),
+            S("GLOBAL_POSITION_INT", M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, r["GLOBAL_POSITION_INT"],
+              self._b_global_position_int, gpos),
+            S("ODOMETRY", M.MAVLINK_MSG_ID_ODOMETRY, r["ODOMETRY"], self._b_odometry, odom),
+            S("LOCAL_POSITION_NED", M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, r["LOCAL_POSITION_NED"],
+              self._b_local_position_ned, lpos),
+            S("ATTITUDE", M.MAVLINK_MSG_ID_ATTITUDE, r["ATTITUDE"], self._b_attitude, att),
+            S("HIGHRES_IMU", M.MAVLINK_MSG_ID_HIGHRES_IMU, r["HIGHRES_IMU"], self._b_highres_imu, imu),
+            S("HOME_POSITION", M.MAVLINK_MSG_ID_HOME_POSITION, r["HOME_POSITION"], self._b_home_position),
             # last: the lockstep sync message closes its instant
-            S("ATTITUDE_QUATERNION", M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 50.0, self._b_attitude_quaternion, att),
+            S("ATTITUDE_QUATERNION", M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, r["ATTITUDE_QUATERNION"],
+              self._b_attitude_quaternion, att),
         ]
         for s in streams:
             s.interval = 1.0 / s.default_hz if s.default_hz > 0 else 0.0
@@ -224,12 +304,15 @@ class MavlinkStreams:
                     continue  # due, but no new sample: wait for the topic's update
                 s.sent_generation = gen
             nd = s.next_due + iv
+            prev_due = s.next_due
             s.next_due = nd if nd > te else t + iv
             if supp is not None and supp(s.name, t):
                 continue
             data = s.build(t, None if tp is None else tp.sample)
             if data is not None:
                 out.append((s.msgid, data))
+            elif s.retry:  # nothing new: try again at the next loop
+                s.next_due = max(prev_due, t + self._loop_dt)
         self._recompute_next_stream()
 
     # ---------------------------------------------------------------------------------------------
@@ -241,16 +324,34 @@ class MavlinkStreams:
     def _b_heartbeat(self, t: float, m: Sample | None) -> bytes:
         cmd = self.commander
         nav = cmd.nav_state
-        main, sub, flags, _ = NAV_INFO.get(nav, (0, 0, 0, ""))
-        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | flags
+        main, sub, _, _ = NAV_INFO.get(nav, (0, 0, 0, ""))
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | base_mode_flags(nav, cmd.offboard_kind)
         if cmd.armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
             state = mavlink.MAV_STATE_CRITICAL if cmd.failsafe else mavlink.MAV_STATE_ACTIVE
-        else:
+        elif cmd.prearm_ok(t):
             state = mavlink.MAV_STATE_STANDBY
+        else:
+            state = mavlink.MAV_STATE_UNINIT
+        if nav == NavState.TERMINATION:
+            state = mavlink.MAV_STATE_FLIGHT_TERMINATION
         mav_type = int(self.params.get("MAV_TYPE", 2)) & 0xFF
-        return self.enc.fast(mavlink.MAVLink_heartbeat_message, (main << 16) | (sub << 24), mav_type,
-                             mavlink.MAV_AUTOPILOT_PX4, base, state, 3)
+        custom = (main << 16) | (sub << 24)
+        if self.on_heartbeat is not None:
+            self.on_heartbeat(t, nav, custom, base, state)
+        return self.enc.fast(mavlink.MAVLink_heartbeat_message, custom, mav_type, mavlink.MAV_AUTOPILOT_PX4, base,
+                             state, 3)
+
+    def _b_current_mode(self, t: float, m: Sample | None) -> bytes | None:
+        """CURRENT_MODE: sent when vehicle_status was published since the last send."""
+        cmd = self.commander
+        gen = cmd.status_generation
+        if gen == self._cm_status_gen:
+            return None
+        self._cm_status_gen = gen
+        nav = cmd.nav_state
+        return self.enc.fast(_CURRENT_MODE_CLS, custom_mode_of(nav), custom_mode_of(cmd.user_nav),
+                             standard_mode(nav))
 
     _SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
                 | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
@@ -261,14 +362,22 @@ class MavlinkStreams:
                 | mavlink.MAV_SYS_STATUS_AHRS | mavlink.MAV_SYS_STATUS_LOGGING | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
                 | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
 
+    _RC = mavlink.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+
     def _b_sys_status(self, t: float, m: Sample | None) -> bytes:
+        cmd = self.commander
+        present = enabled = self._SENSORS | self._RC
         health = self._SENSORS
         if not self.ekf.position_valid(t):
             health &= ~(mavlink.MAV_SYS_STATUS_AHRS | mavlink.MAV_SYS_STATUS_SENSOR_GPS
                         | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
-        elif not self.commander.armed and not self.commander.prearm_ok(t):
+        elif not (cmd.prearm_ok(t) if not cmd.armed else cmd.can_run(cmd.nav_state, t)):
             health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
-        return self._pack(self.mav.sys_status_encode(self._SENSORS, self._SENSORS, health, 150, 16200, -1, 100,
+        if cmd.manual_control_present(t):
+            health |= self._RC
+        else:
+            present &= ~self._RC  # enabled stays: "required, but missing"
+        return self._pack(self.mav.sys_status_encode(present, enabled, health, 150, 16200, -1, 100,
                                                      0, 0, 0, 0, 0, 0))
 
     def _b_extended_sys_state(self, t: float, m: Sample | None) -> bytes:
@@ -294,12 +403,21 @@ class MavlinkStreams:
         return self.enc.fast(mavlink.MAVLink_altitude_message, int(m.t * 1e6), amsl, amsl, -self._local_z(z), rel,
                              NAN, NAN)
 
-    def _b_attitude_target(self, t: float, m: Sample | None) -> bytes:
+    def _b_attitude_target(self, t: float, m: Sample | None) -> bytes | None:
+        """ATTITUDE_TARGET as streams/ATTITUDE_TARGET.hpp (module docstring)."""
         o = self.output
-        r = o.rates
-        q = o.q
-        return self.enc.fast(mavlink.MAVLink_attitude_target_message, int(t * 1000) & 0xFFFFFFFF, q[0], q[1], q[2],
-                             q[3], r[0], r[1], r[2], o.thrust01, o.type_mask & 0xFF)
+        att, rates = o.att_sp, o.rates_sp
+        if att.generation != self._at_att_gen:
+            self._at_att_gen = att.generation
+            self._at_last_att_t = att.msg.t if att.msg is not None else 0.0
+        elif t - self._at_last_att_t <= 0.5 or rates.generation == self._at_rates_gen:
+            return None
+        self._at_rates_gen = rates.generation
+        a = att.msg
+        q, thrust, t_ms = (a.q_d, a.thrust, int(a.t * 1000)) if a is not None else ((0.0, 0.0, 0.0, 0.0), 0.0, 0)
+        r = rates.msg.rates if rates.msg is not None else (0.0, 0.0, 0.0)
+        return self.enc.fast(mavlink.MAVLink_attitude_target_message, t_ms & 0xFFFFFFFF, q[0], q[1], q[2], q[3],
+                             r[0], r[1], r[2], thrust, 0)
 
     def _latlon(self, x: float, y: float) -> tuple[int, int]:
         lat0 = self.origin_lat_deg
@@ -369,7 +487,7 @@ class MavlinkStreams:
                                                         int(t * 1e6)))
 
     def send_home(self, t: float) -> None:
-        """Send HOME_POSITION now (commander sets home on arming)."""
+        """Send HOME_POSITION now on this link (commander sets home on arming)."""
         data = self._b_home_position(t, None)
         if data is not None:
             self.out.outbox.append((mavlink.MAVLINK_MSG_ID_HOME_POSITION, data))

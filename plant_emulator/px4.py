@@ -7,25 +7,41 @@ server feeds decoded messages and the simulated time in, and sends out the encod
 Module map (each module's docstring names the PX4 source and the parameters it imitates):
 
 ==================================================  ===========================================================
-:mod:`~plant_emulator.commander`                    commander: nav states / custom_mode, user mode intention,
-                                                    arming and its refusals, offboard-loss failsafe, auto-disarm
+:mod:`~plant_emulator.commander`                    commander: health checks, user mode intention, arming and
+                                                    its refusals (throttle checks), RC override, auto-disarm
+:mod:`~plant_emulator.commander_mode_util`          commander/ModeUtil: nav states / custom_mode, mode
+                                                    requirements, vehicle_control_mode, base_mode flags
+:mod:`~plant_emulator.commander_failsafe`           commander/failsafe: the failsafe state machine (manual
+                                                    control loss, offboard loss and mode fallbacks)
+:mod:`~plant_emulator.manual_control`               manual_control: input selection (COM_RC_IN_MODE), loss
+                                                    (COM_RC_LOSS_T), stick gestures
 :mod:`~plant_emulator.land_detector`                land_detector (MulticopterLandDetector), landed state
 :mod:`~plant_emulator.estimator`                    ekf2's outputs: IMU, attitude and position publication
                                                     rates, start-up
-:mod:`~plant_emulator.flight_mode_manager`          flight_mode_manager + navigator: Hold/Takeoff/Land/RTL and
-                                                    offboard setpoints per nav state
-:mod:`~plant_emulator.mc_pos_control`               mc_pos_control (PositionControl): MPC_* cascade
-:mod:`~plant_emulator.mc_att_control`               mc_att_control (attitude P, MC_*RATE_MAX) and the rate
-                                                    setpoint / thrust handed to the vehicle
-:mod:`~plant_emulator.mavlink_main`                 mavlink instance: identity, framing, replies
-:mod:`~plant_emulator.mavlink_receiver`             mavlink_receiver: setpoints, commands, target checks
-:mod:`~plant_emulator.mavlink_streams`              mavlink streams: scheduler, message builders, intervals
+:mod:`~plant_emulator.flight_mode_manager`          flight_mode_manager + navigator: Hold/Takeoff/Land/RTL,
+                                                    the manual tasks (Position, Altitude), offboard setpoints
+:mod:`~plant_emulator.mc_pos_control`               mc_pos_control (PositionControl, TakeoffHandling)
+:mod:`~plant_emulator.mc_att_control`               mc_att_control (attitude P, MC_*RATE_MAX, Stabilized's stick
+                                                    attitude), the setpoint topics and what the vehicle gets
+:mod:`~plant_emulator.motion_planning`              lib/motion_planning: jerk-limited velocity smoothing
+:mod:`~plant_emulator.mavlink_main`                 mavlink instance: identity, framing, replies, mavlink_log
+:mod:`~plant_emulator.mavlink_receiver`             mavlink_receiver: setpoints, commands, MANUAL_CONTROL,
+                                                    target checks
+:mod:`~plant_emulator.mavlink_streams`              mavlink streams: scheduler, message builders, intervals,
+                                                    onboard and normal (GCS) stream sets
 :mod:`~plant_emulator.mavlink_parameters`           parameters (lib/parameters) and the param protocol
 :mod:`~plant_emulator.mavlink_mission`              mavlink_mission (an empty plan)
 :mod:`~plant_emulator.px4_parameters`               the parameter table (name, type, default)
 :mod:`~plant_emulator.uorb`                         the messages between the modules (msg/*.msg), topics
-:mod:`~plant_emulator.mathlib`                      quaternion / Euler helpers (lib/matrix, lib/mathlib)
+:mod:`~plant_emulator.mathlib`                      quaternion / Euler helpers, filters, hysteresis (lib/matrix,
+                                                    lib/mathlib, lib/hysteresis)
+:mod:`~plant_emulator.recorder`                     not PX4: the tests' record of heartbeats, setpoints, commands
+:mod:`~plant_emulator.pilot`                        not PX4: a simulated pilot (a GCS with a joystick)
 ==================================================  ===========================================================
+
+Two MAVLink instances, as PX4 SITL has: the onboard link (``-m onboard``, the companion's) and, with
+``Px4Config.gcs_link``, the GCS link (normal mode, SITL's stream rates), each with its own streams,
+receiver, sequence counter and replies; both drive the same commander. STATUSTEXTs go to both.
 
 The simulated vehicle (:class:`plant_emulator.vehicle.Vehicle` or PX4 SITL's SIH twin) flies the rate
 setpoint and thrust handed to it.
@@ -50,11 +66,13 @@ from .commander import (
 from .estimator import Ekf2, EstimatorConfig
 from .flight_mode_manager import FlightModeManager
 from .land_detector import LANDED_IN_AIR, LANDED_LANDING, LANDED_ON_GROUND, LANDED_TAKEOFF, LandDetector
+from .manual_control import ManualControl
 from .mavlink_main import (
     EPS_T,
     MSG_ATTITUDE_QUATERNION,
     MSG_SET_ATTITUDE_TARGET,
     FrameEncoder,
+    MavlinkLog,
     MavlinkOutput,
     crc_x25,
     mavlink,
@@ -62,7 +80,7 @@ from .mavlink_main import (
 from .mavlink_mission import MavlinkMissionManager
 from .mavlink_parameters import MavlinkParametersManager, ParamStore
 from .mavlink_receiver import MavlinkReceiver
-from .mavlink_streams import MavlinkStreams
+from .mavlink_streams import NORMAL_STREAM_RATES, ONBOARD_STREAM_RATES, SITL_GCS_STREAM_RATES, MavlinkStreams
 from .mc_att_control import RateSetpointOutput, attitude_rates
 from .uorb import OffboardSetpoint, Sample
 
@@ -75,6 +93,7 @@ __all__ = [
     "MSG_ATTITUDE_QUATERNION",
     "MSG_SET_ATTITUDE_TARGET",
     "FrameEncoder",
+    "MavlinkInstance",
     "NavState",
     "ParamStore",
     "Px4",
@@ -108,6 +127,9 @@ class Px4Config:
     accept_broadcast_commands: also accept COMMAND_LONG / COMMAND_INT with target_system 0. PX4 does
         not (``evaluate_target_ok`` wants its own system id except for REQUEST_AUTOPILOT_CAPABILITIES and
         REQUEST_PROTOCOL_VERSION), so the default is False: a client that works here works on PX4.
+    gcs_link: run the second MAVLink instance, the GCS link (normal mode).
+    gcs_sitl_rates: the GCS link's streams as PX4 SITL's start script sets them (50 Hz attitude, position,
+        ATTITUDE_TARGET), else the bare normal-mode defaults.
     """
 
     estimator_startup_s: float | None = None
@@ -119,6 +141,23 @@ class Px4Config:
     max_stream_hz: float = 1000.0
     flight_sw_version: tuple[int, int, int] = (1, 15, 2)
     accept_broadcast_commands: bool = False
+    gcs_link: bool = False
+    gcs_sitl_rates: bool = True
+
+
+@dataclass
+class MavlinkInstance:
+    """One MAVLink instance (``Mavlink`` of mavlink_main.cpp): its name ("onboard", "gcs"), PX4's instance id
+    (SITL starts the GCS link first: 0, the onboard link 1), its sending side, streams, receiver and the
+    datagrams produced but not yet taken by the server."""
+
+    name: str
+    instance_id: int
+    out: MavlinkOutput
+    streams: MavlinkStreams
+    receiver: MavlinkReceiver
+    params_manager: MavlinkParametersManager
+    pending: list[tuple[int, bytes]]
 
 
 @dataclass(frozen=True)
@@ -159,19 +198,25 @@ class Px4:
     instant (returns the datagrams due, each as ``(msgid, bytes)``), :meth:`next_event_time` for the
     scheduler, :meth:`take_outbox` for replies produced by :meth:`handle`.
 
-    The modules are attributes: :attr:`commander`, :attr:`land` (land detector), :attr:`ekf` (the
-    estimator's outputs), :attr:`flight` (flight mode manager), :attr:`output` (rate setpoint and thrust
-    to the vehicle), :attr:`streams`, :attr:`receiver`, :attr:`params` (with the vehicle's own PX4
-    parameters, :attr:`vehicle_params`).
+    The modules are attributes: :attr:`commander`, :attr:`manual_control`, :attr:`land` (land detector),
+    :attr:`ekf` (the estimator's outputs), :attr:`flight` (flight mode manager), :attr:`output` (rate
+    setpoint and thrust to the vehicle), :attr:`streams`, :attr:`receiver` (the onboard link's),
+    :attr:`links` (the MAVLink instances by name), :attr:`params` (with the vehicle's own PX4 parameters,
+    :attr:`vehicle_params`).
+
+    ``recorder``: a :class:`plant_emulator.recorder.Recorder` (onboard HEARTBEATs and SET_ATTITUDE_TARGETs,
+    every link's commands), or None.
     """
 
     def __init__(self, vehicle: Any, params: Mapping[str, float] | None = None,
                  config: Px4Config | None = None,
-                 stream_suppressed: Callable[[str, float], bool] | None = None) -> None:
+                 stream_suppressed: Callable[[str, float], bool] | None = None, recorder: Any = None) -> None:
         self.vehicle = vehicle
         self.scenario = vehicle.scenario
         self.config = cfg = config or Px4Config()
-        self.mavlink_out = out = MavlinkOutput()
+        self.recorder = recorder
+        self.mavlink_log = MavlinkLog()
+        self.mavlink_out = out = MavlinkOutput(self.mavlink_log)
         self.mav = out.mav
         self.enc = out.enc
         self.params = ParamStore()
@@ -194,26 +239,45 @@ class Px4:
         # the modules
         self.land = LandDetector()
         self.output = RateSetpointOutput(vehicle, self.params)
+        self.manual_control = ManualControl(self.params, self._on_action_request)
         self.commander = Commander(self.params, self.land, out, self.ready, self.measure,
                                    on_enter_nav=self._enter_nav, on_armed=self._on_armed,
-                                   on_disarmed=self._on_disarmed)
+                                   on_disarmed=self._on_disarmed, manual_control=self.manual_control)
         self.flight = FlightModeManager(self.params, self.land, self.output, self._ground_z,
-                                        self.commander.takeoff_complete)
-        self.streams = MavlinkStreams(out, self.params, self.commander, self.land, self.output, self.ekf,
-                                      lambda: self.vehicle.t, loop_dt=self.dt_ctrl,
-                                      max_stream_hz=cfg.max_stream_hz, ground_z=self._ground_z,
-                                      local_z_offset_m=cfg.local_z_offset_m,
-                                      origin=(cfg.origin_lat_deg, cfg.origin_lon_deg, cfg.origin_alt_m),
-                                      flight_sw_version=cfg.flight_sw_version)
+                                        self.commander.takeoff_complete, manual_control=self.manual_control)
+        self.links: dict[str, MavlinkInstance] = {}
+        onboard = self._add_link("onboard", 1, out, ONBOARD_STREAM_RATES)
+        if cfg.gcs_link:
+            rates = dict(NORMAL_STREAM_RATES)
+            if cfg.gcs_sitl_rates:
+                rates.update(SITL_GCS_STREAM_RATES)
+            self._add_link("gcs", 0, MavlinkOutput(self.mavlink_log), rates)
+        self.streams = onboard.streams
         self.streams.suppressed = stream_suppressed
-        self.params_manager = MavlinkParametersManager(self.params, out)
-        self.mission_manager = MavlinkMissionManager(out)
-        self.receiver = MavlinkReceiver(out, self.params, self.commander, self.streams, self.params_manager,
-                                        self.mission_manager, self._on_offboard_setpoint,
-                                        local_z_offset_m=cfg.local_z_offset_m,
-                                        accept_broadcast_commands=cfg.accept_broadcast_commands,
-                                        counters=self.counters)
+        self.receiver = onboard.receiver
+        self.params_manager = onboard.params_manager
         self.vehicle.command_rates((0.0, 0.0, 0.0), 0.0)
+
+    def _add_link(self, name: str, instance_id: int, out: MavlinkOutput, rates: Mapping[str, float]) -> MavlinkInstance:
+        """A MAVLink instance with its streams, parameter / mission protocol and receiver."""
+        cfg = self.config
+        rec = self.recorder
+        streams = MavlinkStreams(out, self.params, self.commander, self.land, self.output, self.ekf,
+                                 lambda: self.vehicle.t, loop_dt=self.dt_ctrl, max_stream_hz=cfg.max_stream_hz,
+                                 ground_z=self._ground_z, local_z_offset_m=cfg.local_z_offset_m,
+                                 origin=(cfg.origin_lat_deg, cfg.origin_lon_deg, cfg.origin_alt_m),
+                                 flight_sw_version=cfg.flight_sw_version, rates=rates,
+                                 on_heartbeat=rec.heartbeat if rec is not None and name == "onboard" else None)
+        params_manager = MavlinkParametersManager(self.params, out)
+        receiver = MavlinkReceiver(out, self.params, self.commander, streams, params_manager,
+                                   MavlinkMissionManager(out), self._on_offboard_setpoint,
+                                   local_z_offset_m=cfg.local_z_offset_m,
+                                   accept_broadcast_commands=cfg.accept_broadcast_commands, counters=self.counters,
+                                   manual_control=self.manual_control, instance_id=instance_id, link=name,
+                                   recorder=rec.message if rec is not None else None)
+        link = MavlinkInstance(name, instance_id, out, streams, receiver, params_manager, [])
+        self.links[name] = link
+        return link
 
     # ---------------------------------------------------------------------------------------------
     # State
@@ -277,7 +341,7 @@ class Px4:
         """Arm (MAV_RESULT)."""
         return self.commander.arm(t)
 
-    def disarm(self, t: float, forced: bool = False, reason: str = "command") -> int:
+    def disarm(self, t: float, forced: bool = False, reason: str = "external command") -> int:
         """Disarm (MAV_RESULT): refused in flight unless forced."""
         return self.commander.disarm(t, forced=forced, reason=reason)
 
@@ -312,14 +376,20 @@ class Px4:
     # ---------------------------------------------------------------------------------------------
     # Messages
     # ---------------------------------------------------------------------------------------------
-    def handle(self, msg: Any, t: float) -> None:
-        """Process one decoded MAVLink message received at simulated time t. Never raises on bad
+    def handle(self, msg: Any, t: float, link: str = "onboard") -> None:
+        """Process one decoded MAVLink message received on a link at simulated time t. Never raises on bad
         content (malformed or absurd values are counted and ignored)."""
-        self.receiver.handle(msg, t)
+        self.links[link].receiver.handle(msg, t)
 
-    def take_outbox(self) -> list[tuple[int, bytes]]:
-        """Replies produced by :meth:`handle` / state changes since the last call."""
-        return self.mavlink_out.take()
+    def take_outbox(self, link: str = "onboard") -> list[tuple[int, bytes]]:
+        """A link's replies produced by :meth:`handle` / state changes since the last call (and, for a link
+        other than the onboard one, its telemetry produced by :meth:`on_time`)."""
+        ln = self.links[link]
+        if link == "onboard":
+            return ln.out.take()
+        out = ln.pending + ln.out.take()
+        ln.pending = []
+        return out
 
     def statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
         """Queue a STATUSTEXT (truncated to 50 characters)."""
@@ -376,11 +446,15 @@ class Px4:
                 fl.apply_rate_setpoint(sp, self.measure)
         else:
             fl.enter(nav, nav, self.measure())
-        self.streams.send_home(t)
+        for ln in self.links.values():
+            ln.streams.send_home(t)
 
     def _on_disarmed(self) -> None:
         self.flight.offboard_sp = None
         self.output.stop()
+
+    def _on_action_request(self, action: int, t: float) -> None:
+        self.commander.execute_action_request(action, t)
 
     def _on_offboard_setpoint(self, sp: OffboardSetpoint, t: float) -> None:
         cmd = self.commander
@@ -391,7 +465,11 @@ class Px4:
     # ---------------------------------------------------------------------------------------------
     def next_event_time(self) -> float:
         """The next simulated time at which :meth:`on_time` has something to do."""
-        return min(self._next_tick, self.streams.next_stream_t, self.ekf.next_sample_time())
+        t = min(self._next_tick, self.streams.next_stream_t, self.ekf.next_sample_time())
+        for ln in self.links.values():
+            if ln.streams.next_stream_t < t:
+                t = ln.streams.next_stream_t
+        return t
 
     def on_time(self, t: float) -> list[tuple[int, bytes]]:
         """Run everything due at simulated time t; return the datagrams to send, in order (outbox
@@ -409,6 +487,11 @@ class Px4:
         out = self.mavlink_out.take()
         if t >= self.streams.next_stream_t - EPS_T:
             self.streams.emit(t, out)
+        for name, ln in self.links.items():
+            if name != "onboard":
+                ln.pending.extend(ln.out.take())
+                if t >= ln.streams.next_stream_t - EPS_T:
+                    ln.streams.emit(t, ln.pending)
         return out
 
     def _tick(self, t: float, dt: float) -> None:
@@ -417,12 +500,16 @@ class Px4:
         m = self.measure()
         cmd = self.commander
         land = self.land
+        self.manual_control.update(t)
         cmd.update_failsafes(t)
         nav = cmd.nav_state
         climb_rate_mode = False
         in_descend = False
         if cmd.armed:
-            climb_rate_mode, in_descend = self.flight.update(t, dt, m, nav, cmd.home, self.measure)
+            climb_rate_mode, in_descend = self.flight.update(t, dt, m, nav, cmd.home, self.measure,
+                                                             cmd.flags.manual_control_signal_lost)
+        else:
+            self.flight.update_disarmed(nav, m)
         was_landed = land.landed
         land.update(t, self.params, self.output.thrust01 if cmd.armed else 0.0, m.vel, m.rates, climb_rate_mode,
                     in_descend)

@@ -16,6 +16,7 @@ import pytest
 os.environ["MAVLINK20"] = "1"
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+from pymavlink.dialects.v20 import development  # noqa: E402
 
 from plant_emulator.px4 import Px4, Px4Config  # noqa: E402
 from plant_emulator.scenario import load_scenario  # noqa: E402
@@ -45,13 +46,16 @@ class Harness:
     start-up is 1 s unless ``estimator_startup_s`` says otherwise (px4_sih_quadx's own is 36 s)."""
 
     def __init__(self, scenario: str = "px4_sih_quadx", params: dict[str, float] | None = None,
-                 sysid: int = 255, compid: int = 190, vehicle: Any = None, **cfg: Any) -> None:
+                 sysid: int = 255, compid: int = 190, vehicle: Any = None, recorder: Any = None, **cfg: Any) -> None:
         cfg.setdefault("estimator_startup_s", 1.0)
         self.vehicle = vehicle if vehicle is not None else Vehicle(load_scenario(scenario), physics_hz=1000.0, seed=0)
-        self.px4 = Px4(self.vehicle, params=params, config=Px4Config(**cfg))
+        self.px4 = Px4(self.vehicle, params=params, config=Px4Config(**cfg), recorder=recorder)
         self.tx = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-        self.rx = mavlink.MAVLink(None)
+        self.rx = development.MAVLink(None)  # PX4's dialect (CURRENT_MODE)
         self.out: list[Any] = []
+        #: with Px4Config(gcs_link=True): what the GCS link sent, and its own parser
+        self.gcs_out: list[Any] = []
+        self._gcs_rx = development.MAVLink(None)
         self._collect(self.px4.on_time(0.0))
 
     @property
@@ -61,23 +65,29 @@ class Harness:
     def _collect(self, items: list[tuple[int, bytes]]) -> None:
         for _, data in items:
             self.out.extend(self.rx.parse_buffer(data) or [])
+        if "gcs" in self.px4.links:
+            for _, data in self.px4.take_outbox("gcs"):
+                self.gcs_out.extend(self._gcs_rx.parse_buffer(data) or [])
 
-    def send(self, msg: Any) -> list[Any]:
-        """Deliver a message now; returns the replies it produced."""
+    def send(self, msg: Any, link: str = "onboard") -> list[Any]:
+        """Deliver a message now on a link; returns the replies it produced on that link."""
         data = msg.pack(self.tx)
         self.tx.seq = (self.tx.seq + 1) & 0xFF
         decoded = mavlink.MAVLink(None).parse_buffer(data)[0]
-        self.px4.handle(decoded, self.t)
+        self.px4.handle(decoded, self.t, link)
         replies = []
-        for _, b in self.px4.take_outbox():
-            replies.extend(self.rx.parse_buffer(b) or [])
-        self.out.extend(replies)
+        parser = self.rx if link == "onboard" else self._gcs_rx
+        for _, b in self.px4.take_outbox(link):
+            replies.extend(parser.parse_buffer(b) or [])
+        (self.out if link == "onboard" else self.gcs_out).extend(replies)
+        if link != "onboard":
+            self._collect(self.px4.take_outbox())
         return replies
 
-    def command(self, cmd: int, *params: float, target: tuple[int, int] = (1, 1)) -> int | None:
+    def command(self, cmd: int, *params: float, target: tuple[int, int] = (1, 1), link: str = "onboard") -> int | None:
         """COMMAND_LONG -> result of its COMMAND_ACK (None if no ack)."""
         p = list(params) + [0.0] * (7 - len(params))
-        replies = self.send(self.tx.command_long_encode(target[0], target[1], cmd, 0, *p))
+        replies = self.send(self.tx.command_long_encode(target[0], target[1], cmd, 0, *p), link)
         acks = [r for r in replies if r.get_type() == "COMMAND_ACK" and r.command == cmd]
         return acks[-1].result if acks else None
 
@@ -102,14 +112,18 @@ class Harness:
                 self.vehicle.advance(n / 1000.0)
             self._collect(self.px4.on_time(self.t))
 
-    def last(self, type_name: str) -> Any:
-        for m in reversed(self.out):
+    def last(self, type_name: str, link: str = "onboard") -> Any:
+        for m in reversed(self.out if link == "onboard" else self.gcs_out):
             if m.get_type() == type_name:
                 return m
         raise AssertionError(f"no {type_name} received")
 
-    def of_type(self, type_name: str) -> list[Any]:
-        return [m for m in self.out if m.get_type() == type_name]
+    def of_type(self, type_name: str, link: str = "onboard") -> list[Any]:
+        return [m for m in (self.out if link == "onboard" else self.gcs_out) if m.get_type() == type_name]
+
+    def statustexts(self) -> list[str]:
+        """The STATUSTEXTs without PX4's trailing tab (commander's texts end in one)."""
+        return [m.text.rstrip("\t") for m in self.of_type("STATUSTEXT")]
 
 
 @pytest.fixture
@@ -120,6 +134,46 @@ def harness() -> Callable[..., Harness]:
 def stream(h: Harness) -> None:
     """A proof-of-life rate setpoint with zero thrust."""
     h.sat(RATES_ONLY, (0, 0, 0), 0.0)
+
+
+class Joystick:
+    """A pilot's sticks for the harness: :meth:`__call__` (a ``Harness.run`` callback, every 50 ms) sends
+    MANUAL_CONTROL with the current x, y, z, r (z 0..1000, 500 centre) on ``link`` while :attr:`on`;
+    ``also`` runs another callback each time (a setpoint stream)."""
+
+    def __init__(self, z: int = 500, x: int = 0, y: int = 0, r: int = 0, link: str = "onboard",
+                 also: Callable[[Harness], None] | None = None) -> None:
+        self.x, self.y, self.z, self.r = x, y, z, r
+        self.link = link
+        self.on = True
+        self.also = also
+
+    def set(self, **kw: int) -> Joystick:
+        for k, v in kw.items():
+            setattr(self, k, v)
+        return self
+
+    def __call__(self, h: Harness) -> None:
+        if self.on:
+            h.send(h.tx.manual_control_encode(1, self.x, self.y, self.z, self.r, 0), self.link)
+        if self.also is not None:
+            self.also(h)
+
+
+def posctl_takeoff(h: Harness, js: Joystick, height: float = 2.0, climb_z: int = 850) -> None:
+    """A pilot's take-off in Position mode with the harness: sticks (throttle down) for 0.3 s, arm, the motors'
+    spool-up, climb to ``height`` above the ground and centre the sticks."""
+    js.set(z=0, x=0, y=0, r=0)
+    js.on = True
+    h.run(max(0.3, 1.1 - h.t), js, 0.05)  # the sticks are seen and EKF2 has started
+    assert h.px4.mode == "POSCTL"  # the first joystick input selected Position mode (never a mode change)
+    assert h.command(ARM, 1) == ACC
+    h.run(1.1, js, 0.05)
+    js.z = climb_z
+    t_end = h.t + 20.0
+    while -h.vehicle.state.position[2] < height - 0.3 and h.t < t_end:
+        h.run(0.05, js, 0.05)
+    js.z = 500
 
 
 def armed_offboard(h: Harness, thrust: float = 0.0) -> None:

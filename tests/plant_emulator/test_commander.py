@@ -24,9 +24,11 @@ from .conftest import (
     RATES_ONLY,
     SET_MODE,
     TMP,
+    Joystick,
     M,
     armed_offboard,
     climb,
+    posctl_takeoff,
     stream,
 )
 
@@ -198,7 +200,7 @@ def test_offboard_loss_holds_position(harness) -> None:
     assert h.px4.mode == "OFFBOARD"  # last setpoint still in effect until COM_OF_LOSS_T
     h.run(0.2)
     assert h.px4.mode == "HOLD" and h.px4.failsafe
-    assert any("offboard" in m.text for m in h.of_type("STATUSTEXT"))
+    assert "Failsafe activated" in h.statustexts()  # failsafe/framework.cpp notifyUser
     assert h.last("HEARTBEAT").system_status in (M.MAV_STATE_ACTIVE, M.MAV_STATE_CRITICAL)
     h.run(5.0)
     p1 = h.vehicle.state.position
@@ -212,11 +214,13 @@ def test_offboard_loss_holds_position(harness) -> None:
 
 
 def test_offboard_loss_land_option_and_auto_disarm(harness) -> None:
+    """COM_OBL_RC_ACT 4: Land at once. The offboard loss is a mode fallback (Failsafe::checkModeFallback),
+    added with UserTakeoverAllowed::Always: no COM_FAIL_ACT_T hold before it, unlike the other failsafes."""
     h = harness(params={"COM_OBL_RC_ACT": 4, "COM_FAIL_ACT_T": 1.0})
     armed_offboard(h)
     climb(h, -2.0, 5.0)
     h.run(1.2)
-    assert h.px4.mode == "HOLD"  # COM_FAIL_ACT_T: hold first
+    assert h.px4.mode == "LAND" and h.px4.failsafe
     h.run(1.0)
     assert h.px4.mode == "LAND"
     h.run(1.0)
@@ -233,3 +237,174 @@ def test_offboard_loss_land_option_and_auto_disarm(harness) -> None:
     h.run(0.4)
     assert not h.px4.armed
     assert any("landing" in m.text for m in h.of_type("STATUSTEXT"))
+
+
+# --------------------------------------------------------------------------------------------------
+# A pilot's sticks: manual modes, arming checks, the failsafes with and without them
+# --------------------------------------------------------------------------------------------------
+
+
+def test_position_mode_needs_manual_control_when_armed(harness) -> None:
+    """UserModeIntention::change while armed needs canRun: the manual modes need manual control (modeCheck);
+    disarmed every change is accepted, but arming in POSCTL then needs the sticks."""
+    h = harness()
+    h.run(1.1)
+    assert h.command(SET_MODE, 1, 3) == ACC  # disarmed: accepted
+    assert h.command(ARM, 1) == TMP  # no manual control: cannot arm in Position
+    assert h.command(SET_MODE, 1, 4, 3) == ACC
+    assert h.command(ARM, 1) == ACC
+    assert h.command(SET_MODE, 1, 3) == TMP
+    assert "Switching to Position is currently not available" in h.statustexts()
+    js = Joystick()
+    h.run(0.3, js, 0.05)
+    assert h.command(SET_MODE, 1, 3) == ACC and h.px4.mode == "POSCTL"
+    assert h.command(SET_MODE, 1, 5) == TMP  # Acro is not emulated: it never runs
+
+
+@pytest.mark.parametrize(("main", "z", "result", "text"), [
+    (3, 650, TMP, "Arming denied: throttle above center"),  # POSCTL: climb rate -> throttle > 0.2 refused
+    (3, 600, ACC, None),
+    (2, 700, TMP, "Arming denied: throttle above center"),  # ALTCTL too
+    (7, 500, TMP, "Arming denied: high throttle"),  # Stabilized: throttle must be low (< -0.8)
+    (7, 50, ACC, None),
+])
+def test_arming_throttle_checks_in_manual_modes(harness, main: int, z: int, result: int, text: str | None) -> None:
+    h = harness()
+    h.run(1.1, Joystick(z=z), 0.05)
+    assert h.command(SET_MODE, 1, main) == ACC
+    assert h.command(ARM, 1) == result
+    if text is not None:
+        assert text in h.statustexts()
+    else:
+        assert h.px4.armed
+
+
+def _hover_offboard_with_sticks(h, js) -> None:
+    """Take off with the sticks in POSCTL, then stream rate setpoints (an altitude hold) and switch to OFFBOARD."""
+    posctl_takeoff(h, js, 2.0)
+    h.run(2.0, js, 0.05)
+
+    def hold(hh) -> None:
+        st = hh.vehicle.state
+        thr = 0.49 + 0.12 * (st.position[2] + 2.0) + 0.08 * st.velocity[2]
+        hh.sat(RATES_ONLY, (0, 0, 0), min(max(thr, 0.0), 1.0))
+    js.also = hold
+    h.run(0.5, js, 0.02)
+    assert h.command(SET_MODE, 1, 6) == ACC
+    h.run(1.0, js, 0.02)
+    assert h.px4.mode == "OFFBOARD" and not h.px4.failsafe
+
+
+def test_offboard_loss_falls_back_to_position_and_returns_when_setpoints_resume(harness) -> None:
+    """COM_OBL_RC_ACT 0 with the sticks present: at COM_OF_LOSS_T the nav state becomes POSCTL while the user's
+    intention stays OFFBOARD (failsafe: HEARTBEAT CRITICAL, CURRENT_MODE intended OFFBOARD); the pilot's
+    centred sticks hold the vehicle; the first setpoint after the stall clears the fallback
+    (ClearCondition::WhenConditionClears) and PX4 is back in OFFBOARD by itself, as on PX4 SITL."""
+    h = harness(params={"COM_OBL_RC_ACT": 0})
+    js = Joystick()
+    _hover_offboard_with_sticks(h, js)
+    hold = js.also
+    js.also = None
+    t_stop = h.px4.commander.last_proof_of_life
+    h.run(t_stop + 0.99 - h.t, js, 0.02)
+    assert h.px4.mode == "OFFBOARD"
+    h.run(0.02, js, 0.02)
+    assert h.px4.mode == "POSCTL" and h.px4.user_nav == NavState.OFFBOARD and h.px4.failsafe
+    assert "Failsafe activated" in h.statustexts()
+    z0 = h.vehicle.state.position[2]
+    h.run(1.5, js, 0.05)
+    assert abs(h.vehicle.state.position[2] - z0) < 0.3  # Position mode holds with the centred sticks
+    hb = h.last("HEARTBEAT")
+    assert hb.system_status == M.MAV_STATE_CRITICAL and (hb.custom_mode >> 16) & 0xFF == 3
+    cm = h.last("CURRENT_MODE")
+    assert cm.custom_mode == custom_mode_of(NavState.POSCTL) and cm.intended_custom_mode == custom_mode_of(
+        NavState.OFFBOARD)
+    js.also = hold
+    h.run(0.02, js, 0.02)
+    assert h.px4.mode == "OFFBOARD" and not h.px4.failsafe  # back at the first setpoints
+    h.run(1.1, js, 0.05)
+    assert h.last("HEARTBEAT").system_status == M.MAV_STATE_ACTIVE
+
+
+def test_offboard_loss_fallback_without_sticks_descends(harness) -> None:
+    """COM_OBL_RC_ACT 0 without manual control: the fallback still reports POSCTL (modeCanRun does not check
+    manual control; the stick-loss failsafe is ignored because the sticks were missing at arming), but the
+    Position task cannot activate without sticks: FlightTaskDescend lands at MPC_LAND_SPEED, level, and the
+    vehicle auto-disarms after the landing."""
+    h = harness(params={"COM_OBL_RC_ACT": 0})
+    armed_offboard(h)
+    climb(h, -2.0, 5.0)
+    h.run(1.2)
+    assert h.px4.mode == "POSCTL" and h.px4.failsafe and h.px4.user_nav == NavState.OFFBOARD
+    h.run(1.0)
+    assert h.vehicle.state.velocity[2] == pytest.approx(0.7, abs=0.1)
+    assert h.last("ATTITUDE_TARGET").thrust > 0.3
+    while h.px4.armed and h.t < 20.0:
+        h.run(0.2)
+    assert not h.px4.armed and -h.vehicle.state.position[2] < 0.05
+    assert any("Disarmed by landing" in t for t in h.statustexts())
+
+
+def test_offboard_loss_hold_and_return(harness) -> None:
+    """COM_OBL_RC_ACT 5 (the emulator's default): Hold, and back to OFFBOARD with the setpoints."""
+    h = harness()
+    armed_offboard(h)
+    climb(h, -2.0, 5.0)
+    h.run(1.05)
+    assert h.px4.mode == "HOLD" and h.px4.failsafe
+    h.sat(RATES_ONLY, (0, 0, 0), 0.49)
+    h.run(0.004)
+    assert h.px4.mode == "OFFBOARD" and not h.px4.failsafe
+
+
+def test_stick_loss_holds_then_returns_and_stays_until_a_mode_change(harness) -> None:
+    """Manual control lost in POSCTL: NAV_RCL_ACT 2 (Return) after COM_FAIL_ACT_T in Hold; Return clears
+    OnModeChangeOrDisarm: with the sticks back PX4 stays in Return until the pilot switches mode. PX4 SITL did
+    the same."""
+    h = harness(params={"COM_FAIL_ACT_T": 2.0})
+    js = Joystick()
+    posctl_takeoff(h, js, 2.0)
+    h.run(2.0, js, 0.05)
+    js.on = False
+    t_last = h.px4.manual_control.setpoint.timestamp_sample
+    h.run(t_last + 0.55 - h.t)
+    assert h.px4.mode == "POSCTL"
+    h.run(0.1)
+    assert h.px4.mode == "HOLD" and h.px4.failsafe and h.px4.user_nav == NavState.POSCTL
+    assert "Failsafe activated: entering Hold for 2 seconds" in h.statustexts()
+    h.run(1.9)
+    assert h.px4.mode == "HOLD"
+    h.run(0.2)
+    assert h.px4.mode == "RTL"
+    js.on = True
+    h.run(1.0, js, 0.05)
+    assert h.px4.mode == "RTL" and h.px4.failsafe
+    assert h.command(SET_MODE, 1, 3) == ACC
+    assert h.px4.mode == "POSCTL" and not h.px4.failsafe
+
+
+@pytest.mark.parametrize(("except_bits", "failsafe"), [(0, True), (4, False)])
+def test_stick_loss_in_offboard_and_com_rcl_except(harness, except_bits: int, failsafe: bool) -> None:
+    """A pilot who took off and handed over to OFFBOARD loses the sticks: the stick-loss failsafe applies in
+    OFFBOARD too unless COM_RCL_EXCEPT has bit 2."""
+    h = harness(params={"COM_RCL_EXCEPT": except_bits})
+    js = Joystick()
+    _hover_offboard_with_sticks(h, js)
+    js.on = False
+    h.run(1.0, js, 0.02)
+    assert h.px4.failsafe is failsafe
+    assert h.px4.mode == ("HOLD" if failsafe else "OFFBOARD")
+
+
+def test_a_mode_switch_during_the_delayed_hold_takes_over(harness) -> None:
+    """During the stick-loss failsafe's Hold delay the user may take over by a mode switch (getSelectedAction:
+    AlwaysModeSwitchOnly): the action becomes a warning and the switched-to mode flies."""
+    h = harness()
+    js = Joystick()
+    posctl_takeoff(h, js, 2.0)
+    h.run(1.0, js, 0.05)
+    js.on = False
+    h.run(1.0)
+    assert h.px4.mode == "HOLD" and h.px4.failsafe
+    assert h.command(SET_MODE, 1, 4, 6) == ACC  # Land
+    assert h.px4.mode == "LAND" and not h.px4.failsafe and h.px4.commander.user_takeover

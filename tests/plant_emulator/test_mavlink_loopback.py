@@ -50,9 +50,13 @@ def test_heartbeat_and_identity(emulator) -> None:
     assert hb.type == M.MAV_TYPE_QUADROTOR and hb.autopilot == M.MAV_AUTOPILOT_PX4
     assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     assert hb.custom_mode == (4 << 16) | (3 << 24)
-    assert hb.system_status == M.MAV_STATE_STANDBY
+    # streams/HEARTBEAT.hpp: disarmed, STANDBY once the pre-flight checks pass (EKF2 up), UNINIT before
+    assert hb.system_status in (M.MAV_STATE_UNINIT, M.MAV_STATE_STANDBY)
     assert hb.get_msgbuf()[0] == 0xFD  # MAVLink 2 frame
     assert hb.get_signed() is False
+    mark = len(cli.log)
+    cli.pump_until(lambda c: c.sim_t > 1.1)
+    assert cli.wait("HEARTBEAT", after=mark).system_status == M.MAV_STATE_STANDBY
 
 
 def test_sends_to_the_configured_peer_before_anyone_talks() -> None:
@@ -138,9 +142,14 @@ def test_lockstep_runs_fast_with_a_client_and_at_real_time_without(emulator) -> 
     assert 0.4 < slow < 1.3
 
 
+#: SET_ATTITUDE_TARGET with the attitude and thrust only (roll, pitch and yaw rates ignored)
+ATTITUDE_ONLY = 7
+
+
 def test_lockstep_setpoint_applies_at_the_stopped_instant(emulator) -> None:
-    """ATTITUDE_TARGET at instant t reports the thrust answered to the ATTITUDE_QUATERNION of t - 4 ms:
-    no extra period of command delay."""
+    """An offboard attitude setpoint answering the ATTITUDE_QUATERNION of instant t is in effect at t: PX4's
+    ATTITUDE_TARGET carries vehicle_attitude_setpoint, which mavlink_receiver publishes as the message
+    arrives, stamped then (time_boot_ms = t, thrust = the one answered at t): no extra period of delay."""
     srv, cli = emulator(lockstep_timeout_s=1.0)
     fly_up(cli, 1.0)
     cli.pump_for_sim(3.0)
@@ -149,13 +158,14 @@ def test_lockstep_setpoint_applies_at_the_stopped_instant(emulator) -> None:
     def code(t_ms: int) -> float:
         return 0.45 + 0.001 * ((t_ms // 4) % 50)
 
-    cli.setpoint = lambda c: (RATES_ONLY, (0.0, 0.0, 0.0), code(c.last["ATTITUDE_QUATERNION"].time_boot_ms))
-    seen: list[tuple[int, float]] = []
-    cli.on_message = lambda c, m: seen.append((m.time_boot_ms, m.thrust)) if m.get_type() == "ATTITUDE_TARGET" else None
+    cli.setpoint = lambda c: (ATTITUDE_ONLY, (0.0, 0.0, 0.0), code(c.last["ATTITUDE_QUATERNION"].time_boot_ms))
+    seen: list[tuple[int, float, int]] = []
+    cli.on_message = lambda c, m: seen.append((m.time_boot_ms, m.thrust, c.sim_t)) \
+        if m.get_type() == "ATTITUDE_TARGET" else None
     cli.pump_for_sim(0.5)
     checked = 0
-    for t_ms, thrust in seen[5:]:
-        assert thrust == pytest.approx(code(t_ms - 4), abs=1e-6)
+    for t_ms, thrust, _ in seen[5:]:
+        assert thrust == pytest.approx(code(t_ms), abs=1e-6)
         checked += 1
     assert checked > 50
 
@@ -192,11 +202,12 @@ def test_link_cut_triggers_offboard_loss_and_hold(emulator) -> None:
     st = srv.wait_for(lambda s: s.t > t_cut + 2.0, 20.0)
     assert st.failsafe and st.mode == "HOLD"
     assert abs(st.position_ned[2] - z_before) < 0.7
-    # after the cut: telemetry is back and shows HOLD / CRITICAL
+    # after the cut the setpoints flow again: the mode fallback clears with its condition
+    # (ClearCondition::WhenConditionClears) and PX4 is back in OFFBOARD by itself, no longer in a failsafe
     cli.pump_until(lambda c: c.sim_t > t_cut + 3.5, 20.0)
     hb = cli.last["HEARTBEAT"]
-    assert (hb.custom_mode >> 16) & 0xFF == 4 and hb.custom_mode >> 24 == 3
-    assert hb.system_status == M.MAV_STATE_CRITICAL
+    assert (hb.custom_mode >> 16) & 0xFF == 6
+    assert hb.system_status == M.MAV_STATE_ACTIVE
     assert srv.stats().downlink["cut"] > 0
 
 

@@ -40,16 +40,22 @@ def test_heartbeat_content(harness) -> None:
     assert hb.type == M.MAV_TYPE_QUADROTOR and hb.autopilot == M.MAV_AUTOPILOT_PX4
     assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
-    assert hb.system_status == M.MAV_STATE_STANDBY
+    assert hb.system_status == M.MAV_STATE_UNINIT  # the pre-flight checks fail while EKF2 starts
     assert hb.custom_mode == (4 << 16) | (3 << 24)  # boots in Hold
+    # Hold: vehicle_control_mode auto -> AUTO | STABILIZE | GUIDED
+    assert hb.base_mode & 0x7F == (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_AUTO_ENABLED
+                                   | M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED)
     assert hb.mavlink_version == 3
+    h.run(1.01)
+    assert h.last("HEARTBEAT").system_status == M.MAV_STATE_STANDBY
     armed_offboard(h)
     h.run(1.01, stream)
     hb = h.last("HEARTBEAT")
     assert hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
     assert hb.system_status == M.MAV_STATE_ACTIVE
     assert (hb.custom_mode >> 16) & 0xFF == 6 and hb.custom_mode >> 24 == 0
-    assert hb.base_mode & M.MAV_MODE_FLAG_AUTO_ENABLED
+    # OFFBOARD with rate setpoints: no attitude, position or auto control -> no mode flag at all
+    assert hb.base_mode == M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_SAFETY_ARMED
     # frames carry increasing sequence numbers
     seqs = [m.get_seq() for m in h.out[-20:]]
     assert len(set(seqs)) > 10

@@ -232,9 +232,10 @@ def test_uplink_latency_delays_setpoints(emulator) -> None:
     assert cli.command(M.MAV_CMD_DO_SET_MODE, 1, 6) == M.MAV_RESULT_ACCEPTED
     assert cli.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
     assert cli.set_rate(M.MAVLINK_MSG_ID_ATTITUDE_TARGET, 250) == M.MAV_RESULT_ACCEPTED
+    cli.setpoint = lambda c: (7, (0.0, 0.0, 0.0), 0.0)  # attitude only: ATTITUDE_TARGET carries its thrust
     cli.pump_for_sim(0.3)
     t_step = cli.sim_t
-    cli.setpoint = lambda c: (RATES_ONLY, (0.0, 0.0, 0.0), 0.2)
+    cli.setpoint = lambda c: (7, (0.0, 0.0, 0.0), 0.2)
     seen: list[tuple[float, float]] = []
     cli.on_message = lambda c, m: seen.append((m.time_boot_ms / 1000, m.thrust)) if m.get_type() == "ATTITUDE_TARGET" \
         else None
