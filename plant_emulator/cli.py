@@ -3,13 +3,19 @@
     plant-emulator [--scenario NAME|FILE] [--lockstep | --speed X] [--bind HOST:PORT] [--peer HOST:PORT]
                    [--seed N] [--physics-hz N] [--param NAME=VALUE ...] [--duration S]
                    [--impairment FILE.yaml] [--estimator-startup-s S] [--local-z-offset M]
-                   [--signing-key HEX|PASSPHRASE | --signing-key-file FILE] [--quiet]
+                   [--signing-key HEX|PASSPHRASE | --signing-key-file FILE]
+                   [--gcs-bind HOST:PORT [--gcs-peer HOST:PORT|none]] [--quiet]
 
 Defaults mimic PX4 SITL's onboard link: bound on 127.0.0.1:14580, sending to 127.0.0.1:14540 until a
 client is heard, then to the first client for good (PX4's latch: at once for a localhost partner, after
 3 s otherwise). Prints a one-line live status (mode, armed, landed state, altitude, simulated
 time, real-time factor): rewritten in place on a terminal, one plain line per second otherwise.
 Ctrl-C or SIGTERM stops it cleanly (exit code 0).
+
+``--gcs-bind`` adds PX4 SITL's second MAVLink instance, the GCS link (SITL: ``--gcs-bind 127.0.0.1:18570
+--gcs-peer 127.0.0.1:14550``; the peer defaults to 127.0.0.1:14550): a ground station or a pilot's joystick
+(MANUAL_CONTROL, taken as the sticks with the default COM_RC_IN_MODE 1) connects there, e.g.
+``plant_emulator.pilot.Pilot("udpin:127.0.0.1:14550")``.
 
 ``--estimator-startup-s`` overrides the scenario's EKF2 start-up (``px4_sih_quadx``: 36 s as on PX4 SITL,
 during which there is no attitude or position telemetry and arming is refused); ``--param`` also sets
@@ -99,6 +105,10 @@ def build_parser() -> argparse.ArgumentParser:
     sk.add_argument("--signing-key-file", type=Path, metavar="FILE",
                     help="the same key from a file: 32 raw bytes, 64 hex digits or a passphrase "
                          "('-': read it from stdin)")
+    ap.add_argument("--gcs-bind", type=_hostport, default=None, metavar="HOST:PORT",
+                    help="run the GCS link too, bound here (PX4 SITL: 127.0.0.1:18570); default: no GCS link")
+    ap.add_argument("--gcs-peer", default="127.0.0.1:14550", metavar="HOST:PORT",
+                    help="where the GCS link sends until a GCS is heard (default 127.0.0.1:14550; 'none': wait)")
     ap.add_argument("--status-hz", type=float, default=4.0, help="status line refresh rate on a terminal")
     ap.add_argument("--quiet", action="store_true", help="no status output")
     return ap
@@ -120,6 +130,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("\n".join(list_scenarios()))
         return 0
     peer = None if str(a.peer).lower() in ("none", "") else _hostport(a.peer)
+    gcs_peer = None if str(a.gcs_peer).lower() in ("none", "") else _hostport(a.gcs_peer)
     impairment = None
     if a.impairment is not None:
         try:
@@ -145,7 +156,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         srv = EmulatorServer(scenario=a.scenario, bind=a.bind, peer=peer, lockstep=a.lockstep, speed=a.speed,
                              seed=a.seed, physics_hz=a.physics_hz, impairment=impairment, params=dict(a.param),
                              estimator_startup_s=a.estimator_startup_s, local_z_offset_m=a.local_z_offset,
-                             lockstep_engaged_timeout_s=a.lockstep_timeout, signing=signing)
+                             lockstep_engaged_timeout_s=a.lockstep_timeout, signing=signing,
+                             gcs_bind=a.gcs_bind, gcs_peer=gcs_peer if a.gcs_bind is not None else None)
         srv.open()
     except ScenarioError as exc:
         print(f"plant-emulator: {exc}", file=sys.stderr)
@@ -174,6 +186,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"plant-emulator: scenario {srv.scenario.name}, {'lockstep' if a.lockstep else f'speed {a.speed:g}x'}, "
               f"physics {srv.physics_hz:g} Hz, listening on {ep.bound_address[0]}:{ep.bound_port}, "  # type: ignore[union-attr]
               f"sending to {peer[0] + ':' + str(peer[1]) if peer else 'the first client'}", flush=True)
+        gep = srv.gcs_endpoint
+        if gep is not None:
+            print(f"plant-emulator: GCS link listening on {gep.bound_address[0]}:{gep.bound_port}, sending to "
+                  f"{gcs_peer[0] + ':' + str(gcs_peer[1]) if gcs_peer else 'the first GCS'}", flush=True)
     code = 0
     srv.start(a.duration)
     try:

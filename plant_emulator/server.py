@@ -9,6 +9,21 @@ Usage (tests run it in a background thread)::
         ...
         srv.status().mode, srv.sim_time
 
+The GCS link
+------------
+With ``gcs_bind`` (and ``gcs_peer``, where it sends until a client is heard) the emulator has PX4 SITL's
+second MAVLink instance, the GCS link (SITL: bound on 18570, sending to 14550): its own UDP socket, client
+latch, stream set (normal mode, SITL's rates), sequence counter and replies; both links drive the same
+commander. A pilot's MANUAL_CONTROL and commands come this way. The link impairment, the lockstep gate and
+MAVLink signing apply to the onboard link only: the GCS link never releases or stops the clock, so in
+lockstep a GCS must keep up with the simulated time by itself (:mod:`plant_emulator.pilot` does).
+
+Recording
+---------
+:attr:`EmulatorServer.record` (a :class:`plant_emulator.recorder.Recorder`) keeps the simulated time of every
+HEARTBEAT sent on the onboard link with the nav state it showed, every SET_ATTITUDE_TARGET received on the
+onboard link, and every command received on either link.
+
 Event loop
 ----------
 Physics advances in whole steps of ``1/physics_hz`` from one event to the next (the SIH twin runs its
@@ -47,6 +62,7 @@ from __future__ import annotations
 
 import logging
 import math
+import select
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
@@ -57,6 +73,7 @@ from typing import Any
 from .mavlink_main import EPS_T
 from .mavlink_signing import SigningKey, enable_signing, signing_counts
 from .px4 import MSG_ATTITUDE_QUATERNION, MSG_SET_ATTITUDE_TARGET, Px4, Px4Config, Px4Status, crc_x25, mavlink
+from .recorder import Recorder
 from .scenario import Scenario, load_scenario
 from .vehicle import make_vehicle
 from .wire import (
@@ -134,6 +151,9 @@ class ServerStats:
     signing: dict[str, int] | None = None  # with a signing key: mavlink_signing.signing_counts of the uplink
     rx_unlatched: int = 0  # datagrams dropped before the latch
     rx_foreign: int = 0  # datagrams from other addresses after it (parsed, never answered)
+    gcs_client: tuple[str, int] | None = None  # the GCS link's latched client, None before (or no GCS link)
+    gcs_rx_datagrams: int = 0
+    gcs_tx_datagrams: int = 0
 
 
 class EmulatorServer:
@@ -163,6 +183,11 @@ class EmulatorServer:
         pack_datagrams: send the messages of one instant in as few datagrams as possible (at most
             ``max_datagram_bytes`` each), as PX4's UDP link does; False: one message per datagram.
             Impairment (loss, duplication, delay) applies per datagram.
+        gcs_bind: the GCS link's local UDP address (PX4 SITL: 127.0.0.1:18570; port 0 picks a free one,
+            :attr:`gcs_bound_port`); None: no GCS link.
+        gcs_peer: where the GCS link sends until a GCS is heard (PX4 SITL: 127.0.0.1:14550); None: wait for one.
+        gcs_sitl_rates: the GCS link's streams as SITL's start script sets them (else the normal mode's).
+        record_maxlen: how many records of each kind :attr:`record` keeps.
     """
 
     def __init__(self, scenario: str | Scenario = "px4_sih_quadx", bind: tuple[str, int] = ("127.0.0.1", 14580),
@@ -173,7 +198,9 @@ class EmulatorServer:
                  lockstep_timeout_s: float | None = None, control_hz: float = 250.0,
                  lockstep_engaged_timeout_s: float = 0.5,
                  pack_datagrams: bool = True, max_datagram_bytes: int = 1200,
-                 signing: SigningKey | None = None) -> None:
+                 signing: SigningKey | None = None, gcs_bind: tuple[str, int] | None = None,
+                 gcs_peer: tuple[str, int] | None = None, gcs_sitl_rates: bool = True,
+                 record_maxlen: int = 200_000) -> None:
         self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         physics_hz = float(physics_hz)
         if not (math.isfinite(physics_hz) and physics_hz > 0):
@@ -188,8 +215,12 @@ class EmulatorServer:
         self.impairment: Impairment = impairment
         cfg = Px4Config(estimator_startup_s=None if estimator_startup_s is None else float(estimator_startup_s),
                         local_z_offset_m=float(local_z_offset_m), control_hz=float(control_hz),
-                        max_stream_hz=self.physics_hz)
-        self.px4 = Px4(self.vehicle, params=params, config=cfg, stream_suppressed=self._stream_suppressed)
+                        max_stream_hz=self.physics_hz, gcs_link=gcs_bind is not None,
+                        gcs_sitl_rates=bool(gcs_sitl_rates))
+        #: the record of heartbeats, setpoints and commands (plant_emulator.recorder)
+        self.record = Recorder(record_maxlen)
+        self.px4 = Px4(self.vehicle, params=params, config=cfg, stream_suppressed=self._stream_suppressed,
+                       recorder=self.record)
         self._rate_loop = rate_loop
         self._reboot_down_s: float | None = None  # a reboot asked for (see reboot())
         self.reboots = 0
@@ -205,6 +236,12 @@ class EmulatorServer:
         self.gate = LockstepGate()
         self.lock = threading.RLock()
         self.endpoint: UdpEndpoint | None = None
+        self.gcs_bind = None if gcs_bind is None else (gcs_bind[0], int(gcs_bind[1]))
+        self.gcs_peer = None if gcs_peer is None else (gcs_peer[0], int(gcs_peer[1]))
+        #: the GCS link's socket (None without a GCS link)
+        self.gcs_endpoint: UdpEndpoint | None = None
+        self._gcs_parser = mavlink.MAVLink(None)
+        self._gcs_parser.robust_parsing = True
         self.error: BaseException | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -231,6 +268,13 @@ class EmulatorServer:
         """Bind the socket (done by :meth:`start` / :meth:`run` if needed)."""
         if self.endpoint is None:
             self.endpoint = UdpEndpoint(self.bind, self.peer)
+        if self.gcs_bind is not None and self.gcs_endpoint is None:
+            try:
+                self.gcs_endpoint = UdpEndpoint(self.gcs_bind, self.gcs_peer)
+            except OSError:
+                self.endpoint.close()
+                self.endpoint = None
+                raise
 
     @property
     def bound_port(self) -> int:
@@ -238,6 +282,14 @@ class EmulatorServer:
         self.open()
         assert self.endpoint is not None
         return self.endpoint.bound_port
+
+    @property
+    def gcs_bound_port(self) -> int:
+        """The GCS link's local UDP port (after :meth:`open` / :meth:`start`); raises without a GCS link."""
+        self.open()
+        if self.gcs_endpoint is None:
+            raise RuntimeError("no GCS link (gcs_bind is None)")
+        return self.gcs_endpoint.bound_port
 
     def start(self, duration_s: float | None = None) -> EmulatorServer:
         """Run the loop in a daemon thread (for ``duration_s`` of simulated time, None: until
@@ -261,6 +313,9 @@ class EmulatorServer:
         if self.endpoint is not None:
             self.endpoint.close()
             self.endpoint = None
+        if self.gcs_endpoint is not None:
+            self.gcs_endpoint.close()
+            self.gcs_endpoint = None
 
     def __enter__(self) -> EmulatorServer:
         return self.start()
@@ -333,7 +388,8 @@ class EmulatorServer:
         kept = dict(old.params.values)
         self.vehicle = make_vehicle(self.scenario, physics_hz=self.physics_hz, rate_loop=self._rate_loop,
                                     seed=self.seed + 1000 * (self.reboots + 1))
-        self.px4 = Px4(self.vehicle, params=kept, config=old.config, stream_suppressed=self._stream_suppressed)
+        self.px4 = Px4(self.vehicle, params=kept, config=old.config, stream_suppressed=self._stream_suppressed,
+                       recorder=self.record)
         if self.signing is not None:
             enable_signing(self.px4.mavlink_out.mav, self.signing, sign_outgoing=True)
         self.impairment.cuts = [Window(0.0, float(down_s))]
@@ -341,7 +397,10 @@ class EmulatorServer:
         self._up, self._down = make_channels(self.impairment, self.seed + 1000 * (self.reboots + 1))
         if self.endpoint is not None:
             self.endpoint.client = None
+        if self.gcs_endpoint is not None:
+            self.gcs_endpoint.client = None
         self._reset_parser()
+        self._reset_parser(self._gcs_parser)
         self.gate.armed = False
         self._sync_lost = False
         self.clock.reset(self.vehicle.t)
@@ -395,6 +454,7 @@ class EmulatorServer:
     def stats(self) -> ServerStats:
         with self.lock:
             ep = self.endpoint
+            gep = self.gcs_endpoint
             wall = max(time.monotonic() - self._wall_start, 1e-9) if self._wall_start else 0.0
             sim = self.vehicle.t - self._sim_start
             return ServerStats(
@@ -405,7 +465,9 @@ class EmulatorServer:
                 overruns=self.clock.overruns, uplink=dict(vars(self._up.stats)), downlink=dict(vars(self._down.stats)),
                 client=ep.client if ep else None, rx_unlatched=ep.rx_unlatched if ep else 0,
                 rx_foreign=ep.rx_foreign if ep else 0,
-                signing=signing_counts(self._parser) if self.signing is not None else None)
+                signing=signing_counts(self._parser) if self.signing is not None else None,
+                gcs_client=gep.client if gep else None, gcs_rx_datagrams=gep.rx_datagrams if gep else 0,
+                gcs_tx_datagrams=gep.tx_datagrams if gep else 0)
 
     # ---------------------------------------------------------------------------------------------
     # The loop
@@ -422,26 +484,29 @@ class EmulatorServer:
         iv = self.px4.aq_interval
         return iv if iv > 0 else _VIRTUAL_SYNC_S
 
-    def _reset_parser(self) -> None:
-        p = self._parser
+    def _reset_parser(self, parser: Any = None) -> None:
+        p = self._parser if parser is None else parser
         p.buf = bytearray()
         p.buf_index = 0
         p.expected_length = mavlink.HEADER_LEN_V1 + 2
         p.have_prefix_error = False
 
-    def _decode(self, datagram: bytes) -> list[Any]:
-        fast = fast_decode_set_attitude_target(datagram) if self.signing is None else None
-        if fast is not None:
-            return [fast]
+    def _decode(self, datagram: bytes, parser: Any = None) -> list[Any]:
+        """The good messages of a datagram (the onboard link's parser unless another is given)."""
+        if parser is None:
+            parser = self._parser
+            fast = fast_decode_set_attitude_target(datagram) if self.signing is None else None
+            if fast is not None:
+                return [fast]
         try:
-            msgs = self._parser.parse_buffer(datagram) or []
+            msgs = parser.parse_buffer(datagram) or []
         except Exception:  # noqa: BLE001 - malformed input
             self._rx_bad += 1
-            self._reset_parser()
+            self._reset_parser(parser)
             return []
         # A datagram is a unit: never let a truncated frame swallow the next datagram's start.
-        if self._parser.buf_len() > 0:
-            self._reset_parser()
+        if parser.buf_len() > 0:
+            self._reset_parser(parser)
         good = []
         for m in msgs:
             if m.get_msgId() < 0 or m.get_type().startswith("UNKNOWN") or m.get_type() == "BAD_DATA":
@@ -496,10 +561,22 @@ class EmulatorServer:
                 self._sync_lost = bool(down.last_dropped) and not delivered
         return sync
 
-    def _receive(self) -> None:
-        ep = self.endpoint
+    def _read(self, ep: UdpEndpoint | None) -> list[bytes]:
+        """The datagrams waiting on a link's socket (its client latch runs on the vehicle's clock)."""
         assert ep is not None
-        datagrams = ep.recv_all(now_s=self.vehicle.t - self._sim_start)
+        return ep.recv_all(now_s=self.vehicle.t - self._sim_start)
+
+    def _flush_replies(self, t: float) -> None:
+        """Send the replies both links produced while messages were handled."""
+        px4 = self.px4
+        out = px4.take_outbox()
+        if out:
+            self._send_out(t, out)
+        if self.gcs_endpoint is not None:
+            self._send_gcs(px4.take_outbox("gcs"))
+
+    def _receive(self) -> None:
+        datagrams = self._read(self.endpoint)
         if not datagrams:
             return
         with self.lock:
@@ -523,9 +600,39 @@ class EmulatorServer:
                     for payload, _ in up.submit(t, msgs):
                         for m in payload:
                             px4.handle(m, t)
-            out = px4.take_outbox()
-            if out:
-                self._send_out(t, out)
+            self._flush_replies(t)
+
+    def _send_gcs(self, out: list[tuple[int, bytes]]) -> None:
+        """Send the GCS link's messages (packed into datagrams; no impairment)."""
+        g = self.gcs_endpoint
+        if not out or g is None:
+            return
+        for _, data in self._datagrams(out):
+            g.send(data)
+
+    def _receive_gcs(self) -> None:
+        """Read and handle the GCS link's datagrams at the current simulated time (never a lockstep release)."""
+        datagrams = self._read(self.gcs_endpoint)
+        if not datagrams:
+            return
+        with self.lock:
+            t = self.vehicle.t
+            for d in datagrams:
+                msgs = self._decode(d, self._gcs_parser)
+                self._rx_messages += len(msgs)
+                for m in msgs:
+                    self.px4.handle(m, t, "gcs")
+            self._flush_replies(t)
+
+    def _wait_any(self, timeout_s: float) -> tuple[bool, bool]:
+        """Block up to timeout_s (wall) for a datagram on either link: (onboard readable, GCS readable)."""
+        ep = self.endpoint
+        assert ep is not None
+        g = self.gcs_endpoint
+        if g is None:
+            return ep.wait_readable(timeout_s), False
+        r, _, _ = select.select([ep.sock, g.sock], [], [], max(0.0, timeout_s))
+        return ep.sock in r, g.sock in r
 
     def _instant(self, t: float) -> None:
         """Everything due at simulated time t (lock held)."""
@@ -537,6 +644,8 @@ class EmulatorServer:
                     px4.handle(m, t)
         out = px4.on_time(t)
         sync = self._send_out(t, out) if out else False
+        if self.gcs_endpoint is not None:
+            self._send_gcs(px4.take_outbox("gcs"))
         down = self._down
         if down._q and down.next_release() <= t + 1e-12:
             ep = self.endpoint
@@ -587,14 +696,21 @@ class EmulatorServer:
             if gate.armed:  # lockstep: the clock is stopped until the client answers (or timeout)
                 rem = gate.remaining()
                 if rem > 0.0:
-                    if ep.wait_readable(min(rem, 0.05)):
+                    onboard, gcs = self._wait_any(min(rem, 0.05))
+                    if gcs:
+                        self._receive_gcs()
+                    if onboard:
                         self._receive()
                     if gate.armed:
                         continue
-            elif ep.wait_readable(0.0):
-                self._receive()
-                if gate.armed:
-                    continue
+            else:
+                onboard, gcs = self._wait_any(0.0)
+                if gcs:
+                    self._receive_gcs()
+                if onboard:
+                    self._receive()
+                    if gate.armed:
+                        continue
             wait = 0.0
             with lock:
                 t = veh.t
@@ -623,4 +739,4 @@ class EmulatorServer:
                         self._steps += n
                     self._instant(veh.t)
             if wait > 0.0:
-                ep.wait_readable(wait)
+                self._wait_any(wait)
