@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from plant_emulator.px4 import (
@@ -17,9 +19,13 @@ from .conftest import (
     DEN,
     FAIL,
     NAN,
+    RATES_ONLY,
+    SET_MODE,
     Harness,
+    Joystick,
     M,
     armed_offboard,
+    posctl_takeoff,
     stream,
 )
 
@@ -167,3 +173,125 @@ def test_set_message_interval_rules(harness) -> None:
     assert h.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 1000) == FAIL
     r = h.send(h.tx.command_long_encode(1, 1, M.MAV_CMD_GET_MESSAGE_INTERVAL, 0, 30, 0, 0, 0, 0, 0, 0))
     assert r[0].get_type() == "MESSAGE_INTERVAL" and r[0].interval_us == 10000
+
+
+# --------------------------------------------------------------------------------------------------
+# ATTITUDE_TARGET, CURRENT_MODE, SYS_STATUS's RC bits, the GCS link's streams
+# --------------------------------------------------------------------------------------------------
+
+
+def test_attitude_target_in_offboard_rate_mode_is_stale_as_on_px4(harness) -> None:
+    """ATTITUDE_TARGET.hpp: in OFFBOARD with rate setpoints nothing publishes vehicle_attitude_setpoint: the
+    stream sends nothing for 500 ms, then with each new rate setpoint the current body rates but the last
+    attitude setpoint's q, thrust and time (measured on PX4 SITL: POSCTL's 0.48 and its time for seconds)."""
+    h = harness()
+    js = Joystick()
+    posctl_takeoff(h, js, 2.0)
+    h.run(2.0, js, 0.05)
+    at = h.last("ATTITUDE_TARGET")
+    hover_thrust = at.thrust
+    assert at.thrust == pytest.approx(h.px4.output.thrust01, abs=0.02)  # POSCTL: the thrust the vehicle gets
+
+    def rates(hh) -> None:
+        hh.sat(RATES_ONLY, (0.05, -0.02, 0.01), 0.6)
+    js.also = rates
+    h.run(0.3, js, 0.02)
+    assert h.command(SET_MODE, 1, 6) == ACC
+    t_switch = h.t
+    n0 = len(h.of_type("ATTITUDE_TARGET"))
+    h.run(0.45, js, 0.02)
+    assert len(h.of_type("ATTITUDE_TARGET")) <= n0 + 1  # at most the one of the switch instant
+    h.run(0.3, js, 0.02)
+    at = h.last("ATTITUDE_TARGET")
+    assert at.time_boot_ms <= t_switch * 1000 + 5  # the stale attitude setpoint's time
+    assert at.thrust == pytest.approx(hover_thrust, abs=0.03) and at.thrust != pytest.approx(0.6, abs=0.01)
+    assert (at.body_roll_rate, at.body_pitch_rate, at.body_yaw_rate) == pytest.approx((0.05, -0.02, 0.01))
+    assert h.px4.output.thrust01 == pytest.approx(0.6)  # what the vehicle gets
+    assert at.type_mask == 0
+
+
+def test_attitude_target_in_offboard_attitude_mode_carries_the_setpoint(harness) -> None:
+    h = harness()
+    armed_offboard(h)
+    roll = 0.1
+    q = (math.cos(roll / 2), math.sin(roll / 2), 0.0, 0.0)
+    h.run(0.5, lambda hh: hh.sat(7, (0, 0, 0), 0.3, q=q), 0.02)
+    at = h.last("ATTITUDE_TARGET")
+    assert at.thrust == pytest.approx(0.3) and list(at.q) == pytest.approx(list(q), abs=1e-6)
+    assert at.time_boot_ms == pytest.approx(h.t * 1000, abs=110)
+
+
+def test_current_mode_and_heartbeat_show_the_intention_and_the_failsafe(harness) -> None:
+    """CURRENT_MODE (0.5 Hz on both links, on vehicle_status publications): custom_mode of the nav state,
+    intended_custom_mode of the user's intention."""
+    h = harness()
+    h.run(4.1)
+    assert len(h.of_type("CURRENT_MODE")) == pytest.approx(2, abs=1)
+    cm = h.last("CURRENT_MODE")
+    assert cm.custom_mode == cm.intended_custom_mode == (4 << 16) | (3 << 24) and cm.standard_mode == 0
+    assert h.command(M.MAV_CMD_NAV_LAND) == ACC
+    assert h.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, 436, 100000) == ACC
+    h.run(0.3)
+    assert h.last("CURRENT_MODE").standard_mode == 8  # LAND
+
+
+def test_sys_status_rc_receiver_bits_follow_manual_control(harness) -> None:
+    """SYS_STATUS RC_RECEIVER (a MAVLink joystick is the remote control): enabled always; present and healthy
+    only with manual control (PX4 SITL: present 0 / enabled 1 / health 0 without sticks, 1 / 1 / 1 with)."""
+    h = harness()
+    h.run(1.2)
+    rc = M.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+    s = h.last("SYS_STATUS")
+    assert (s.onboard_control_sensors_present & rc, s.onboard_control_sensors_enabled & rc,
+            s.onboard_control_sensors_health & rc) == (0, rc, 0)
+    assert s.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK  # Hold can arm
+    js = Joystick()
+    h.run(0.5, js, 0.05)
+    s = h.last("SYS_STATUS")
+    assert s.onboard_control_sensors_present & rc and s.onboard_control_sensors_health & rc
+    js.on = False
+    h.run(1.0, js, 0.05)
+    s = h.last("SYS_STATUS")
+    assert not s.onboard_control_sensors_present & rc and not s.onboard_control_sensors_health & rc
+    # POSCTL (selected by the joystick) cannot arm without it: no PREARM_CHECK, HEARTBEAT UNINIT
+    assert h.px4.mode == "POSCTL" and not s.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
+    h.run(1.0)
+    assert h.last("HEARTBEAT").system_status == M.MAV_STATE_UNINIT
+
+
+def test_gcs_link_streams_are_the_normal_modes_with_sitl_rates(harness) -> None:
+    """The GCS link: normal mode's defaults with SITL's 50 Hz attitude / position / ATTITUDE_TARGET (PX4 SITL
+    measured 50.3 Hz ATTITUDE, ATTITUDE_QUATERNION, GLOBAL_POSITION_INT, LOCAL_POSITION_NED, 50.5
+    ATTITUDE_TARGET, 1 Hz SYS_STATUS, EXTENDED_SYS_STATE, ALTITUDE, HEARTBEAT, 0.5 Hz CURRENT_MODE,
+    HOME_POSITION, BATTERY_STATUS), its own sequence numbers; SET_MESSAGE_INTERVAL and commands on it are
+    answered on it and leave the onboard link's streams alone."""
+    h = harness(gcs_link=True)
+    h.run(1.5)
+    t0 = 2.0
+    h.run(t0 + 4.0 - h.t)
+    counts: dict[str, int] = {}
+    for m in h.gcs_out:
+        tb = getattr(m, "time_boot_ms", None)
+        if tb is None or t0 * 1000 <= tb < (t0 + 4.0) * 1000:
+            counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
+    for name, hz in (("ATTITUDE", 50), ("ATTITUDE_QUATERNION", 50), ("GLOBAL_POSITION_INT", 50),
+                     ("LOCAL_POSITION_NED", 50), ("ATTITUDE_TARGET", 50)):
+        assert counts[name] / 4.0 == pytest.approx(hz, rel=0.05), name
+    assert "HIGHRES_IMU" not in counts and "ODOMETRY" not in counts and "TIMESYNC" not in counts
+    n = {k: len(h.of_type(k, "gcs")) for k in ("SYS_STATUS", "HEARTBEAT", "CURRENT_MODE", "EXTENDED_SYS_STATE")}
+    assert n["SYS_STATUS"] == pytest.approx(6, abs=1) and n["HEARTBEAT"] == pytest.approx(6, abs=1)
+    assert n["CURRENT_MODE"] == pytest.approx(3, abs=1) and n["EXTENDED_SYS_STATE"] == pytest.approx(6, abs=1)
+    seqs = [m.get_seq() for m in h.gcs_out[-30:]]
+    assert all((b - a) % 256 == 1 for a, b in zip(seqs, seqs[1:]))  # one counter per link
+    # SET_MESSAGE_INTERVAL on the GCS link: acked there, only its own stream changes
+    mark = len(h.out)
+    assert h.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_TIMESYNC, 20000, link="gcs") == ACC
+    assert not [m for m in h.out[mark:] if m.get_type() == "COMMAND_ACK"]
+    assert h.px4.links["gcs"].streams.stream_interval("TIMESYNC") == pytest.approx(0.02)
+    assert h.px4.stream_interval("TIMESYNC") == pytest.approx(0.1)
+    h.run(1.0)
+    assert len([m for m in h.gcs_out if m.get_type() == "TIMESYNC"]) == pytest.approx(50, abs=2)
+    # commanders' texts go out on both links
+    assert h.command(ARM, 1, link="gcs") == ACC
+    assert "Armed by external command\t" in [m.text for m in h.of_type("STATUSTEXT", "gcs")]
+    assert "Armed by external command\t" in [m.text for m in h.of_type("STATUSTEXT")]
