@@ -57,7 +57,7 @@ from .manual_control import ManualControl
 from .mathlib import AlphaFilter, SlewRate, constrain, euler, expo_deadzone, quat_from_yaw, sqrt_linear, wrap_pi
 from .mavlink_parameters import ParamStore
 from .mc_att_control import ManualAttitude, RateSetpointOutput, attitude_rates
-from .mc_pos_control import PositionControl, TakeoffHandling, TakeoffState
+from .mc_pos_control import IDLE_THRUST, PositionControl, TakeoffHandling, TakeoffState
 from .motion_planning import ManualVelocitySmoothingZ
 from .uorb import OffboardSetpoint, Sample
 
@@ -456,8 +456,8 @@ class FlightModeManager:
             return
         q = quat_from_yaw(euler(m.q)[2])
         out = self.output
-        out.publish_attitude(q, 0.0)
-        out.publish_rates(attitude_rates(self.params, m.q, q), 0.0)
+        out.publish_attitude(q, IDLE_THRUST)
+        out.publish_rates(attitude_rates(self.params, m.q, q), IDLE_THRUST)
 
     def update(self, t: float, dt: float, m: Sample, nav: int, home: tuple[float, float, float] | None,
                measure: Callable[[], Sample], manual_control_lost: bool = True) -> tuple[bool, bool]:
@@ -503,7 +503,7 @@ class FlightModeManager:
                 self.hold_yaw = yaw = wrap_pi(self.hold_yaw + sp.yaw_rate * dt)
             rates, thr = self.pc.update(p, m, dt, vsp, sp.acc, yaw, sp.yaw_rate or 0.0)
             if self.land.maybe_landed and not (vsp[2] is not None and vsp[2] < -0.1):
-                rates, thr = (0.0, 0.0, 0.0), 0.0
+                rates, thr = (0.0, 0.0, 0.0), IDLE_THRUST
             out.publish_attitude(self.pc.q_sp, thr)
             out.command(rates, thr, 0)
             return True, vsp[2] is not None and vsp[2] > 0.3
@@ -516,8 +516,8 @@ class FlightModeManager:
         vel_ff: tuple[float | None, float | None, float | None] = (None, None, None)
         if nav == NavState.AUTO_LOITER:
             if self.land.landed:
-                out.publish_attitude(quat_from_yaw(self.hold_yaw), 0.0)
-                out.command((0.0, 0.0, 0.0), 0.0, 0)  # PX4 idles on the ground in auto modes
+                out.publish_attitude(quat_from_yaw(self.hold_yaw), IDLE_THRUST)
+                out.command((0.0, 0.0, 0.0), IDLE_THRUST, 0)  # PX4 idles on the ground in auto modes
                 self.hold_target = m.pos
                 self.pc.reset()
                 return True, False
@@ -554,8 +554,8 @@ class FlightModeManager:
                                     integrate=not self.land.maybe_landed)
         in_descend = vsp[2] is not None and vsp[2] > 0.3
         if self.land.maybe_landed and nav != NavState.AUTO_TAKEOFF:
-            rates, thr = (0.0, 0.0, 0.0), 0.0  # "if maybe_landed, mc_pos_control goes into idle"
-            out.publish_attitude(quat_from_yaw(self.hold_yaw), 0.0)
+            rates, thr = (0.0, 0.0, 0.0), IDLE_THRUST  # "if maybe_landed, mc_pos_control goes into idle"
+            out.publish_attitude(quat_from_yaw(self.hold_yaw), thr)
         else:
             out.publish_attitude(self.pc.q_sp, thr)
         out.command(rates, thr, 0)
@@ -614,8 +614,8 @@ class FlightModeManager:
             pc.reset()
             q = quat_from_yaw(yaw)
             pc.vel_sp = [None, None, None]
-            out.publish_attitude(q, 0.0)
-            out.command(attitude_rates(p, m.q, q, 0.0), 0.0, 0)
+            out.publish_attitude(q, IDLE_THRUST)
+            out.command(attitude_rates(p, m.q, q, 0.0), IDLE_THRUST, 0)
             return True, self._manual_descend
         if to.state == TakeoffState.RAMPUP and vel[2] is not None:
             acc[2] = None

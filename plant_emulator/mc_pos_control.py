@@ -14,8 +14,9 @@ the flight tasks' velocity feedback).
 
 :class:`TakeoffHandling` (``Takeoff/Takeoff.cpp``), used for the manual modes: disarmed -> spool-up (armed
 for COM_SPOOLUP_TIME) -> ready for take-off -> ramp-up (the flight task wants to take off) -> flight, back to
-ready for take-off when landed. Until the ramp-up the controller idles (zero thrust, level, integrators
-reset: ``MulticopterPositionControl::Run`` sets a 100 m/s^2 downward acceleration); during the ramp-up the
+ready for take-off when landed. Until the ramp-up the controller idles (the least thrust, :data:`IDLE_THRUST`,
+level, integrators reset: ``MulticopterPositionControl::Run`` sets a 100 m/s^2 downward acceleration); during
+the ramp-up the
 upward velocity limit rises linearly over MPC_TKO_RAMP_T from -g / MPC_Z_VEL_P_ACC (which cancels gravity:
 zero thrust) to the flight task's limit, so the thrust ramps up smoothly; before the flight the tilt is
 limited to MPC_TILTMAX_LND and the thrust may go down to 0 (MPC_THR_MIN in flight).
@@ -30,7 +31,11 @@ from .mavlink_parameters import ParamStore
 from .mc_att_control import attitude_rates
 from .uorb import Sample
 
-__all__ = ["PositionControl", "TakeoffHandling", "TakeoffState"]
+__all__ = ["IDLE_THRUST", "PositionControl", "TakeoffHandling", "TakeoffState"]
+
+#: the least thrust the position controller gives (PositionControl::setThrustLimits: at least 10e-4, so that the
+#: thrust vector keeps a direction): what ATTITUDE_TARGET shows on the ground and disarmed (PX4 SITL: 0.001)
+IDLE_THRUST = 1e-3
 
 
 class TakeoffState:

@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from plant_emulator.mc_pos_control import TakeoffState
+from plant_emulator.mc_pos_control import IDLE_THRUST, TakeoffState
 from plant_emulator.px4 import (
     LANDED_LANDING,
     LANDED_ON_GROUND,
@@ -122,7 +122,7 @@ def test_posctl_takeoff_idles_until_spooled_up_then_ramps_and_hovers(harness) ->
     assert h.px4.mode == "POSCTL" and h.command(ARM, 1) == ACC
     js.z = 850
     h.run(0.9, js, 0.05)  # still spooling up
-    assert h.px4.output.thrust01 == 0.0 and h.px4.flight.takeoff.state == TakeoffState.SPOOLUP
+    assert h.px4.output.thrust01 == IDLE_THRUST and h.px4.flight.takeoff.state == TakeoffState.SPOOLUP
     assert h.px4.landed_state == LANDED_ON_GROUND
     h.run(0.2, js, 0.05)
     assert h.px4.flight.takeoff.state == TakeoffState.RAMPUP

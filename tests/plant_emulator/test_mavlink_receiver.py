@@ -62,7 +62,7 @@ def test_rates_are_applied_only_in_offboard(harness) -> None:
     assert h.command(ARM, 1) == ACC  # Hold on the ground: idle
     h.sat(RATES_ONLY, (0.5, 0.0, 0.0), 0.8)
     h.run(0.1)
-    assert h.vehicle.thrust_cmd_n == pytest.approx(0.0)
+    assert h.vehicle.thrust_cmd_n == pytest.approx(0.001 * 20.0)  # Hold's idle: PositionControl's least thrust
     assert h.px4.offboard_available(h.t)  # but it is a proof of life
     assert h.command(SET_MODE, 1, 6) == ACC
     h.sat(RATES_ONLY, (0.0, 0.0, 0.0), 0.8)

@@ -210,6 +210,22 @@ def test_attitude_target_in_offboard_rate_mode_is_stale_as_on_px4(harness) -> No
     assert at.type_mask == 0
 
 
+def test_attitude_target_disarmed_and_in_offboard_from_the_ground(harness) -> None:
+    """Disarmed in Hold mc_pos_control still publishes its ground setpoint (level at the heading, the least
+    thrust 0.001): ATTITUDE_TARGET at the stream's 10 Hz. A companion's OFFBOARD rate mode entered from there
+    keeps showing that setpoint's thrust and time (PX4 SITL: 0.001 and the time of the switch)."""
+    h = harness()
+    h.run(2.0)
+    at = h.last("ATTITUDE_TARGET")
+    assert at.thrust == pytest.approx(0.001) and at.q[0] == pytest.approx(1.0, abs=1e-3)
+    assert len([m for m in h.of_type("ATTITUDE_TARGET") if m.time_boot_ms >= 1000]) == pytest.approx(10, abs=1)
+    armed_offboard(h)
+    t_switch = h.t
+    h.run(1.0, lambda hh: hh.sat(RATES_ONLY, (0, 0, 0), 0.3), 0.02)
+    at = h.last("ATTITUDE_TARGET")
+    assert at.thrust == pytest.approx(0.001) and at.time_boot_ms <= t_switch * 1000
+
+
 def test_attitude_target_in_offboard_attitude_mode_carries_the_setpoint(harness) -> None:
     h = harness()
     armed_offboard(h)
