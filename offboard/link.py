@@ -1403,6 +1403,36 @@ class MavLink:
         except OSError:
             pass
 
+    def raw_fd(self) -> int | None:
+        """The link's file descriptor: the UDP socket (whose address the autopilot latched) or the serial port;
+        None for other kinds (TCP) or a closed link. ``offboard serve``'s guardian writes through a duplicate."""
+        conn = self._conn
+        if conn is None:
+            return None
+        if self._udp:
+            return conn.port.fileno()
+        if self.config.url.startswith(_SERIAL_PREFIXES) or self.config.url.startswith("serial:"):
+            fd = getattr(conn, "fd", None)
+            return fd if isinstance(fd, int) else None
+        return None
+
+    def velocity_hold_frames(self, n: int = 8) -> list[bytes]:
+        """``n`` encoded SET_POSITION_TARGET_LOCAL_NED frames (successive sequence numbers) asking for zero
+        velocity and zero yaw rate in MAV_FRAME_LOCAL_NED: a vehicle that PX4 brakes to a stop (mc_pos_control),
+        with no telemetry needed. Not sent here: the guardian sends them if serve dies or stalls while engaged."""
+        mav = self._conn.mav
+        sysid, compid = self.target
+        mask = 1 | 2 | 4 | 64 | 128 | 256 | 1024  # position, acceleration, yaw ignored
+        seq0 = mav.seq
+        out = []
+        for k in range(n):
+            mav.seq = (seq0 + k) % 256
+            msg = mav.set_position_target_local_ned_encode(0, sysid, compid, mavlink.MAV_FRAME_LOCAL_NED, mask,
+                                                           0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            out.append(bytes(msg.pack(mav)))
+        mav.seq = seq0
+        return out
+
     def send_rates_thrust(
         self, body_rates: Sequence[float], thrust: float, ignore_yaw_rate: bool = False
     ) -> float:

@@ -35,17 +35,19 @@ import math
 import sys
 import time
 from collections import deque
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from .flightlog import EventLog, FlightLog, LogWriteError, SummaryAccumulator, unique_dir
 from .link import HOLD, LAND, POSCTL, LandedState, LinkConfig, MavLink, PX4Mode, SigningConfig, Tick
-from .mission import Mission, MissionError, load
+from .mission import ON_END, Mission, MissionError, load
 from .programs.engaged import EngagedMission, Leg
 from .session.config import ExitCode, FlightResult, SessionConfig, StatusInfo
 from .session.core import Session
 from .session.engagement import Engagement, ServeState, Transition, VehicleView
+from .session.guardian import GuardianLink
 from .session.safety import Action, Stage, tilt_deg
 from .session.truth import TruthRecorder
 
@@ -104,6 +106,7 @@ class ServeSession(Session):
         self._streamed = 0
         self._last_sp_shadow: tuple | None = None
         self._holdoff_noted = False
+        self.guardian: GuardianLink | None = None
 
     # ---- events and logs ---------------------------------------------------------------------
 
@@ -154,6 +157,28 @@ class ServeSession(Session):
 
     # ---- main --------------------------------------------------------------------------------
 
+    def _start_guardian(self, link: MavLink) -> None:
+        """The guardian (offboard/session/guardian.py): stops the vehicle if this process dies or stalls while
+        engaged. Not with signing (its frames would be pre-signed, hence stale) nor on links without an fd."""
+        fd = link.raw_fd()
+        if self.shadow_only or not self.cfg.guardian:
+            return
+        if fd is None or self.link_config.signing is not None:
+            self._event("guardian: not available on this link (signing, or not UDP/serial): a dead or stalled serve "
+                        "leaves PX4 its last setpoint for COM_OF_LOSS_T")
+            return
+        try:
+            self.guardian = GuardianLink(fd, stall_s=self.cfg.guardian_stall_s, hold_s=self.cfg.guardian_hold_s)
+        except OSError as e:
+            self._event(f"guardian: cannot start ({e})")
+            return
+        addr = link.autopilot_address
+        self.guardian.destination(f"{addr[0]}:{addr[1]}" if addr is not None else "")
+        self.guardian.frames(link.velocity_hold_frames())
+        self._event(f"guardian: pid {self.guardian.proc.pid}; if serve dies or stalls {self.cfg.guardian_stall_s:g} s "
+                    f"while engaged it streams zero-velocity setpoints for {self.cfg.guardian_hold_s:g} s (PX4 brakes "
+                    "to a stop), then PX4's own offboard-loss failsafe follows")
+
     def _main(self, link: MavLink) -> None:
         link.forbid_arming = True  # serve never arms, takes off or disarms: the link refuses to
         what = "shadowing (never commanding)" if self.shadow_only else "serving"
@@ -163,9 +188,14 @@ class ServeSession(Session):
         self._start_wait()
         if not self._wait_heartbeat(link):
             return
-        if not self._streams():
-            return
-        self._loop()
+        self._start_guardian(link)
+        try:
+            if not self._streams():
+                return
+            self._loop()
+        finally:
+            if self.guardian is not None:
+                self.guardian.quit()
 
     def _streams(self) -> bool:
         self._transition(self.machine.lost("asking for the streams"))
@@ -240,6 +270,12 @@ class ServeSession(Session):
     def _check_status(self) -> None:
         link = self.link
         st = link.status
+        g = self.guardian
+        if g is not None and g.acted() and self.phase == ServeState.ENGAGED and not self._stop_commanding:
+            # this process stalled (no control step for guardian_stall_s): the guardian is stopping the vehicle
+            self._release(ExitCode.FAILSAFE, f"the guardian stopped the vehicle: serve made no control step for "
+                          f"{self.cfg.guardian_stall_s:g} s (stalled?); stopped commanding")
+            return
         if link.stats.reboots != self._reboots or link.stats.heartbeat_returns != self._hb_returns:
             rebooted = link.stats.reboots != self._reboots
             self._reboots, self._hb_returns = link.stats.reboots, link.stats.heartbeat_returns
@@ -459,7 +495,9 @@ class ServeSession(Session):
         nom = self.mission.vehicle.nominal
         self.acc = SummaryAccumulator(gravity=nom.gravity, mass_hat_kg=nom.mass_kg,
                                       adaptive=self.controller_name in ("l1", "l1-paper"))
+        last_truth = self.truth.last
         self.truth = TruthRecorder(self.link_config.truth, self._event)
+        self.truth.last = last_truth  # the newest sample before the switch: the engagement's truth frame
         self.truth.set_home(0.0, "engagement point")
         self.monitor.reset()
         self._failsafe = None
@@ -518,6 +556,8 @@ class ServeSession(Session):
             return
         rates, thrust_n = out
         u, latency = self._send(tick, rates, thrust_n)
+        if self.guardian is not None:
+            self.guardian.engaged_step()
         if t - self._engage_t0 <= 1e-9:
             self._switch["first_thrust_norm"] = u
         self._last_sp_engaged = (rates, thrust_n)
@@ -588,6 +628,8 @@ class ServeSession(Session):
             "max_position_error_m", "max_tilt_deg_after_takeoff", "failsafe", "log_dir", "switch")})
         self._engaged_started = False
         self.origin = self.home = None
+        if self.guardian is not None:
+            self.guardian.idle()
         if self.once and not self._exit_after_request:
             self._finish_now(ExitCode.OK if outcome == "handback" else ExitCode.FAILSAFE,
                              f"--once: engagement {self._engage_n} ended ({outcome}: {reason})")
@@ -610,11 +652,17 @@ class ServeSession(Session):
             self._abort(trip.reason)
 
     def _act_watchdog(self, reason: str) -> None:
-        """We cannot see the vehicle (our stall, the link, its telemetry): while PX4 still reports OFFBOARD
-        it is flying our last setpoint, so the safe mode is asked for; once it has left OFFBOARD its own
-        offboard-loss failsafe is in charge and nothing is asked (a late request would pass for the pilot's
-        choice)."""
-        if self._view().offboard:
+        """We cannot see the vehicle (our stall, the link, its telemetry). With the guardian: it streams a
+        zero-velocity hold (PX4 brakes to a stop instead of flying our last body rates), then PX4's own
+        offboard-loss failsafe follows with the user's intended mode still OFFBOARD, so that the pilot's next
+        choice is seen. Without it: while PX4 still reports OFFBOARD the safe mode is asked for; once it has
+        left OFFBOARD its own failsafe is in charge and nothing is asked (a late request would pass for the
+        pilot's choice)."""
+        if self.guardian is not None and self.guardian.alive:
+            self.guardian.stop_vehicle()
+            self._release(ExitCode.FAILSAFE, f"{reason}; the guardian stops the vehicle, then PX4's offboard-loss "
+                          "failsafe follows")
+        elif self._view().offboard:
             self._abort(reason)
         else:
             self._release(ExitCode.FAILSAFE, f"{reason} (PX4 already out of OFFBOARD: its failsafe is in charge)")
@@ -694,6 +742,8 @@ def add_arguments(p: argparse.ArgumentParser, shadow: bool = False) -> None:
     sk.add_argument("--signing-key-file", metavar="FILE", help="the signing key from a file")
     p.add_argument("--quiet", action="store_true", help="no status lines (events only)")
     if not shadow:
+        p.add_argument("--on-end", choices=ON_END, help="when the engaged trajectory has ended: hold its last point "
+                       "until the pilot switches away, ask PX4 for Hold, or for Land (default: the mission's on_end)")
         p.add_argument("--once", action="store_true", help="exit when the first engagement has ended")
         p.add_argument("--holdoff-s", type=float, default=2.0, metavar="S",
                        help="after a handback, stream nothing for S seconds (default 2: a bounced switch does not "
@@ -701,6 +751,12 @@ def add_arguments(p: argparse.ArgumentParser, shadow: bool = False) -> None:
         p.add_argument("--safe-action", choices=("hold", "land"), default="hold",
                        help="the safe action without a pilot's sticks (with them: Position)")
         p.add_argument("--shadow", action="store_true", help="never command: the same as offboard shadow")
+        p.add_argument("--no-guardian", action="store_true",
+                       help="no guardian process (by default it stops the vehicle with zero-velocity setpoints if "
+                            "serve dies or stalls while engaged, instead of PX4 flying the last body rates for "
+                            "COM_OF_LOSS_T)")
+        p.add_argument("--guardian-stall-s", type=float, default=0.4, metavar="S",
+                       help="the guardian acts after S seconds without a control step while engaged (default 0.4)")
 
 
 class _Lines:
@@ -736,6 +792,8 @@ def serve_main(args: argparse.Namespace, shadow: bool = False) -> int:
     except MissionError as e:
         out.event(f"{prog}: refused: {e}")
         return int(ExitCode.BAD_MISSION)
+    if getattr(args, "on_end", None):
+        mission = replace(mission, on_end=args.on_end)
     controller = args.controller or mission.controller
     if controller not in SHADOW_CONTROLLERS:
         out.event(f"{prog}: refused: controller {controller!r}: serve flies {', '.join(SHADOW_CONTROLLERS)} (their "
@@ -773,7 +831,9 @@ def serve_main(args: argparse.Namespace, shadow: bool = False) -> int:
                             safe_action=getattr(args, "safe_action", "hold"),
                             stale_limit_s=args.stale_ms / 1e3 if args.stale_ms else None, wait_s=args.wait_s,
                             rate_check=rate_check, rt_priority=args.rt_priority,
-                            holdoff_s=getattr(args, "holdoff_s", 2.0))
+                            holdoff_s=getattr(args, "holdoff_s", 2.0),
+                            guardian=not getattr(args, "no_guardian", False),
+                            guardian_stall_s=getattr(args, "guardian_stall_s", 0.4))
         link_cfg = LinkConfig(url=args.connect, target_system=args.sysid, signing=signing,
                               position_source="odometry" if args.odometry else "local_position_ned",
                               position_mode=args.position_mode, truth=args.truth)

@@ -8,8 +8,9 @@ datagram both ways, can cut the link for a while, and records what crossed it.
 PX4 SITL sends its onboard link to 127.0.0.1:14540 and answers whoever sends to it (its partner latch): the
 relay binds 14540, forwards to the daemon's ``udpin:127.0.0.1:D`` from a socket of its own, and forwards the
 daemon's answers to the address PX4 sent from. What it records (monotonic wall time, parsed with pymavlink):
-the vehicle's HEARTBEATs (mode, system_status, armed), CURRENT_MODEs, and the daemon's SET_ATTITUDE_TARGETs
-and COMMAND_LONGs. A datagram dropped by a cut is recorded as dropped.
+the vehicle's HEARTBEATs (mode, system_status, armed), CURRENT_MODEs, ATTITUDE_TARGETs (thrust) and
+HIL_STATE_QUATERNIONs (PX4 SIH's truth, when the daemon asked for it), and the daemon's SET_ATTITUDE_TARGETs
+(thrust) and COMMAND_LONGs. A datagram dropped by a cut is recorded as dropped.
 """
 
 from __future__ import annotations
@@ -38,6 +39,8 @@ class Record:
     system_status: int | None = None
     armed: bool | None = None
     command: int | None = None  # COMMAND_LONG's command
+    thrust: float | None = None  # SET_ATTITUDE_TARGET (daemon) / ATTITUDE_TARGET (vehicle): normalized thrust
+    truth: tuple[float, ...] | None = None  # HIL_STATE_QUATERNION: (lat deg, lon deg, alt m, qw, qx, qy, qz)
     dropped: bool = False
 
 
@@ -93,10 +96,20 @@ class Relay:
             if direction == "vehicle" and name == "HEARTBEAT" and m.get_srcComponent() == 1:
                 out.append(Record(now, direction, name, mode=_mode(m.custom_mode), system_status=m.system_status,
                                   armed=bool(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED), dropped=dropped))
+            elif direction == "vehicle" and name == "HIL_STATE_QUATERNION":
+                q = tuple(float(c) for c in m.attitude_quaternion)
+                out.append(Record(now, direction, name, truth=(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, *q),
+                                  dropped=dropped))
+            elif direction == "vehicle" and name == "ATTITUDE_TARGET":
+                out.append(Record(now, direction, name, thrust=float(m.thrust), dropped=dropped))
             elif direction == "vehicle" and name == "CURRENT_MODE":
                 out.append(Record(now, direction, name, mode=_mode(m.custom_mode),
                                   intended=_mode(m.intended_custom_mode), dropped=dropped))
-            elif direction == "daemon" and name in ("SET_ATTITUDE_TARGET", "COMMAND_LONG", "COMMAND_INT"):
+            elif direction == "daemon" and name == "SET_ATTITUDE_TARGET":
+                out.append(Record(now, direction, name, thrust=float(m.thrust), dropped=dropped))
+            elif direction == "daemon" and name == "SET_POSITION_TARGET_LOCAL_NED":
+                out.append(Record(now, direction, name, dropped=dropped))
+            elif direction == "daemon" and name in ("COMMAND_LONG", "COMMAND_INT"):
                 out.append(Record(now, direction, name, command=getattr(m, "command", None), dropped=dropped))
         if out:
             with self.lock:
@@ -139,6 +152,10 @@ class Relay:
     def setpoints_between(self, t0: float, t1: float) -> int:
         return sum(1 for r in self.snapshot() if r.name == "SET_ATTITUDE_TARGET" and t0 < r.t <= t1
                    and not r.dropped)
+
+    def velocity_holds(self) -> list[float]:
+        """Times of the guardian's zero-velocity setpoints (SET_POSITION_TARGET_LOCAL_NED) that crossed."""
+        return [r.t for r in self.snapshot() if r.name == "SET_POSITION_TARGET_LOCAL_NED" and not r.dropped]
 
     def commands(self) -> list[int]:
         return [r.command for r in self.snapshot() if r.name in ("COMMAND_LONG", "COMMAND_INT")]
