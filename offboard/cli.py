@@ -3,6 +3,7 @@
     offboard fly MISSION [--connect URL] ...     fly a mission (built-in emulator when no vehicle is given)
     offboard serve MISSION [--connect URL] ...   the companion daemon: the pilot engages it in the air
     offboard shadow MISSION [--connect URL] ...  the law on a live vehicle, never commanding it
+    offboard check [--connect URL] ...           pre-flight check of PX4's configuration for rate+thrust offboard
     offboard simulate MISSION ...                in-process closed loop, no MAVLink
     offboard design MISSION ...                  the L1 design report: norms, bounds, sampled-data stability
     offboard plot LOGDIR [--out FILE.png]        plot a flight log
@@ -76,7 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
 
-    from . import design, fly, plotlog, serve
+    from . import check, design, fly, plotlog, serve
 
     p = sub.add_parser("fly", help="fly a mission on PX4 (or the built-in emulator) over MAVLink")
     fly.add_arguments(p)
@@ -89,6 +90,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("shadow", help="run the law on a live vehicle without ever commanding it, log both")
     serve.add_arguments(p, shadow=True)
     p.set_defaults(func=lambda a: serve.serve_main(a, shadow=True))
+
+    p = sub.add_parser("check", help="pre-flight check of a PX4 vehicle's configuration for rate+thrust offboard "
+                                     "(reads parameters and streams, commands nothing)")
+    check.add_arguments(p)
+    p.set_defaults(func=check.check_main)
 
     p = sub.add_parser("simulate", help="in-process closed-loop simulation, no MAVLink")
     _simulate_arguments(p)

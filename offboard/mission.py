@@ -10,6 +10,7 @@ Errors are :class:`MissionError` with the field path, the bad value and what was
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -232,6 +233,9 @@ class VehicleModel:
 
     rate_loop: the autopilot's body-rate loop as seen from the companion (the design check's and the
     simulation's "fopdt" inner loop), or None when the vehicle file has no ``rate_loop`` block.
+    rate_loop_px4_params: the PX4 parameters (name -> value; the MC_ROLLRATE_* / MC_PITCHRATE_* /
+    MC_YAWRATE_* gains) PX4 had when ``rate_loop`` was fitted (``rate_loop.px4_params``), which
+    ``offboard check`` compares with the vehicle's; None when the vehicle file does not say.
     velocity_observer: how the autopilot's velocity estimate is made consistent with its position before
     the law uses it (:mod:`offboard.control.velocity_observer`; the vehicle file's ``estimator`` block).
     Off by default.
@@ -243,6 +247,7 @@ class VehicleModel:
     description: str = ""
     rate_loop: RateLoopModel | None = None
     velocity_observer: VelocityObserverConfig = field(default_factory=VelocityObserverConfig)
+    rate_loop_px4_params: dict[str, float] | None = None
 
 
 def load_vehicle(name_or_path: str | Path) -> VehicleModel:
@@ -282,7 +287,7 @@ def parse_vehicle(data: Any, source: str | None = None) -> VehicleModel:
         hover_normalized=tm.number("hover_normalized", 0.5, min=0.05, max=0.95),
     )
     tm.done()
-    rate_loop = _parse_rate_loop(n.node("rate_loop")) if n.has("rate_loop") else None
+    rate_loop, px4_params = _parse_rate_loop(n.node("rate_loop")) if n.has("rate_loop") else (None, None)
     vobs = _parse_estimator(n.node("estimator")) if n.has("estimator") else VelocityObserverConfig()
     n.done()
     nominal = NominalModel(
@@ -296,7 +301,7 @@ def parse_vehicle(data: Any, source: str | None = None) -> VehicleModel:
     if nominal.hover_thrust_n >= t_max:
         raise MissionError("thrust_max_n", f"{t_max} N cannot hover the nominal {mass} kg", source)
     return VehicleModel(name=name, nominal=nominal, thrust_model=model, description=desc, rate_loop=rate_loop,
-                        velocity_observer=vobs)
+                        velocity_observer=vobs, rate_loop_px4_params=px4_params)
 
 
 def _parse_estimator(n: _Node, base: VelocityObserverConfig | None = None) -> VelocityObserverConfig:
@@ -325,23 +330,26 @@ def _parse_estimator(n: _Node, base: VelocityObserverConfig | None = None) -> Ve
 RATE_LOOP_TYPES = ("fopdt", "first_order")
 
 
-def _parse_rate_loop(n: _Node) -> RateLoopModel:
-    """The vehicle file's ``rate_loop`` block (see offboard/vehicles/px4_sih_quadx.yaml):
+def _parse_rate_loop(n: _Node) -> tuple[RateLoopModel, dict[str, float] | None]:
+    """The vehicle file's ``rate_loop`` block (see offboard/vehicles/px4_sih_quadx.yaml) and its
+    ``px4_params`` (None when absent):
 
     type fopdt: tau_s [roll, pitch, yaw] (s, > 0), delay_s [roll, pitch, yaw] (s, >= 0, counted from the
     telemetry sample, so it holds the MAVLink transport), gain [roll, pitch, yaw] (default 1);
     type first_order: tau_s (s). Both: thrust_tau_s (s, the thrust lag; default: the plant's motor lag),
-    thrust_delay_s (s, default 0), source (text: where the numbers come from).
+    thrust_delay_s (s, default 0), source (text: where the numbers come from), px4_params (PX4
+    parameter name -> value when the loop was fitted, see :func:`_parse_px4_params`).
     """
     kind = n.string("type", choices=RATE_LOOP_TYPES)
     thrust_tau = n.number("thrust_tau_s", min=0.0) if n.has("thrust_tau_s") else None
     thrust_delay = n.number("thrust_delay_s", 0.0, min=0.0, max=1.0)
     source = n.string("source", "")
+    px4_params = _parse_px4_params(n.node("px4_params")) if n.has("px4_params") else None
     if kind == "first_order":
         tau = n.number("tau_s", min=0.0, strict_min=True, max=5.0)
         n.done()
         return RateLoopModel(kind="first_order", tau_s=tau, thrust_tau_s=thrust_tau, thrust_delay_s=thrust_delay,
-                             source=source)
+                             source=source), px4_params
     tau = n.vector("tau_s")
     if np.any(tau <= 0) or np.any(tau > 5.0):
         raise n.err("tau_s", f"expected 3 time constants in (0, 5] s (roll, pitch, yaw), got {tau.tolist()}")
@@ -353,7 +361,28 @@ def _parse_rate_loop(n: _Node) -> RateLoopModel:
         raise n.err("gain", f"expected 3 positive gains, got {gain.tolist()}")
     n.done()
     return RateLoopModel.fopdt(tuple(tau.tolist()), tuple(delay.tolist()), tuple(gain.tolist()),
-                               thrust_tau_s=thrust_tau, thrust_delay_s=thrust_delay, source=source)
+                               thrust_tau_s=thrust_tau, thrust_delay_s=thrust_delay, source=source), px4_params
+
+
+PX4_PARAM_NAME = re.compile(r"[A-Z][A-Z0-9_]{0,15}")
+#: the rate controller's gains (PX4's ideal form: K scales P, I and D; FF is added on top): never negative
+RATE_GAIN_SUFFIXES = ("_P", "_I", "_D", "_K", "_FF")
+
+
+def _parse_px4_params(n: _Node) -> dict[str, float]:
+    """``rate_loop.px4_params``: PX4 parameter names (upper case, at most 16 characters, as PX4 spells
+    them) -> finite numbers; a rate-controller gain (MC_*RATE_P/I/D/K/FF) must be >= 0, as PX4 has it."""
+    if not n.data:
+        raise MissionError(n.path, "expected a mapping of PX4 parameter names to values, got an empty one", n.source)
+    out: dict[str, float] = {}
+    for key in list(n.data):
+        if not isinstance(key, str) or not PX4_PARAM_NAME.fullmatch(key):
+            raise n.err(str(key), "not a PX4 parameter name (upper-case letters, digits and _, at most 16 "
+                                  "characters, e.g. MC_ROLLRATE_P)")
+        gain = key.startswith("MC_") and "RATE_" in key and key.endswith(RATE_GAIN_SUFFIXES)
+        out[key] = n.number(key, min=0.0 if gain else None)
+    n.done()
+    return out
 
 
 # -- missions -------------------------------------------------------------------------------------------

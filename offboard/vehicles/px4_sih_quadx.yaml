@@ -23,6 +23,24 @@ rate_loop:                               # PX4's body-rate loop as the companion
                                          # minus PX4's loop structure simulated without transport, 90 ms)
                                          # less the 40 Hz gyro filter's ~4 ms, rounded
   source: PX4 v1.15.2 SITL SIH rate steps, tests/data/rate_steps_px4_sih.csv.gz
+  px4_params:                            # PX4's rate-controller gains when the steps were recorded: v1.15.2's
+    # defaults (mc_rate_control_params.c; the sihsim_quadx airframe keeps them). `offboard check` compares
+    # the vehicle's with these: a gain more than 10 % off means this fitted loop no longer describes it.
+    MC_ROLLRATE_P: 0.15
+    MC_ROLLRATE_I: 0.2
+    MC_ROLLRATE_D: 0.003
+    MC_ROLLRATE_FF: 0.0
+    MC_ROLLRATE_K: 1.0
+    MC_PITCHRATE_P: 0.15
+    MC_PITCHRATE_I: 0.2
+    MC_PITCHRATE_D: 0.003
+    MC_PITCHRATE_FF: 0.0
+    MC_PITCHRATE_K: 1.0
+    MC_YAWRATE_P: 0.2
+    MC_YAWRATE_I: 0.1
+    MC_YAWRATE_D: 0.0
+    MC_YAWRATE_FF: 0.0
+    MC_YAWRATE_K: 1.0
 estimator:                               # what the companion does with PX4's estimate (offboard.control.velocity_observer)
   # EKF2's velocity on PX4 v1.15.2 SITL SIH drifts 0.1-0.15 m/s (std) off SIH's truth with a correlation time
   # of 1.5-2.5 s, and its logged velocity integrates to a path 0.5-3 m away from its own logged position

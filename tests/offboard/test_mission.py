@@ -187,6 +187,42 @@ def test_vehicle_rate_loop_block():
     assert mission.parse_vehicle(fo).rate_loop.tau_s == 0.03
 
 
+def test_vehicle_rate_loop_px4_params():
+    """rate_loop.px4_params: the PX4 gains the loop was fitted at (PX4 v1.15.2's defaults for the SIH fit)."""
+    sih = mission.load_vehicle("px4_sih_quadx")
+    p = sih.rate_loop_px4_params
+    assert p["MC_ROLLRATE_P"] == 0.15 and p["MC_PITCHRATE_I"] == 0.2 and p["MC_ROLLRATE_D"] == 0.003
+    assert p["MC_YAWRATE_P"] == 0.2 and p["MC_YAWRATE_I"] == 0.1 and p["MC_YAWRATE_D"] == 0.0
+    assert all(p[f"{a}_K"] == 1.0 and p[f"{a}_FF"] == 0.0 for a in ("MC_ROLLRATE", "MC_PITCHRATE", "MC_YAWRATE"))
+    assert len(p) == 15
+    assert mission.load_vehicle("paper").rate_loop_px4_params is None  # no rate_loop block
+    base = yaml.safe_load(Path("offboard/vehicles/px4_sih_quadx.yaml").read_text())
+    without = copy.deepcopy(base)
+    del without["rate_loop"]["px4_params"]
+    assert mission.parse_vehicle(without).rate_loop_px4_params is None  # optional
+    fo = copy.deepcopy(base)
+    fo["rate_loop"] = {"type": "first_order", "tau_s": 0.03,
+                       "px4_params": {"MC_ROLLRATE_P": 0.2, "IMU_GYRO_CUTOFF": 40}}
+    assert mission.parse_vehicle(fo).rate_loop_px4_params == {"MC_ROLLRATE_P": 0.2, "IMU_GYRO_CUTOFF": 40.0}
+    for params, field, words in [
+        ({"mc_rollrate_p": 0.15}, "rate_loop.px4_params.mc_rollrate_p", "not a PX4 parameter name"),
+        ({"MC_ROLLRATE_P_TOO_LONG_NAME": 0.15}, "rate_loop.px4_params.MC_ROLLRATE_P_TOO_LONG_NAME", "16 characters"),
+        ({"MC_ROLLRATE_P": -0.1}, "rate_loop.px4_params.MC_ROLLRATE_P", ">= 0"),
+        ({"MC_YAWRATE_FF": "fast"}, "rate_loop.px4_params.MC_YAWRATE_FF", "number"),
+        ({"MC_ROLLRATE_I": float("nan")}, "rate_loop.px4_params.MC_ROLLRATE_I", "finite"),
+        ({}, "rate_loop.px4_params", "empty"),
+        ([0.15], "rate_loop.px4_params", "mapping"),
+    ]:
+        bad = copy.deepcopy(base)
+        bad["rate_loop"]["px4_params"] = params
+        with pytest.raises(MissionError) as e:
+            mission.parse_vehicle(bad)
+        assert e.value.field == field and words in str(e.value), (params, str(e.value))
+    neg = copy.deepcopy(base)
+    neg["rate_loop"]["px4_params"] = {"SIH_T_TAU": 0.05, "EKF2_GPS_DELAY": -1.0}  # not a rate gain: any finite number
+    assert mission.parse_vehicle(neg).rate_loop_px4_params["EKF2_GPS_DELAY"] == -1.0
+
+
 def test_vehicle_estimator_block():
     sih = mission.load_vehicle("px4_sih_quadx")
     assert sih.velocity_observer.enabled and sih.velocity_observer.bandwidth_rad_s == 2.0
