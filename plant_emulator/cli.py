@@ -119,7 +119,8 @@ def _status_line(srv: Any) -> str:
     stats = srv.stats()
     return (f"t={st.t:8.2f}s  {st.mode:<9} {'ARMED   ' if st.armed else 'disarmed'} "
             f"{_LANDED.get(st.landed_state, '?'):<9} alt={st.altitude_m:7.2f}m  "
-            f"{'FAILSAFE ' if st.failsafe else ''}{'' if st.ready else 'EKF2 starting '}rtf={stats.rtf:5.1f}x")
+            f"{'FAILSAFE ' if st.failsafe else ''}{'sticks ' if st.manual_control else ''}"
+            f"{'' if st.ready else 'EKF2 starting '}rtf={stats.rtf:5.1f}x")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -185,6 +185,7 @@ class Failsafe:
     _was_armed: bool = False
     _manual_control_lost_at_arming: bool = False
     _last_state_mode_fallback: bool = False
+    _idle_key: tuple[bool, int, tuple[bool, ...]] | None = None
 
     @property
     def in_failsafe(self) -> bool:
@@ -200,6 +201,18 @@ class Failsafe:
         """FailsafeBase::update: returns the (possibly changed) user intended mode."""
         if self._current_start_delay is None:
             self._current_start_delay = self._fail_act_t()
+        # a cycle in which nothing can change (no action, no delay running or recharging, the same state and
+        # conditions as the last cycle, no request) leaves everything as it is: skip the work
+        fk = (flags.angular_velocity_invalid, flags.attitude_invalid, flags.local_position_invalid,
+              flags.local_position_invalid_relaxed, flags.global_position_invalid, flags.local_altitude_invalid,
+              flags.auto_mission_missing, flags.offboard_control_signal_lost, flags.home_position_invalid,
+              flags.manual_control_signal_lost)
+        key = (armed, user_intended_mode, fk)
+        if (key == self._idle_key and not user_intended_mode_updated and not rc_sticks_takeover_request
+                and not self.actions and self.selected_action == Action.NONE and not self.user_takeover_active
+                and self._current_delay == 0.0 and self._current_start_delay >= self._fail_act_t()):
+            self._last_update = t
+            return user_intended_mode
         if self._last_update is None:
             self._last_update = t
         dt = max(0.0, t - self._last_update)
@@ -226,6 +239,7 @@ class Failsafe:
         self._last_update = t
         self._last_flags = replace(flags)
         self._last_armed = armed
+        self._idle_key = key
         return self._last_user_intended_mode
 
     def _notify_user(self, sel: _Selected) -> None:

@@ -165,7 +165,8 @@ class Px4Status:
     """A snapshot of the autopilot state.
 
     mode: name of the reported nav state (HOLD, OFFBOARD, LAND, ...); user_mode: the user intention
-    (differs from mode during a failsafe); altitude_m: height above the ground (m, up positive).
+    (differs from mode during a failsafe); altitude_m: height above the ground (m, up positive);
+    manual_control: a pilot's sticks are present (commander's manual control check).
     """
 
     t: float
@@ -182,6 +183,7 @@ class Px4Status:
     velocity_ned: tuple[float, float, float]
     thrust: float
     offboard_age_s: float
+    manual_control: bool = False
 
 
 class Px4:
@@ -358,7 +360,7 @@ class Px4:
                          user_mode=mode_name(cmd.user_nav), armed=cmd.armed, landed_state=self.land.landed_state,
                          failsafe=cmd.failsafe, ready=self.ready(t), altitude_m=self._ground_z - p[2],
                          position_ned=p, velocity_ned=v, thrust=self.output.thrust01,  # type: ignore[arg-type]
-                         offboard_age_s=t - cmd.last_proof_of_life)
+                         offboard_age_s=t - cmd.last_proof_of_life, manual_control=cmd.manual_control_present(t))
 
     def measure(self) -> Sample:
         """The vehicle's measurement at the current simulated time (read once per instant)."""

@@ -188,9 +188,11 @@ def test_pilot_stick_loss_is_a_failsafe(flight) -> None:
     srv, comp, pilot = flight(params={"COM_FAIL_ACT_T": 1.0})
     pilot.takeoff(1.5)
     pilot.wait_vehicle_time(1.0)
+    assert srv.status().manual_control
     pilot.release()
     t_rel = srv.sim_time
     assert pilot.wait_mode("HOLD", 10.0)
+    assert not srv.status().manual_control
     assert pilot.wait_mode("RTL", 10.0)
     assert srv.sim_time - t_rel > 1.5
 
