@@ -201,7 +201,7 @@ def main() -> int:
     rc = None
     try:
         pilot.start(60.0)
-        serve.wait_line("controller", 0.0, 90.0)
+        serve.wait_line(" built for ", 0.0, 90.0)
         pilot.takeoff(2.0)
         time.sleep(4.0)
         t0 = time.monotonic()
