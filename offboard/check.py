@@ -38,6 +38,13 @@ from typing import Any
 
 from .link import LinkConfig, LinkError, MavLink, NoVehicleError, mavlink
 from .mission import MissionError, ThrustModel, VehicleModel, load, load_vehicle
+from .session import bandwidth as _bw
+from .session.bandwidth import (
+    px4_serial_budget_bytes_s,
+    serial_link,
+    stream_bytes_per_s,
+    wire_bytes_per_s,
+)
 
 __all__ = [
     "CheckReport",
@@ -363,23 +370,6 @@ def check_rate_gains(actual: Mapping[str, float | None], expected: Mapping[str, 
 # Streams and the link's bandwidth (pure)
 # --------------------------------------------------------------------------------------------------
 
-#: MAVLink 2 payload bytes with the extension fields (what PX4's streams count in get_size()); a frame
-#: is the payload + FRAME_OVERHEAD_BYTES (10 header + 2 CRC, unsigned)
-PAYLOAD_BYTES: dict[str, int] = {
-    "HEARTBEAT": 9,
-    "SYS_STATUS": 43,
-    "ATTITUDE_QUATERNION": 48,
-    "LOCAL_POSITION_NED": 28,
-    "ODOMETRY": 233,
-    "HIGHRES_IMU": 63,
-    "EXTENDED_SYS_STATE": 2,
-    "ATTITUDE_TARGET": 37,
-    "CURRENT_MODE": 9,
-    "ESTIMATOR_STATUS": 42,
-    "HIL_STATE_QUATERNION": 64,
-}
-FRAME_OVERHEAD_BYTES = 12
-
 #: what ``offboard serve`` asks for on top of the link's plan (serve.py): PX4's applied thrust for the
 #: law's warm-up and the pilot's intended mode
 ATTITUDE_TARGET_MAX_HZ = 50.0
@@ -407,71 +397,11 @@ def daemon_streams(rate_hz: float) -> dict[str, float]:
     return {**requested_streams(rate_hz), **PX4_DEFAULT_STREAMS}
 
 
-def stream_bytes_per_s(plan: Mapping[str, float]) -> float:
-    """Bytes per second of MAVLink 2 frames for streams at these rates (name -> Hz)."""
-    total = 0.0
-    for name, hz in plan.items():
-        if name not in PAYLOAD_BYTES:
-            raise ValueError(f"no frame size known for {name} (known: {', '.join(sorted(PAYLOAD_BYTES))})")
-        total += (PAYLOAD_BYTES[name] + FRAME_OVERHEAD_BYTES) * max(0.0, float(hz))
-    return total
-
-
-def wire_bytes_per_s(baud: int) -> float:
-    """A serial link's capacity: 10 bits per byte (8N1)."""
-    return baud / 10.0
-
-
-def px4_serial_budget_bytes_s(baud: int, mav_rate_bytes_s: float = 0.0) -> float:
-    """What PX4 lets its streams use on a serial link: MAV_x_RATE, or with MAV_x_RATE 0 (the default)
-    half the wire, baud / 20 (mavlink_main.cpp); every stream is slowed by the same factor beyond it."""
-    return float(mav_rate_bytes_s) if mav_rate_bytes_s > 0 else baud / 20.0
-
-
 def max_rate_for_link(baud: int, messages: Callable[[float], Mapping[str, float]] | Iterable[str] = daemon_streams,
-                      *, budget_bytes_s: float | None = None, max_rate_hz: int = 2000) -> int:
-    """The highest control rate (whole Hz, 0 when not even 1 Hz fits) whose streams fit a serial link.
+                      **kw: Any) -> int:
+    """:func:`offboard.session.bandwidth.max_rate_for_link` for the daemon's streams by default."""
+    return _bw.max_rate_for_link(baud, messages, **kw)
 
-    messages: a plan (control rate -> {message: Hz}, default :func:`daemon_streams`, the daemon's streams
-    with their caps and fixed rates), or message names all sent at the control rate. budget_bytes_s:
-    the bytes per second they may use (default the wire, baud / 10; PX4's own default budget is
-    :func:`px4_serial_budget_bytes_s`, half that)."""
-    if callable(messages):
-        plan = messages
-    else:
-        names = tuple(messages)
-
-        def plan(r: float) -> Mapping[str, float]:
-            return {n: r for n in names}
-    budget = wire_bytes_per_s(baud) if budget_bytes_s is None else float(budget_bytes_s)
-
-    def fits(r: int) -> bool:
-        return stream_bytes_per_s(plan(float(r))) <= budget
-
-    if not fits(1):
-        return 0
-    if fits(max_rate_hz):
-        return max_rate_hz
-    lo, hi = 1, max_rate_hz  # fits(lo), not fits(hi): the bytes grow with the rate
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if fits(mid):
-            lo = mid
-        else:
-            hi = mid
-    return lo
-
-
-def serial_link(url: str, default_baud: int = LinkConfig.baud) -> tuple[str, int, bool] | None:
-    """(device, baud, baud_given) of a serial URL (``/dev/ttyUSB0:57600``, ``serial:/dev/ttyS1``,
-    ``COM3:115200``), None for a network one."""
-    u = url.removeprefix("serial:")
-    if not (u.startswith("/dev/") or u.upper().startswith("COM")) or url.startswith(("udp", "tcp")):
-        return None
-    dev, _, b = u.rpartition(":")
-    if dev and b.isdigit():
-        return dev, int(b), True
-    return u, int(default_baud), False
 
 
 TEL2_BAUD = 921600

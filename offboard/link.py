@@ -1530,9 +1530,20 @@ class MavLink:
     def position_msg(self) -> str:
         return "ODOMETRY" if self.config.position_source == "odometry" else "LOCAL_POSITION_NED"
 
+    #: a link too thin for the control rate (a radio): no IMU (the position is held between samples, which
+    #: then come at the control rate anyway), the landed state at 5 Hz (``offboard.session.core._fit_link``)
+    thin = False
+
     def stream_plan(self, rate_hz: float) -> dict[str, float]:
         """What the daemon asks for: attitude, position/velocity and IMU at the control rate, landed state
-        at min(rate, 50 Hz), and (``truth``) HIL_STATE_QUATERNION at ``truth_rate_hz``, last."""
+        at min(rate, 50 Hz), and (``truth``) HIL_STATE_QUATERNION at ``truth_rate_hz``, last. On a thin
+        link (:attr:`thin`): no IMU, the landed state at min(rate, 5 Hz)."""
+        if self.thin:
+            plan = {"ATTITUDE_QUATERNION": rate_hz, self.position_msg: rate_hz,
+                    "EXTENDED_SYS_STATE": min(rate_hz, 5.0)}
+            if self.config.truth:
+                plan[self.TRUTH_MSG] = min(self.config.truth_rate_hz, rate_hz)
+            return plan
         plan = {"ATTITUDE_QUATERNION": rate_hz, self.position_msg: rate_hz, "HIGHRES_IMU": rate_hz,
                 "EXTENDED_SYS_STATE": min(rate_hz, self.LANDED_STATE_MAX_HZ)}
         if self.config.truth:

@@ -190,18 +190,25 @@ class ServeSession(Session):
             return
         self._start_guardian(link)
         try:
-            if not self._streams():
+            if not self._fit_link() or not self._streams():
                 return
             self._loop()
         finally:
             if self.guardian is not None:
                 self.guardian.quit()
 
+    def _extra_streams(self, rate_hz: float, thin: bool) -> dict[str, float]:
+        """PX4's applied thrust for the shadow's warm-up (ATTITUDE_TARGET) and the pilot's intended mode
+        (CURRENT_MODE, on PX4 builds with the development dialect: PX4 sends it on every mode change and at
+        2 Hz, whatever is asked); slower on a thin link."""
+        if thin:
+            return {"ATTITUDE_TARGET": min(rate_hz, 10.0), "CURRENT_MODE": 2.0}
+        return {"ATTITUDE_TARGET": min(rate_hz, 50.0), "CURRENT_MODE": 10.0}
+
     def _streams(self) -> bool:
         self._transition(self.machine.lost("asking for the streams"))
         self.controller = None  # rebuilt for what PX4 delivers now
-        extra = {"ATTITUDE_TARGET": min(self.rate_hz, 50.0), "CURRENT_MODE": 10.0}
-        if not self._request_streams(None, extra):
+        if not self._request_streams(None):
             return False
         self._ready_since = None
         self._event("waiting for valid telemetry")

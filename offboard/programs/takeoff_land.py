@@ -242,7 +242,7 @@ class FlySession(Session):
             self._finish_now(ExitCode.REFUSED, "vehicle already armed (a flight in progress, another controller's?): "
                              "refusing to take over; nothing sent")
             return
-        if not self._streams():
+        if not self._fit_link() or not self._streams():
             return
         self._loop()
 

@@ -38,6 +38,7 @@ from ..control.types import RateThrustSetpoint, Reference, VehicleState
 from ..flightlog import FlightLog, SummaryAccumulator
 from ..link import HOLD, LinkBusyError, LinkConfig, LinkError, MavLink, PendingCommand, PX4Mode, Tick, result_name
 from ..mission import Mission
+from .bandwidth import THIN_LINK_OFF, max_rate_for_link, px4_serial_budget_bytes_s, serial_link, stream_bytes_per_s
 from .config import ExitCode, FlightResult, SessionConfig, StatusInfo
 from .safety import Action, SafetyMonitor, SafetyView, Trip, standard_checks
 from .telemetry import Telemetry, rate_or_none
@@ -367,12 +368,67 @@ class Session:
         bound = f" of {self.cfg.wait_s:g} s (--wait-s)" if self.cfg.wait_s is not None else ""
         self._event(f"waiting for {what}: {now - self._wait_t0:.1f} s so far{bound}")
 
+    def _extra_streams(self, rate_hz: float, thin: bool) -> dict[str, float]:
+        """Streams a program asks for on top of the link's plan (serve: ATTITUDE_TARGET, CURRENT_MODE)."""
+        return {}
+
+    def _fit_link(self) -> bool:
+        """A serial link carries so many bytes per second: the control rate is cut to what it carries (and
+        the design check asked whether the mission may fly there), saying why. On a link too thin for the
+        asked rate, the plan is thinned (no IMU, slow extras) and PX4's default streams the daemon does not
+        read are turned off. False when even that does not fit, or the design check refuses the rate (the
+        session is finished)."""
+        ser = serial_link(self.link_config.url, self.link_config.baud)
+        if ser is None:
+            return True
+        dev, baud, given = ser
+        budget = px4_serial_budget_bytes_s(baud)
+        fixed = {"HEARTBEAT": 1.0, "SYS_STATUS": 5.0}  # PX4 sends them whatever is asked
+
+        def plan(r: float) -> dict[str, float]:
+            return {**self.telemetry.stream_plan(r, self._extra_streams(r, self.link.thin)), **fixed}
+
+        asked = self.rate_hz
+        need = stream_bytes_per_s(plan(asked))
+        if need <= budget:
+            return True
+        self.link.thin = True
+        cap = max_rate_for_link(baud, plan, budget_bytes_s=budget, max_rate_hz=int(asked))
+        why = (f"the {baud}-baud link {dev}{'' if given else ' (baud not in the URL: assumed)'} carries "
+               f"{budget:.0f} B/s of PX4's telemetry (its default budget, baud/20, MAV_x_RATE 0): the streams "
+               f"at {asked:g} Hz need {need:.0f} B/s")
+        if cap < 1:
+            self._link_refused(f"{why}; not even 1 Hz fits")
+            return False
+        if self.cfg.rate_check is not None:
+            refusal = self.cfg.rate_check(float(cap))
+            if refusal:
+                self._link_refused(f"{why}; it carries {cap} Hz at most, and the design check refuses that rate: "
+                                   f"{refusal}")
+                return False
+        self._event(f"{why}; flying at {cap} Hz, the most it carries with the IMU stream left out (the position "
+                    "held between samples) and PX4's unused default streams turned off")
+        self.rate_hz = self.rate_requested = float(cap)
+        self.period = 1.0 / self.rate_hz
+        if self.cfg.stale_limit_s is None:
+            self.stale_limit = max(0.1, 5.0 / self.rate_hz)
+        self.monitor.set_stale_limit(self.stale_limit)
+        self.link.predict_max_s = self.stale_limit
+        keep = set(plan(self.rate_hz))
+        for name in THIN_LINK_OFF:
+            if name in keep or self._interrupts:
+                continue
+            res = self.telemetry.request_stream_off(name)
+            self._event(f"SET_MESSAGE_INTERVAL {name} off -> {res}")
+        return True
+
     def _request_streams(self, answer: Callable[[Tick], None] | None,
                          extra: dict[str, float] | None = None) -> bool:
         """SET_MESSAGE_INTERVAL for every stream of the plan, one by one (so that a signal is not kept
         waiting for all the ACKs). False if a signal ended it (the session is finished)."""
         link = self.link
-        plan = self.telemetry.stream_plan(self.rate_hz, extra)
+        plan = self.telemetry.stream_plan(self.rate_hz, extra if extra is not None else
+                                          self._extra_streams(self.rate_hz, link.thin))
         for name, hz in plan.items():
             if self._interrupts:
                 self._finish_now(ExitCode.INTERRUPTED if self._interrupt_is_failure() else ExitCode.OK,
@@ -518,6 +574,11 @@ class Session:
 
     def _rate_refused(self, reason: str) -> None:
         self._release(ExitCode.REFUSED, reason)
+
+    def _link_refused(self, reason: str) -> None:
+        """The link cannot carry a rate the mission may fly at: nothing will change that, so the session ends."""
+        self._finish_now(ExitCode.REFUSED, reason + "; nothing flown (a faster link, SER_TEL2_BAUD 921600, or a "
+                         "mission designed for a lower rate)")
 
     def _law_setpoint(self, sm: VehicleState, ref: Reference) -> tuple[np.ndarray, float] | None:
         """The controller's step, clamped to the rate limit and the vehicle's thrust range; None (and the

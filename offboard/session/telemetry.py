@@ -73,6 +73,16 @@ class Telemetry:
         self.results[name] = res.name
         return res.name
 
+    def request_stream_off(self, name: str) -> str:
+        """MAV_CMD_SET_MESSAGE_INTERVAL -1 (stop the stream); the result's name."""
+        from ..link import mavlink
+
+        msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}", None)
+        if msg_id is None:
+            return "UNKNOWN MESSAGE"
+        res = self.link.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, -1.0, 0, 0, 0, 0, 0)
+        return res.name
+
     def measured_rates(self) -> dict[str, float]:
         """Delivered rate of every stream asked for (vehicle time; nan: fewer than 2 samples)."""
         return {name: self.link.delivered_rate_hz(name) for name in self.plan}

@@ -12,6 +12,7 @@ from offboard import check as ck
 from offboard.check import CheckResult, EstimatorStatus, Level
 from offboard.link import MavLink, mavlink
 from offboard.mission import ThrustModel, load_vehicle
+from offboard.session import bandwidth as bw
 
 SIH = load_vehicle("px4_sih_quadx")
 DEFAULT_GAINS = dict(SIH.rate_loop_px4_params)
@@ -172,11 +173,11 @@ def test_imu_landed_state_attitude_target_current_mode_sys_status_rates():
 
 
 def test_frame_sizes_are_mavlink2_payloads_plus_12():
-    for name, size in ck.PAYLOAD_BYTES.items():
+    for name, size in bw.PAYLOAD_BYTES.items():
         assert getattr(mavlink, f"MAVLink_{name.lower()}_message").unpacker.size == size, name
-    assert ck.FRAME_OVERHEAD_BYTES == 12
+    assert bw.FRAME_OVERHEAD_BYTES == 12
     # every stream the daemon reads has a size
-    assert set(ck.daemon_streams(250)) <= set(ck.PAYLOAD_BYTES)
+    assert set(ck.daemon_streams(250)) <= set(bw.PAYLOAD_BYTES)
 
 
 def test_stream_plan_is_the_daemons():
