@@ -924,6 +924,21 @@ def test_a_take_off_that_does_not_happen_ends_disarmed_on_the_ground(tmp_path, e
     assert srv.status().altitude_m < 0.05
 
 
+def test_a_take_off_that_climbs_a_little_and_hangs_ends_disarmed(tmp_path, emulator):
+    """A vehicle too heavy for its rotors (SIH_MASS 1.87 kg: the hover needs 18.3 of the law's 19 N) climbs about
+    20 cm and hangs there, in the air (PX4 says IN_AIR, not ON_GROUND): the take-off check's share of the altitude
+    (30 % of 1 m) is what stops it, not PX4's land detector; thrust to zero and disarm, exit 5."""
+    srv, port = emulator(params={"SIH_MASS": 1.87})
+    rec = Recorder()
+    res = session(short_mission(tmp_path, "hangs"), port, tmp_path, rec).run()
+    assert res.exit_code == ExitCode.FAILSAFE, res.reason
+    m = re.match(r"take-off did not happen: (0\.\d\d) m above the arming point after the 2 s climb to 1 m$",
+                 res.summary["failsafe"])
+    assert m and 0.1 <= float(m.group(1)) < 0.3, res.summary["failsafe"]  # in the air, below 30 %: no ON_GROUND
+    assert not rec.has("phase mission")
+    assert rec.has("phase disarm") and not srv.status().armed
+
+
 def test_px4_leaving_offboard_stops_commanding_and_never_fights(tmp_path, emulator):
     srv, port = emulator()
     rec = Recorder()
