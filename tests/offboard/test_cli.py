@@ -47,6 +47,41 @@ def test_plot_command_draws_a_log(tmp_path):
     assert out.stat().st_size > 10_000
 
 
+def test_plot_command_draws_an_engagement(tmp_path):
+    """A serve engagement's log (hold-off, shadow, then engaged rows, with PX4's ATTITUDE_TARGET columns) is
+    drawn as an engagement, with the switch at its first engaged row; a fly log is not."""
+    import csv
+    import math
+
+    from offboard import plotlog
+    from offboard.flightlog import CSV_COLUMNS
+
+    with (tmp_path / "flight.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(CSV_COLUMNS)
+        for k in range(300):
+            t = 40.0 + k * 0.004
+            phase = "holdoff" if k < 50 else "shadow" if k < 150 else "engaged"
+            row = {c: "" for c in CSV_COLUMNS}
+            row.update({c: 0.0 for c in ("x", "y", "z", "p", "q", "r", "sp_p", "sp_q", "sp_r", "sigma_x",
+                                         "sigma_y", "sigma_z", "z_tilde", "px4_sp_p", "px4_sp_q", "px4_sp_r")})
+            row.update(t=t, phase=phase, mode="OFFBOARD" if phase == "engaged" else "POSCTL", armed=1,
+                       x=0.02 * math.sin(t), thrust_n=9.8, thrust_norm=0.49 + 0.005 * math.sin(3 * t),
+                       px4_thrust=0.49, px4_sp_p=0.1 * math.sin(t), sp_p=0.1 * math.sin(t + 0.1))
+            if phase == "engaged":
+                row.update(t_mission=t - 40.6, ref_x=0.0, ref_y=0.0, ref_z=0.0, err_m=abs(row["x"]))
+            w.writerow([row[c] for c in CSV_COLUMNS])
+    (tmp_path / "summary.json").write_text(json.dumps({"mission": "hover", "controller": "l1",
+                                                       "rms_position_error_m": 0.044}))
+    c = plotlog.read_log(tmp_path)
+    assert plotlog.is_serve_log(c) and abs(plotlog.switch_time(c) - 40.6) < 1e-9
+    out = tmp_path / "engagement.png"
+    assert cli.main(["plot", str(tmp_path), "--out", str(out)]) == 0
+    assert out.stat().st_size > 10_000
+    c["phase"][:] = "mission"
+    assert not plotlog.is_serve_log(c)
+
+
 def test_fly_wait_position_mode_and_truth_flags():
     ap = cli.build_parser()
     a = ap.parse_args(["fly", "missions/hover.yaml"])
