@@ -30,7 +30,7 @@ gains:                      # tuned for PX4's rate loop, not Table I's (see offb
   d_omega: 56.0
   bias_compensation: true   # feed e^{-A_v Ts} sigma^ to the filter: no sampling sag (docs/paper-readings.md)
   reference_feedforward: true  # filter only the unknown part of sigma: the reference's acceleration and nominal
-                            # drag (-D^ v_r - a_r) go around C^_v, unfiltered (README, departures from the paper).
+                            # drag (-D^ v_r - a_r) go around C^_v, unfiltered (docs/paper-readings.md, departures from the paper).
                             # The loop around the reference is the same, so are `offboard design`'s margins.
                             # On the twin (in-process, seeds 0-3, position every
                             # 2nd period) 7.6 -> 6.1 cm RMS, and with its sensor errors off 4.6 -> 0.34 cm.

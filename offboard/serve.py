@@ -51,7 +51,7 @@ from .session.guardian import GuardianLink
 from .session.safety import Action, Stage, tilt_deg
 from .session.truth import TruthRecorder
 
-__all__ = ["SHADOW_CONTROLLERS", "ServeSession", "add_arguments", "main", "serve_main"]
+__all__ = ["SHADOW_CONTROLLERS", "ServeSession", "add_arguments", "main", "serve_main", "vehicle_view"]
 
 #: the laws with a defined shadow warm-up (``shadow``): the L1 law and its nonadaptive form
 SHADOW_CONTROLLERS = ("l1", "l1-paper", "backstepping")
@@ -61,6 +61,24 @@ _WATCHDOG = ("clock gap", "stale position", "telemetry silence", "heartbeat loss
 ATT_TARGET_FRESH_S = 0.5  # PX4's applied thrust must be this fresh to stream the shadow (ATTITUDE_TARGET)
 EXT_STATE_FRESH_S = 1.5  # EXTENDED_SYS_STATE (the landed state) must be this fresh to count as in the air
 CURRENT_MODE_FRESH_S = 5.0  # CURRENT_MODE this fresh: its intended mode is used (PX4 sends it at >= 2 Hz asked)
+
+
+def vehicle_view(st, now: float, t: float) -> VehicleView:
+    """What the engagement machine reads, from the link's :class:`~offboard.link.VehicleStatus` at wall time
+    ``now``: the mode flown (the newer of HEARTBEAT and CURRENT_MODE), the intended mode from CURRENT_MODE
+    when it is fresh and agrees with that mode, in the air from a fresh EXTENDED_SYS_STATE. A heartbeat newer
+    than the last CURRENT_MODE and showing another mode means the mode just changed: CURRENT_MODE's intended
+    mode is then stale, and the heartbeat's own failsafe state (system_status CRITICAL) decides (seen on the
+    emulator: the heartbeat showed the pilot's Position while the last CURRENT_MODE still said OFFBOARD)."""
+    mode = st.mode
+    intended = None
+    if st.current_mode is not None and now - st.current_mode_rx < CURRENT_MODE_FRESH_S:
+        if st.current_mode_rx > st.heartbeat_rx:
+            mode, intended = st.current_mode, st.intended_mode
+        elif st.current_mode == st.mode:
+            intended = st.intended_mode
+    in_air = st.landed_state == LandedState.IN_AIR and now - st.ext_state_rx < EXT_STATE_FRESH_S
+    return VehicleView(armed=st.armed, in_air=in_air, mode=mode, failsafe=st.failsafe, intended=intended, t=t)
 
 
 class ServeSession(Session):
@@ -236,16 +254,7 @@ class ServeSession(Session):
     # ---- what PX4 says ------------------------------------------------------------------------
 
     def _view(self) -> VehicleView:
-        st = self.link.status
-        now = time.perf_counter()
-        mode = st.mode
-        fresh_cm = st.current_mode is not None and now - st.current_mode_rx < CURRENT_MODE_FRESH_S
-        if fresh_cm and st.current_mode_rx > st.heartbeat_rx:
-            mode = st.current_mode  # CURRENT_MODE comes on every mode change; the heartbeat once a second
-        in_air = st.landed_state == LandedState.IN_AIR and now - st.ext_state_rx < EXT_STATE_FRESH_S
-        return VehicleView(armed=st.armed, in_air=in_air, mode=mode, failsafe=st.failsafe,
-                           intended=st.intended_mode if fresh_cm else None,
-                           t=self._t_now if math.isfinite(self._t_now) else 0.0)
+        return vehicle_view(self.link.status, time.perf_counter(), self._t_now if math.isfinite(self._t_now) else 0.0)
 
     def _ready(self) -> bool:
         """Whether the shadow can be streamed: valid telemetry, a controller, PX4's applied thrust known."""
@@ -456,7 +465,10 @@ class ServeSession(Session):
             self._streamed += 1
         self._last_sp_shadow = (rates, thrust_n, u, applied)
         sigma, zt = self._diagnostics()
-        row = self._row(tick, sm, None, rates, thrust_n, u, latency, sigma, zt, None, px4=self.link.attitude_target)
+        # the ring's rows hold the link frame's positions (the shadow's origin moves between flights and
+        # hold-offs); an engagement's log shifts them into its own frame
+        row = self._row(tick, sm, None, rates, thrust_n, u, latency, sigma, zt, None,
+                        log_origin=-self._shadow_origin, px4=self.link.attitude_target)
         self._pre_rows.append(row)
         return rates, thrust_n, u, row
 
@@ -514,11 +526,11 @@ class ServeSession(Session):
         if self.service_dir is not None:
             try:
                 self.log = FlightLog(self.service_dir, directory=self.service_dir / f"engagement-{self._engage_n:03d}")
-                shift = self._shadow_origin - self.origin if self._shadow_origin is not None else np.zeros(3)
+                o = self.origin
                 for row in self._pre_rows:  # the shadow before the switch, in this engagement's frame
                     if row[5] is not None:
                         row = list(row)
-                        row[5], row[6], row[7] = row[5] + shift[0], row[6] + shift[1], row[7] + shift[2]
+                        row[5], row[6], row[7] = row[5] - o[0], row[6] - o[1], row[7] - o[2]
                     self.log.row(row)
             except LogWriteError as e:
                 self._event(f"engagement {self._engage_n}: cannot write its log ({e})")

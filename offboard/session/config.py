@@ -11,7 +11,7 @@ __all__ = ["ExitCode", "FlightResult", "SessionConfig", "StatusInfo"]
 
 
 class ExitCode(IntEnum):
-    """Process exit codes of ``offboard fly`` / ``serve`` / ``shadow`` (documented in the README)."""
+    """Process exit codes of ``offboard fly`` / ``serve`` / ``shadow`` (documented in docs/commands.md)."""
 
     OK = 0  # mission flown, landed and disarmed (fly); SIGTERM, or --once's engagement ended (serve)
     ERROR = 1  # unexpected internal error

@@ -151,3 +151,34 @@ def test_lost_telemetry_waits_again_and_forgets_the_lockout():
     assert e.lost("again") is None
     e.connected()
     assert e.update(view()).new == ServeState.SHADOW
+
+
+# ---- what the machine reads: serve.vehicle_view ----------------------------------------------------------
+
+
+def _status(hb_mode, hb_rx, cm=None, cm_rx=-1e9, intended=None, system_status=4):
+    from offboard.link import LandedState, VehicleStatus
+
+    return VehicleStatus(mode=hb_mode, armed=True, heartbeat_rx=hb_rx, system_status=system_status,
+                         current_mode=cm, intended_mode=intended, current_mode_rx=cm_rx,
+                         landed_state=LandedState.IN_AIR, ext_state_rx=hb_rx)
+
+
+def test_view_takes_the_newer_of_heartbeat_and_current_mode():
+    from offboard.serve import vehicle_view
+
+    # CURRENT_MODE newer: its mode and intention
+    v = vehicle_view(_status(OFFBOARD, 10.0, POSCTL, 10.2, OFFBOARD), now=10.3, t=0.0)
+    assert v.mode == POSCTL and v.offboard_intended and v.in_air
+    # a heartbeat newer than a CURRENT_MODE that showed another mode: that intention is stale, the
+    # heartbeat's failsafe state decides (the pilot's switch, not a failsafe)
+    v = vehicle_view(_status(POSCTL, 10.5, OFFBOARD, 10.2, OFFBOARD), now=10.6, t=0.0)
+    assert v.mode == POSCTL and v.intended is None and not v.offboard_intended
+    v = vehicle_view(_status(POSCTL, 10.5, OFFBOARD, 10.2, OFFBOARD, system_status=5), now=10.6, t=0.0)
+    assert v.offboard_intended  # ... CRITICAL: a failsafe
+    # a heartbeat newer but agreeing: the intention stands
+    v = vehicle_view(_status(POSCTL, 10.5, POSCTL, 10.2, OFFBOARD), now=10.6, t=0.0)
+    assert v.offboard_intended
+    # CURRENT_MODE too old: the heartbeat alone
+    v = vehicle_view(_status(POSCTL, 20.5, POSCTL, 10.2, OFFBOARD), now=20.6, t=0.0)
+    assert v.intended is None and not v.offboard_intended

@@ -219,7 +219,7 @@ def test_three_engagements_handbacks_and_never_arms(rig, tmp_path):
         sw = e["switch"]
         assert abs(sw["first_thrust_norm"] - sw["px4_thrust_norm"]) <= 0.05 * hover_u, sw
         assert sw["max_move_m_2s"] <= 0.15, sw
-    # accuracy against `offboard fly` on the same mission (the same twin, seed 0): the README's bound
+    # accuracy against `offboard fly` on the same mission (the same twin, seed 0): test_flight's bound
     from tests.offboard.test_flight import BOUNDS
 
     fly_rms = BOUNDS["hover"][0] / 1.3  # the bounds are ~30 % above the seed-0 figures

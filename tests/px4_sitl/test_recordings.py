@@ -121,7 +121,7 @@ def test_recording(name: str) -> None:
 
 def test_px4_position_controller_hover_recording() -> None:
     """PX4's own position controller flying the hover mission's flight plan (bench/px4_position_hover.py):
-    the figures the README and missions/hover_smooth.yaml quote, recomputed from the stored recording."""
+    the figures docs/results.md and missions/hover_smooth.yaml quote, recomputed from the stored recording."""
     import csv
     import gzip
 

@@ -6,7 +6,7 @@ random bytes of random length; valid frames of the messages each side acts on, w
 (NaN, +-inf, 1e38, zero and non-unit quaternions, timestamps going backwards and wrapping); those frames
 bit-flipped, truncated, with a wrong CRC, or glued together. After every input neither side has raised,
 and nothing invalid got in: the daemon's samples and status stay finite, the emulator's setpoint and
-vehicle state stay finite and its link keeps working. The figures are printed (``-s``) for the README.
+vehicle state stay finite and its link keeps working. The figures are printed (``-s``) for docs/results.md.
 """
 
 from __future__ import annotations
