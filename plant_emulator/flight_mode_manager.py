@@ -608,14 +608,17 @@ class FlightModeManager:
         tilt_target = p.get("MPC_TILTMAX_LND", 12.0) if not flying else p.get("MPC_TILTMAX_AIR", 45.0)
         self._tilt_limit.update(math.radians(tilt_target), dt)
         speed_up = to.update_ramp(p, dt, p.get("MPC_Z_VEL_MAX_UP", 3.0))
-        self._manual_descend = vel[2] is not None and vel[2] >= 1.1 * p.get("LNDMC_Z_VEL_MAX", 0.5)
+        self._manual_descend = vel[2] is not None and vel[2] >= 1.1 * p.get("LNDMC_Z_VEL_MAX", 0.25)
         if to.state < TakeoffState.RAMPUP or (flying and self.land.ground_contact):
-            # "we are not flying yet and need to avoid any corrections": level, no thrust, no integrator
+            # "we are not flying yet and need to avoid any corrections": level, no integrator, and a 100 m/s^2
+            # downward acceleration, i.e. the least thrust: PositionControl's 10e-4 before the flight, MPC_THR_MIN
+            # in it ("flying but ground contact": PX4 SITL 0.12 from ground contact to landed)
             pc.reset()
             q = quat_from_yaw(yaw)
             pc.vel_sp = [None, None, None]
-            out.publish_attitude(q, IDLE_THRUST)
-            out.command(attitude_rates(p, m.q, q, 0.0), IDLE_THRUST, 0)
+            thr = max(p.get("MPC_THR_MIN", 0.12), IDLE_THRUST) if flying else IDLE_THRUST
+            out.publish_attitude(q, thr)
+            out.command(attitude_rates(p, m.q, q, 0.0), thr, 0)
             return True, self._manual_descend
         if to.state == TakeoffState.RAMPUP and vel[2] is not None:
             acc[2] = None

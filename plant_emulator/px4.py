@@ -16,6 +16,7 @@ Module map (each module's docstring names the PX4 source and the parameters it i
 :mod:`~plant_emulator.manual_control`               manual_control: input selection (COM_RC_IN_MODE), loss
                                                     (COM_RC_LOSS_T), stick gestures
 :mod:`~plant_emulator.land_detector`                land_detector (MulticopterLandDetector), landed state
+:mod:`~plant_emulator.mc_hover_thrust_estimator`    mc_hover_thrust_estimator: when the estimate is valid
 :mod:`~plant_emulator.estimator`                    ekf2's outputs: IMU, attitude and position publication
                                                     rates, start-up
 :mod:`~plant_emulator.flight_mode_manager`          flight_mode_manager + navigator: Hold/Takeoff/Land/RTL,
@@ -82,6 +83,7 @@ from .mavlink_parameters import MavlinkParametersManager, ParamStore
 from .mavlink_receiver import MavlinkReceiver
 from .mavlink_streams import NORMAL_STREAM_RATES, ONBOARD_STREAM_RATES, SITL_GCS_STREAM_RATES, MavlinkStreams
 from .mc_att_control import RateSetpointOutput, attitude_rates
+from .mc_hover_thrust_estimator import HoverThrustEstimator
 from .uorb import OffboardSetpoint, Sample
 
 __all__ = [
@@ -240,6 +242,7 @@ class Px4:
                                          "bad_messages": 0}
         # the modules
         self.land = LandDetector()
+        self.hover_thrust = HoverThrustEstimator()
         self.output = RateSetpointOutput(vehicle, self.params)
         self.manual_control = ManualControl(self.params, self._on_action_request)
         self.commander = Commander(self.params, self.land, out, self.ready, self.measure,
@@ -513,8 +516,10 @@ class Px4:
         else:
             self.flight.update_disarmed(nav, m)
         was_landed = land.landed
+        hte = self.hover_thrust
+        hte.update(t, cmd.armed, was_landed, self._ground_z - m.pos[2])
         land.update(t, self.params, self.output.thrust01 if cmd.armed else 0.0, m.vel, m.rates, climb_rate_mode,
-                    in_descend)
+                    in_descend, hte.last_valid_t)
         if not cmd.armed:
             land.force_landed()
         takeoff, landing = self.flight.setpoint_kind(nav)

@@ -106,12 +106,13 @@ CONTROL_PARAMS: tuple[ParamDef, ...] = (
     ("MC_ROLLRATE_MAX", REAL32, 220.0),
     ("MC_PITCHRATE_MAX", REAL32, 220.0),
     ("MC_YAWRATE_MAX", REAL32, 200.0),
+    ("MPC_USE_HTE", INT32, 1),
 )
 
 #: land_detector (MulticopterLandDetector)
 LAND_DETECTOR_PARAMS: tuple[ParamDef, ...] = (
     ("LNDMC_TRIG_TIME", REAL32, 1.0),
-    ("LNDMC_Z_VEL_MAX", REAL32, 0.5),
+    ("LNDMC_Z_VEL_MAX", REAL32, 0.25),
     ("LNDMC_XY_VEL_MAX", REAL32, 1.5),
     ("LNDMC_ROT_MAX", REAL32, 20.0),
 )

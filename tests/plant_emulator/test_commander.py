@@ -408,3 +408,21 @@ def test_a_mode_switch_during_the_delayed_hold_takes_over(harness) -> None:
     assert h.px4.mode == "HOLD" and h.px4.failsafe
     assert h.command(SET_MODE, 1, 4, 6) == ACC  # Land
     assert h.px4.mode == "LAND" and not h.px4.failsafe and h.px4.commander.user_takeover
+
+
+@pytest.mark.parametrize("steady_s, taken_over", [(0.0, True), (1.0, False)])
+def test_land_right_after_a_stick_takeoff_is_taken_over_by_the_moving_throttle(harness, steady_s: float,
+                                                                              taken_over: bool) -> None:
+    """Commander::manualControlCheck: a pilot who has just centred the throttle after a take-off (850 -> 500)
+    and switches to LAND at once still has sticks_moving (ManualControl: the throttle's rate of change through
+    MovingDiff's 0.1 s filter is still above COM_RC_STICK_OV 30 %/s), so PX4 takes over to Position ("Pilot
+    took over using sticks"; PX4 SITL: LAND acknowledged at 68.79 s, the text at 68.85, POSCTL). After a
+    second of steady sticks the filtered rate is far below the threshold and LAND stays."""
+    h = harness()
+    js = Joystick()
+    posctl_takeoff(h, js, 2.0)
+    h.run(0.05 + steady_s, js, 0.05)  # the centred throttle has been sent
+    assert h.command(SET_MODE, 1, 4, 6) == ACC and h.px4.mode == "LAND"
+    h.run(0.3, js, 0.05)
+    assert (h.px4.mode == "POSCTL") is taken_over
+    assert ("Pilot took over using sticks" in h.statustexts()) is taken_over
