@@ -248,7 +248,7 @@ def main() -> int:
             result["engagements"].append(rec)
         elif sc == "mission_end":
             ts = engage(pilot, serve, t0)
-            t_end = serve.wait_line("mission", ts, 60.0)
+            t_end = serve.wait_line("done: asking PX4", ts, 60.0)
             t_hold = time.monotonic() if pilot.wait_mode("HOLD", 40.0) else None
             t_msg = relay.first_mode_change(ts + 1.0, OFFBOARD)
             t_over = serve.wait_line("hold-off of", ts, 20.0)

@@ -1,0 +1,141 @@
+"""`offboard serve` on real PX4 v1.15.2 SITL (SIH quadrotor) with a simulated pilot on PX4's GCS link
+(COM_RC_IN_MODE 1, COM_OBL_RC_ACT 0: offboard loss -> Position, as operators fly with sticks).
+
+Each scenario boots PX4 once and runs tests/px4_sitl/serve_scenario.py inside the runner: the pilot takes off
+in Position mode, serve (a subprocess, with --truth) listens behind a relay that records the onboard link and
+can cut it. The results land in build/px4_sitl/serve-<scenario>/result.json; their figures are printed.
+
+What must hold: engagement is bumpless (the thrust continues PX4's within 5 % of hover; the switch adds no
+tilt beyond 3 deg and no motion beyond 5 cm to what PX4's own Position mode did in the 2 s before it);
+a handback stops the stream at once (no setpoint from the first message that shows the mode change to the
+end of the 2 s hold-off); three engagements in one flight, each within 20 % of `offboard fly`'s accuracy on
+the same mission; serve killed -9 while engaged: PX4 in Position within 2 s, the vehicle within 0.5 m;
+serve stalled 2.5 s: PX4 falls back to Position and stays out of OFFBOARD until the pilot engages again; a
+2 s link cut: serve stops, says so, does not resume; the mission's end asks PX4 for Hold; serve never sends
+an arming, take-off or termination command.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from .conftest import RESULTS, ROOT, Px4Sitl, run_group
+
+pytestmark = pytest.mark.px4_sitl
+
+PILOT_PARAMS = ("COM_RC_IN_MODE=1", "COM_OBL_RC_ACT=0")
+SCENARIO = Path(__file__).with_name("serve_scenario.py")
+HOVER_U = 0.49  # SIH's hover thrust, normalized
+NEVER = {400, 22, 185}  # COMPONENT_ARM_DISARM, NAV_TAKEOFF, DO_FLIGHTTERMINATION
+_CACHE: dict[tuple, dict] = {}
+
+
+def scenario(px4_sitl: Px4Sitl, name: str, mission: str = "hover", serve_args: tuple[str, ...] = ()) -> dict:
+    key = (name, mission, serve_args)
+    if key in _CACHE:
+        return _CACHE[key]
+    out = RESULTS / f"serve-{name}-{mission}"
+    shutil.rmtree(out, ignore_errors=True)
+    out.mkdir(parents=True)
+    cmd = ["bash", str(px4_sitl.runner), "--px4", str(px4_sitl.out), "--wait-ready", "--keep-log",
+           str(out / "px4-console.log")]
+    for p in PILOT_PARAMS:
+        cmd += ["--param", p]
+    cmd += ["--", sys.executable, str(SCENARIO), name, "--out", str(out), "--mission",
+            str(ROOT / "missions" / f"{mission}.yaml"), *[f"--serve-arg={a}" for a in serve_args]]
+    rc, output = run_group(cmd, 600.0)
+    (out / "output.txt").write_text(" ".join(cmd) + "\n\n" + output)
+    res_path = out / "result.json"
+    if not res_path.is_file():
+        pytest.fail(f"{name}: no result (rc {rc}); see {out / 'output.txt'}", pytrace=False)
+    res = json.loads(res_path.read_text())
+    res["_rc"] = rc
+    figures = {k: v for k, v in res.items() if k in ("errors", "serve_rc", "commands_from_serve")}
+    figures["engagements"] = [{k: v for k, v in e.items() if not k.startswith("t_")} for e in res["engagements"]]
+    print(f"\nserve-{name}-{mission}: {json.dumps(figures, default=str)}")
+    _CACHE[key] = res
+    return res
+
+
+def _clean(res: dict) -> None:
+    assert res["errors"] == [], res["errors"]
+    assert not set(res["commands_from_serve"]) & NEVER, res["commands_from_serve"]
+
+
+def _bumpless(e: dict[str, Any]) -> None:
+    th, tr = e["thrust"], e["truth"]
+    assert abs(th["first_thrust_after"] - th["px4_thrust_before"]) <= 0.05 * HOVER_U, th
+    assert tr["tilt_after_deg"] <= tr["tilt_before_deg"] + 3.0, tr
+    assert tr["max_move_m"] <= tr["max_move_before_m"] + 0.05, tr
+
+
+@pytest.mark.parametrize("mission", ["hover", "hover_smooth"])
+def test_three_engagements_bumpless_handbacks(px4_sitl, fly, mission):
+    res = scenario(px4_sitl, "engage3", mission)
+    _clean(res)
+    assert res["serve_rc"] == 0
+    eng = res["engagements"]
+    assert len(eng) == 3
+    for e in eng:
+        _bumpless(e)
+        assert e["setpoints_after"] == 0, e  # from 2 ms after the message that shows it to the hold-off's end
+        assert e["holdoff_s"] >= 1.9, e
+    summary = res["serve_summary"]
+    outcomes = [x["outcome"] for x in summary["engagements"]]
+    assert outcomes == ["handback"] * 3
+    # accuracy against `offboard fly` on the same mission, same SITL
+    ref = fly(mission)
+    ref_rms = ref.get("rms_position_error_m")
+    rms = [x["rms_position_error_m"] for x in summary["engagements"]]
+    print(f"{mission}: engaged RMS {[round(100 * r, 2) for r in rms]} cm, fly {100 * ref_rms:.2f} cm")
+    assert all(r <= 1.2 * ref_rms for r in rms), (rms, ref_rms)
+
+
+def test_serve_killed_while_engaged(px4_sitl):
+    res = scenario(px4_sitl, "kill")
+    _clean(res)
+    e = res["engagements"][0]
+    assert e["t_px4_left_offboard"] - e["t_fault"] <= 2.0, e
+    assert e["px4_back_to_offboard"] == []
+    assert e["truth"]["max_move_m"] <= 0.5, e["truth"]
+    assert any(m["mode"] == [3, 0] for m in res["modes"] if m["t"] > e["t_fault"])
+
+
+def test_serve_stalled_while_engaged(px4_sitl):
+    res = scenario(px4_sitl, "stall")
+    _clean(res)
+    e = res["engagements"][0]
+    assert e["t_px4_left_offboard"] is not None
+    assert e["px4_back_to_offboard"] == [], "PX4 went back to OFFBOARD by itself"
+    assert e["setpoints_after_fault_end"] == 0
+    assert any("LOCKOUT" in line for _t, line in res["serve_lines"])
+    assert e.get("re_engaged_at") is not None, e.get("re_engage_error")  # the pilot engages again
+    assert e["re_handback"]["setpoints_after"] == 0
+
+
+def test_link_cut_while_engaged(px4_sitl):
+    res = scenario(px4_sitl, "linkcut")
+    _clean(res)
+    e = res["engagements"][0]
+    lines = [line for _t, line in res["serve_lines"]]
+    assert any(ln.startswith("FAILSAFE: telemetry stale") for ln in lines)
+    assert any("LOCKOUT" in ln for ln in lines)
+    assert e["setpoints_after_fault_end"] == 0
+    assert e["px4_back_to_offboard"] == []
+    assert e["t_px4_left_offboard"] is not None
+
+
+def test_mission_end_asks_px4_for_hold(px4_sitl):
+    res = scenario(px4_sitl, "mission_end", serve_args=("--on-end", "px4_hold"))
+    _clean(res)
+    e = res["engagements"][0]
+    assert e["t_pilot_saw_hold"] is not None
+    assert e["setpoints_after"] == 0
+    assert 176 in res["commands_from_serve"]  # DO_SET_MODE Hold
+    assert res["serve_summary"]["engagements"][0]["completed"]
