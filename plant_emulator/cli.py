@@ -4,7 +4,8 @@
                    [--seed N] [--physics-hz N] [--param NAME=VALUE ...] [--duration S]
                    [--impairment FILE.yaml] [--estimator-startup-s S] [--local-z-offset M]
                    [--signing-key HEX|PASSPHRASE | --signing-key-file FILE]
-                   [--gcs-bind HOST:PORT [--gcs-peer HOST:PORT|none]] [--quiet]
+                   [--gcs-bind HOST:PORT [--gcs-peer HOST:PORT|none]]
+                   [--serial PATH [--baud N]] [--data-rate B] [--quiet]
 
 Defaults mimic PX4 SITL's onboard link: bound on 127.0.0.1:14580, sending to 127.0.0.1:14540 until a
 client is heard, then to the first client for good (PX4's latch: at once for a localhost partner, after
@@ -16,6 +17,13 @@ Ctrl-C or SIGTERM stops it cleanly (exit code 0).
 --gcs-peer 127.0.0.1:14550``; the peer defaults to 127.0.0.1:14550): a ground station or a pilot's joystick
 (MANUAL_CONTROL, taken as the sticks with the default COM_RC_IN_MODE 1) connects there, e.g.
 ``plant_emulator.pilot.Pilot("udpin:127.0.0.1:14550")``.
+
+``--serial /tmp/ttyAMA0`` puts the onboard link on a serial port instead of UDP: a pseudo-terminal whose slave
+gets a symlink at PATH (a stale symlink is replaced), for ``offboard fly --connect serial:/tmp/ttyAMA0:921600``
+or pymavlink's ``mavlink_connection("/tmp/ttyAMA0", baud=921600)``; the wire carries at most ``--baud`` / 10 bytes
+a second each way (default 921600, TELEM2's SER_TEL2_BAUD), in simulated time. ``--data-rate`` is the onboard
+link's PX4 data rate (MAV_x_RATE, B/s) its streams share, slowed by one factor as PX4's ``update_rate_mult``
+does; default: unlimited on UDP (SITL's -r 4000000), baud / 20 on the serial link (PX4 with MAV_x_RATE 0).
 
 ``--estimator-startup-s`` overrides the scenario's EKF2 start-up (``px4_sih_quadx``: 36 s as on PX4 SITL,
 during which there is no attitude or position telemetry and arming is refused); ``--param`` also sets
@@ -58,6 +66,23 @@ def _nonneg_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from exc
     if not (v >= 0 and v < float("inf")):
         raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return v
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from exc
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    v = _nonneg_float(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
     return v
 
 
@@ -109,6 +134,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="run the GCS link too, bound here (PX4 SITL: 127.0.0.1:18570); default: no GCS link")
     ap.add_argument("--gcs-peer", default="127.0.0.1:14550", metavar="HOST:PORT",
                     help="where the GCS link sends until a GCS is heard (default 127.0.0.1:14550; 'none': wait)")
+    ap.add_argument("--serial", default=None, metavar="PATH",
+                    help="the onboard link on a pseudo-terminal (a serial port) instead of UDP; a symlink to its "
+                         "slave is put at PATH, e.g. /tmp/ttyAMA0 (--bind and --peer are then unused)")
+    ap.add_argument("--baud", type=_positive_int, default=921600, metavar="N",
+                    help="the serial link's baud rate: at most N/10 bytes a second each way (default 921600)")
+    ap.add_argument("--data-rate", type=_positive_float, default=None, metavar="B",
+                    help="the onboard link's data rate (PX4's MAV_x_RATE, B/s) its streams share; default: "
+                         "unlimited on UDP, baud/20 on --serial")
     ap.add_argument("--status-hz", type=float, default=4.0, help="status line refresh rate on a terminal")
     ap.add_argument("--quiet", action="store_true", help="no status output")
     return ap
@@ -158,7 +191,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                              seed=a.seed, physics_hz=a.physics_hz, impairment=impairment, params=dict(a.param),
                              estimator_startup_s=a.estimator_startup_s, local_z_offset_m=a.local_z_offset,
                              lockstep_engaged_timeout_s=a.lockstep_timeout, signing=signing,
-                             gcs_bind=a.gcs_bind, gcs_peer=gcs_peer if a.gcs_bind is not None else None)
+                             gcs_bind=a.gcs_bind, gcs_peer=gcs_peer if a.gcs_bind is not None else None,
+                             serial=a.serial, serial_baud=a.baud, onboard_data_rate=a.data_rate)
         srv.open()
     except ScenarioError as exc:
         print(f"plant-emulator: {exc}", file=sys.stderr)
@@ -184,9 +218,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     tty = sys.stdout.isatty()
     if not a.quiet:
         ep = srv.endpoint
-        print(f"plant-emulator: scenario {srv.scenario.name}, {'lockstep' if a.lockstep else f'speed {a.speed:g}x'}, "
-              f"physics {srv.physics_hz:g} Hz, listening on {ep.bound_address[0]}:{ep.bound_port}, "  # type: ignore[union-attr]
-              f"sending to {peer[0] + ':' + str(peer[1]) if peer else 'the first client'}", flush=True)
+        head = (f"plant-emulator: scenario {srv.scenario.name}, {'lockstep' if a.lockstep else f'speed {a.speed:g}x'}, "
+                f"physics {srv.physics_hz:g} Hz, ")
+        rate = srv.onboard_data_rate
+        budget = f", data rate {rate:g} B/s" if rate is not None else ""
+        if a.serial is not None:
+            print(head + f"serial {a.serial} -> {srv.serial_path} at {a.baud} baud{budget}", flush=True)
+        else:
+            print(head + f"listening on {ep.bound_address[0]}:{ep.bound_port}, "  # type: ignore[union-attr]
+                  f"sending to {peer[0] + ':' + str(peer[1]) if peer else 'the first client'}{budget}", flush=True)
         gep = srv.gcs_endpoint
         if gep is not None:
             print(f"plant-emulator: GCS link listening on {gep.bound_address[0]}:{gep.bound_port}, sending to "

@@ -282,7 +282,7 @@ class MavlinkReceiver:
         elif cmd == C.MAV_CMD_GET_HOME_POSITION:
             res = streams.request_message(C.MAVLINK_MSG_ID_HOME_POSITION, t)
         elif cmd == C.MAV_CMD_SET_MESSAGE_INTERVAL:
-            ok = streams.set_message_interval(c_int(p[0] + 0.5) if math.isfinite(p[0]) else -1, p[1])
+            ok = streams.set_message_interval(c_int(p[0] + 0.5) if math.isfinite(p[0]) else -1, p[1], c_int(p[2]))
             res = ACCEPTED if ok else FAILED
         elif cmd == C.MAV_CMD_GET_MESSAGE_INTERVAL:
             mid = c_int(p[0] + 0.5) if math.isfinite(p[0]) else 0

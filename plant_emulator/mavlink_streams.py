@@ -52,8 +52,26 @@ Content as PX4 v1.15.2 sends it:
   is not; in the first 500 ms nothing is sent.
 
 SET_MESSAGE_INTERVAL: HEARTBEAT cannot be changed, unknown ids fail, < 0 disables, 0 restores the
-default, > 0 sets the interval (at most the physics rate). REQUEST_MESSAGE sends a stream's message once
-(DENIED while its topic has never been published) and AUTOPILOT_VERSION.
+default, > 0 sets the interval (at most the physics rate); param3 > 0 sets the link's data rate (B/s), PX4's
+quirk. REQUEST_MESSAGE sends a stream's message once (DENIED while its topic has never been published) and
+AUTOPILOT_VERSION.
+
+The data-rate budget (``Mavlink::update_rate_mult``, ``MavlinkStream::update``): a link has a data rate
+(PX4's ``_datarate``: ``mavlink start -r``, MAV_x_RATE; 0 there means baud / 20 on a serial port; SITL's UDP
+links have -r 4000000, which the emulator takes as unlimited). When the configured streams would need more,
+every stream but the const-rate ones (HEARTBEAT) is slowed by one factor::
+
+    rate_mult = (data_rate - const streams' B/s) / (other streams' B/s), within [0.05, 1]
+
+with each stream's B/s its size (PX4's ``get_size()``, the full payload + 12 bytes: :data:`PX4_STREAM_SIZES`)
+over its configured interval; a stream then runs at ``interval / rate_mult``. PX4 counts every configured
+stream whose topic is advertised, also those the emulator does not build: on the onboard link those of PX4
+v1.15.2 SITL SIH (:data:`ONBOARD_UNEMULATED_BUDGET`, STATUSTEXT's 20 Hz of 66 B among them) are counted at
+their default rates and never sent. PX4's other factor, from TX errors or RADIO_STATUS, is not emulated.
+Measured on SITL's 14280 link (-r 4000, onboard): 0.1452 by default (ATTITUDE 14.5 of 100 Hz); ATTITUDE_QUATERNION,
+LOCAL_POSITION_NED and HIGHRES_IMU at 250 Hz: 0.0627; with the data rate 2880 B/s (57600 baud / 20) and those
+at 250 Hz: 0.05, the floor (12.5 Hz each, 3.3 kB/s on the wire); the formula over ``mavlink status streams``
+gives the same four factors.
 """
 
 from __future__ import annotations
@@ -74,8 +92,8 @@ from .mavlink_parameters import ParamStore
 from .mc_att_control import RateSetpointOutput
 from .uorb import Sample, Topic
 
-__all__ = ["MSG_CURRENT_MODE", "NORMAL_STREAM_RATES", "ONBOARD_STREAM_RATES", "SITL_GCS_STREAM_RATES", "MavlinkStreams",
-           "Stream"]
+__all__ = ["MSG_CURRENT_MODE", "NORMAL_STREAM_RATES", "ONBOARD_STREAM_RATES", "ONBOARD_UNEMULATED_BUDGET",
+           "PX4_STREAM_SIZES", "SITL_GCS_STREAM_RATES", "MavlinkStreams", "Stream", "rate_mult"]
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import development as _development  # noqa: E402
@@ -102,6 +120,47 @@ SITL_GCS_STREAM_RATES: dict[str, float] = {
     "LOCAL_POSITION_NED": 50.0, "GLOBAL_POSITION_INT": 50.0, "ATTITUDE": 50.0, "ATTITUDE_QUATERNION": 50.0,
     "ATTITUDE_TARGET": 50.0}
 
+#: PX4's ``get_size()`` of the emulated streams (payload length of PX4's MAVLink headers + 12 bytes), as PX4
+#: v1.15.2 SITL SIH's ``mavlink status streams`` printed them (TIMESYNC has PX4's 18-byte payload, 2 more than
+#: pymavlink's)
+PX4_STREAM_SIZES: dict[str, int] = {
+    "HEARTBEAT": 21, "SYS_STATUS": 55, "EXTENDED_SYS_STATE": 14, "BATTERY_STATUS": 66, "TIMESYNC": 30,
+    "ALTITUDE": 44, "ATTITUDE_TARGET": 49, "CURRENT_MODE": 21, "GLOBAL_POSITION_INT": 40, "ODOMETRY": 245,
+    "LOCAL_POSITION_NED": 40, "ATTITUDE": 40, "HIGHRES_IMU": 75, "HOME_POSITION": 72, "ATTITUDE_QUATERNION": 60}
+#: streams of ``const_rate()`` (never slowed by the budget): HEARTBEAT (and PING, ADSB_VEHICLE, CAMERA_TRIGGER, ...)
+CONST_RATE_STREAMS = frozenset({"HEARTBEAT"})
+#: the onboard mode's streams the emulator does not build but PX4 v1.15.2 SITL SIH counts in its data-rate budget:
+#: (name, default Hz, size B, const rate), every one configured by configure_streams_to_default with a topic
+#: advertised there (``mavlink status streams`` on SITL's 14280 link); the budget counts them, nothing sends them
+ONBOARD_UNEMULATED_BUDGET: tuple[tuple[str, float, int, bool], ...] = (
+    ("STATUSTEXT", 20.0, 66, False), ("DISTANCE_SENSOR", 10.0, 51, False), ("ESTIMATOR_STATUS", 1.0, 54, False),
+    ("GPS_GLOBAL_ORIGIN", 1.0, 32, False), ("OPEN_DRONE_ID_LOCATION", 1.0, 71, False),
+    ("OPEN_DRONE_ID_SYSTEM", 1.0, 66, False), ("PING", 1.0, 26, True), ("POSITION_TARGET_GLOBAL_INT", 10.0, 63, False),
+    ("POSITION_TARGET_LOCAL_NED", 10.0, 63, False), ("SCALED_PRESSURE", 1.0, 28, False),
+    ("SERVO_OUTPUT_RAW_0", 10.0, 49, False), ("SYSTEM_TIME", 1.0, 24, False),
+    ("TIME_ESTIMATE_TO_TARGET", 1.0, 32, False), ("VFR_HUD", 10.0, 32, False),
+    ("VIBRATION", 0.5, 44, False), ("LINK_NODE_STATUS", 1.0, 48, False))
+#: the least rate multiplier (Mavlink::update_rate_mult: "so that something is always sent")
+MIN_RATE_MULT = 0.05
+
+
+def rate_mult(data_rate_bytes_s: float | None, streams: list[tuple[float, int, bool]]) -> float:
+    """``Mavlink::update_rate_mult`` for a link without flow control: the factor every non-const stream's rate
+    is multiplied by, from the link's data rate (B/s; None: unlimited) and the configured streams as (interval
+    s, size B, const rate). ``(data_rate - const streams' B/s) / other streams' B/s``, within [0.05, 1]."""
+    if data_rate_bytes_s is None:
+        return 1.0
+    rate = const = 0.0
+    for iv, size, is_const in streams:
+        if iv > 0.0 and size > 0:
+            if is_const:
+                const += size / iv
+            else:
+                rate += size / iv
+    if rate <= 0.0:
+        return 1.0
+    return min(1.0, max(MIN_RATE_MULT, (float(data_rate_bytes_s) - const) / rate))
+
 
 @dataclass
 class Stream:
@@ -119,6 +178,13 @@ class Stream:
     sent_generation: int = 0
     #: ``send()`` may have nothing to send: then it tries again at the next loop (the interval not spent)
     retry: bool = False
+    #: PX4's ``get_size()``: the message's full payload + MAVLINK_NUM_NON_PAYLOAD_BYTES (12), what the link's
+    #: data-rate budget counts per message
+    size: int = 0
+    #: ``const_rate()``: not slowed by the data-rate budget (HEARTBEAT)
+    const: bool = False
+    #: the interval in effect: ``interval / rate_mult`` (``interval`` for a const-rate stream; 0 = disabled)
+    eff: float = 0.0
 
 
 class MavlinkStreams:
@@ -132,7 +198,9 @@ class MavlinkStreams:
                  output: RateSetpointOutput, ekf: Ekf2, now: Callable[[], float], *, loop_dt: float,
                  max_stream_hz: float, ground_z: float, local_z_offset_m: float, origin: tuple[float, float, float],
                  flight_sw_version: tuple[int, int, int], rates: Mapping[str, float] | None = None,
-                 on_heartbeat: Callable[[float, int, int, int, int], None] | None = None) -> None:
+                 on_heartbeat: Callable[[float, int, int, int, int], None] | None = None,
+                 data_rate_bytes_s: float | None = None,
+                 budget_extra: tuple[tuple[str, float, int, bool], ...] = ()) -> None:
         self.out = out
         self.mav = out.mav
         self.enc = out.enc
@@ -156,6 +224,12 @@ class MavlinkStreams:
         self._at_rates_gen = 0
         self._at_last_att_t = 0.0
         self._cm_status_gen = 0
+        #: the link's data rate, B/s (PX4's _datarate: MAV_x_RATE, baud / 20 on serial when 0); None: unlimited
+        self.data_rate_bytes_s: float | None = None if data_rate_bytes_s is None else float(data_rate_bytes_s)
+        #: PX4's streams the emulator does not build, counted in the budget at their default rates
+        self.budget_extra = tuple(budget_extra)
+        #: Mavlink::_rate_mult: every non-const stream runs at interval / rate_mult
+        self.rate_mult = 1.0
         self._build_streams()
         self.next_stream_t = 0.0
         self._loop_dt = self.dt_ctrl
@@ -194,17 +268,49 @@ class MavlinkStreams:
         for s in streams:
             s.interval = 1.0 / s.default_hz if s.default_hz > 0 else 0.0
             s.next_due = 0.0
+            s.size = PX4_STREAM_SIZES.get(s.name, 0)
+            s.const = s.name in CONST_RATE_STREAMS
         self.streams = streams
         self.by_id = {s.msgid: s for s in streams}
         self._aq_stream = self.by_id[mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION]
+        self._extra_budget = [(1.0 / hz, size, const) for _, hz, size, const in self.budget_extra if hz > 0]
+        self._update_rate_mult()
+
+    # ---------------------------------------------------------------------------------------------
+    # The data-rate budget (Mavlink::update_rate_mult, MavlinkStream::update)
+    # ---------------------------------------------------------------------------------------------
+    def _update_rate_mult(self) -> None:
+        """The rate multiplier from the configured intervals and sizes (PX4 recomputes it every loop; here on
+        every change of an interval or of the data rate, the only inputs), and each stream's interval in effect."""
+        m = 1.0
+        if self.data_rate_bytes_s is not None:
+            m = rate_mult(self.data_rate_bytes_s,
+                          [(s.interval, s.size, s.const) for s in self.streams] + self._extra_budget)
+        self.rate_mult = m
+        for s in self.streams:
+            s.eff = s.interval if (s.const or s.interval <= 0.0) else s.interval / m
+
+    def set_data_rate(self, bytes_s: float | None) -> None:
+        """Mavlink::set_data_rate (B/s; None: unlimited): the budget changes at once."""
+        self.data_rate_bytes_s = None if bytes_s is None else float(bytes_s)
+        self._update_rate_mult()
+        self._recompute_next_stream()
+
+    def budget_bytes_s(self) -> float:
+        """The bytes per second the configured streams (and the unemulated ones of the budget) would need at their
+        intervals in effect."""
+        need = sum(s.size / s.eff for s in self.streams if s.eff > 0.0)
+        for iv, size, const in self._extra_budget:
+            need += size / (iv if const else iv / self.rate_mult)
+        return need
 
     # ---------------------------------------------------------------------------------------------
     # Scheduler
     # ---------------------------------------------------------------------------------------------
     @property
     def aq_interval(self) -> float:
-        """Current ATTITUDE_QUATERNION interval (s; 0 = disabled): the lockstep sync period."""
-        return self._aq_stream.interval
+        """ATTITUDE_QUATERNION's interval in effect (s; 0 = disabled): the lockstep sync period."""
+        return self._aq_stream.eff
 
     def _recompute_next_stream(self) -> None:
         """Next stream emission time, on the grid of the emulated MAVLink loop: streams are sent at
@@ -215,7 +321,7 @@ class MavlinkStreams:
         fastest = self.dt_ctrl
         next_pub = self.ekf.next_publication
         for s in self.streams:
-            iv = s.interval
+            iv = s.eff
             if iv > 0:
                 due = s.next_due
                 tp = s.topic
@@ -244,15 +350,19 @@ class MavlinkStreams:
                 hz = min(float(hz), self.max_stream_hz)
                 s.interval = 1.0 / hz if hz > 0 else 0.0
                 s.next_due = self.now()
+                self._update_rate_mult()
                 self._recompute_next_stream()
                 return
         raise KeyError(name_or_id)
 
-    def set_message_interval(self, msgid: int, interval_us: float) -> bool:
+    def set_message_interval(self, msgid: int, interval_us: float, data_rate: int = 0) -> bool:
         """PX4's set_message_interval: HEARTBEAT cannot be changed, unknown ids fail, < 0 disables,
-        0 (or NaN) restores the default, > 0 sets the interval (capped at the physics rate)."""
+        0 (or NaN) restores the default, > 0 sets the interval (capped at the physics rate). A ``data_rate``
+        (param3, an int) > 0 becomes the link's data rate in B/s first, as PX4 does (unknown ids too)."""
         if msgid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             return False
+        if data_rate > 0:
+            self.set_data_rate(float(data_rate))
         s = self.by_id.get(msgid)
         if s is None:
             return False
@@ -263,6 +373,7 @@ class MavlinkStreams:
         else:
             s.interval = 1.0 / s.default_hz if s.default_hz > 0 else 0.0
         s.next_due = self.now()
+        self._update_rate_mult()
         self._recompute_next_stream()
         return True
 
@@ -294,7 +405,7 @@ class MavlinkStreams:
         supp = self.suppressed
         te = t + 1e-6 * self._loop_dt
         for s in self.streams:
-            iv = s.interval
+            iv = s.eff
             if iv <= 0.0 or te < s.next_due:
                 continue
             tp = s.topic

@@ -81,7 +81,13 @@ from .mavlink_main import (
 from .mavlink_mission import MavlinkMissionManager
 from .mavlink_parameters import MavlinkParametersManager, ParamStore
 from .mavlink_receiver import MavlinkReceiver
-from .mavlink_streams import NORMAL_STREAM_RATES, ONBOARD_STREAM_RATES, SITL_GCS_STREAM_RATES, MavlinkStreams
+from .mavlink_streams import (
+    NORMAL_STREAM_RATES,
+    ONBOARD_STREAM_RATES,
+    ONBOARD_UNEMULATED_BUDGET,
+    SITL_GCS_STREAM_RATES,
+    MavlinkStreams,
+)
 from .mc_att_control import RateSetpointOutput, attitude_rates
 from .mc_hover_thrust_estimator import HoverThrustEstimator
 from .uorb import OffboardSetpoint, Sample
@@ -132,6 +138,8 @@ class Px4Config:
     gcs_link: run the second MAVLink instance, the GCS link (normal mode).
     gcs_sitl_rates: the GCS link's streams as PX4 SITL's start script sets them (50 Hz attitude, position,
         ATTITUDE_TARGET), else the bare normal-mode defaults.
+    onboard_data_rate_bytes_s: the onboard link's data rate (PX4's MAV_x_RATE, B/s), the budget its streams
+        share (:mod:`plant_emulator.mavlink_streams`); None: unlimited (SITL's UDP links, -r 4000000).
     """
 
     estimator_startup_s: float | None = None
@@ -145,6 +153,7 @@ class Px4Config:
     accept_broadcast_commands: bool = False
     gcs_link: bool = False
     gcs_sitl_rates: bool = True
+    onboard_data_rate_bytes_s: float | None = None
 
 
 @dataclass
@@ -272,7 +281,9 @@ class Px4:
                                  ground_z=self._ground_z, local_z_offset_m=cfg.local_z_offset_m,
                                  origin=(cfg.origin_lat_deg, cfg.origin_lon_deg, cfg.origin_alt_m),
                                  flight_sw_version=cfg.flight_sw_version, rates=rates,
-                                 on_heartbeat=rec.heartbeat if rec is not None and name == "onboard" else None)
+                                 on_heartbeat=rec.heartbeat if rec is not None and name == "onboard" else None,
+                                 data_rate_bytes_s=cfg.onboard_data_rate_bytes_s if name == "onboard" else None,
+                                 budget_extra=ONBOARD_UNEMULATED_BUDGET if name == "onboard" else ())
         params_manager = MavlinkParametersManager(self.params, out)
         receiver = MavlinkReceiver(out, self.params, self.commander, streams, params_manager,
                                    MavlinkMissionManager(out), self._on_offboard_setpoint,

@@ -18,6 +18,20 @@ commander. A pilot's MANUAL_CONTROL and commands come this way. The link impairm
 MAVLink signing apply to the onboard link only: the GCS link never releases or stops the clock, so in
 lockstep a GCS must keep up with the simulated time by itself (:mod:`plant_emulator.pilot` does).
 
+The serial link
+---------------
+With ``serial=PATH`` the onboard link is a serial port, as a companion on TELEM2 has it (``offboard fly --connect
+/dev/ttyAMA0:921600``): a pseudo-terminal pair (:class:`plant_emulator.wire.PtyEndpoint`) whose slave gets a
+symlink at PATH; MAVLink goes over the master as a byte stream, parsed with a stream parser (a frame may span
+reads; no datagrams, no client latch). A pty has no baud rate, so each direction is a
+:class:`plant_emulator.wire.SerialWire` in simulated time: at most ``serial_baud / 10`` bytes a second, a frame
+out when its last byte is, bytes beyond that held back (queued, never dropped). The clock moves in physics
+steps, so a frame is written (or handed to PX4) at the step nearest to its last byte. In lockstep the sync point
+is the moment the ATTITUDE_QUATERNION's last byte is out, and a SET_ATTITUDE_TARGET still releases the clock as
+soon as it is read; it takes effect when its bytes have crossed. The link impairment applies before the wire
+(downlink) and after it (uplink). The onboard data rate defaults to ``serial_baud / 20`` (PX4's MAV_x_RATE 0), so
+PX4's streams use half the wire; ``onboard_data_rate`` sets it (:mod:`plant_emulator.mavlink_streams`).
+
 Recording
 ---------
 :attr:`EmulatorServer.record` (a :class:`plant_emulator.recorder.Recorder`) keeps the simulated time of every
@@ -80,8 +94,10 @@ from .wire import (
     DirectionImpairment,
     Impairment,
     LockstepGate,
+    PtyEndpoint,
     RealTimeClock,
     SensorDropout,
+    SerialWire,
     UdpEndpoint,
     Window,
     make_channels,
@@ -154,6 +170,10 @@ class ServerStats:
     gcs_client: tuple[str, int] | None = None  # the GCS link's latched client, None before (or no GCS link)
     gcs_rx_datagrams: int = 0
     gcs_tx_datagrams: int = 0
+    serial_tx_bytes: int = 0  # serial link: bytes written to the pty (the wire's output)
+    serial_rx_bytes: int = 0  # serial link: bytes read from the pty
+    serial_tx_dropped: int = 0  # serial link: bytes the pty could not take (nobody reading)
+    serial_tx_max_wait_s: float = 0.0  # serial link: the longest a frame waited for the wire (simulated s)
 
 
 class EmulatorServer:
@@ -188,6 +208,15 @@ class EmulatorServer:
         gcs_peer: where the GCS link sends until a GCS is heard (PX4 SITL: 127.0.0.1:14550); None: wait for one.
         gcs_sitl_rates: the GCS link's streams as SITL's start script sets them (else the normal mode's).
         record_maxlen: how many records of each kind :attr:`record` keeps.
+        serial: the onboard link on a serial port instead of UDP (``bind`` and ``peer`` are then unused): a
+            pseudo-terminal pair whose slave gets a symlink at this path (e.g. ``/tmp/ttyAMA0``; a stale symlink
+            there is replaced); :attr:`serial_path` is the slave's own path. MAVLink goes over the master as a byte
+            stream; the wire carries at most ``serial_baud / 10`` bytes a second each way, in simulated time (see
+            "The serial link" in the module docstring). None: UDP.
+        serial_baud: the serial link's baud rate.
+        onboard_data_rate: the onboard link's data rate (PX4's MAV_x_RATE, B/s): the budget its streams share
+            (:mod:`plant_emulator.mavlink_streams`); None: unlimited on UDP (SITL's -r 4000000), ``serial_baud / 20``
+            on the serial link (PX4 with MAV_x_RATE 0).
     """
 
     def __init__(self, scenario: str | Scenario = "px4_sih_quadx", bind: tuple[str, int] = ("127.0.0.1", 14580),
@@ -200,7 +229,8 @@ class EmulatorServer:
                  pack_datagrams: bool = True, max_datagram_bytes: int = 1200,
                  signing: SigningKey | None = None, gcs_bind: tuple[str, int] | None = None,
                  gcs_peer: tuple[str, int] | None = None, gcs_sitl_rates: bool = True,
-                 record_maxlen: int = 200_000) -> None:
+                 record_maxlen: int = 200_000, serial: str | None = None, serial_baud: int = 921600,
+                 onboard_data_rate: float | None = None) -> None:
         self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         physics_hz = float(physics_hz)
         if not (math.isfinite(physics_hz) and physics_hz > 0):
@@ -213,10 +243,20 @@ class EmulatorServer:
         elif not isinstance(impairment, Impairment):
             impairment = Impairment.from_dict(impairment)
         self.impairment: Impairment = impairment
+        self.serial = None if serial is None else str(serial)
+        self.serial_baud = int(serial_baud)
+        if self.serial is not None and self.serial_baud <= 0:
+            raise ValueError(f"serial_baud must be positive, got {serial_baud!r}")
+        if onboard_data_rate is None and self.serial is not None:
+            onboard_data_rate = self.serial_baud / 20.0  # mavlink_main.cpp: "use 1/2 of bandwidth by default"
+        if onboard_data_rate is not None and not (math.isfinite(float(onboard_data_rate)) and onboard_data_rate > 0):
+            raise ValueError(f"onboard_data_rate must be positive, got {onboard_data_rate!r}")
+        #: the onboard link's data rate, B/s (None: unlimited)
+        self.onboard_data_rate = None if onboard_data_rate is None else float(onboard_data_rate)
         cfg = Px4Config(estimator_startup_s=None if estimator_startup_s is None else float(estimator_startup_s),
                         local_z_offset_m=float(local_z_offset_m), control_hz=float(control_hz),
                         max_stream_hz=self.physics_hz, gcs_link=gcs_bind is not None,
-                        gcs_sitl_rates=bool(gcs_sitl_rates))
+                        gcs_sitl_rates=bool(gcs_sitl_rates), onboard_data_rate_bytes_s=self.onboard_data_rate)
         #: the record of heartbeats, setpoints and commands (plant_emulator.recorder)
         self.record = Recorder(record_maxlen)
         self.px4 = Px4(self.vehicle, params=params, config=cfg, stream_suppressed=self._stream_suppressed,
@@ -236,6 +276,13 @@ class EmulatorServer:
         self.gate = LockstepGate()
         self.lock = threading.RLock()
         self.endpoint: UdpEndpoint | None = None
+        #: the serial link's pty (None on UDP or before :meth:`open`)
+        self.serial_endpoint: PtyEndpoint | None = None
+        self._serial_on = self.serial is not None
+        #: the serial link's two directions (vehicle -> client, client -> vehicle), None on UDP
+        self._tx_wire: SerialWire | None = SerialWire(self.serial_baud) if self._serial_on else None
+        self._rx_wire: SerialWire | None = SerialWire(self.serial_baud) if self._serial_on else None
+        self._rx_partial = 0  # bytes of an unfinished frame the serial parser holds
         self.gcs_bind = None if gcs_bind is None else (gcs_bind[0], int(gcs_bind[1]))
         self.gcs_peer = None if gcs_peer is None else (gcs_peer[0], int(gcs_peer[1]))
         #: the GCS link's socket (None without a GCS link)
@@ -266,19 +313,42 @@ class EmulatorServer:
     # ---------------------------------------------------------------------------------------------
     def open(self) -> None:
         """Bind the socket (done by :meth:`start` / :meth:`run` if needed)."""
-        if self.endpoint is None:
+        if self._serial_on:
+            if self.serial_endpoint is None:
+                assert self.serial is not None
+                self.serial_endpoint = PtyEndpoint(self.serial, self.serial_baud)
+        elif self.endpoint is None:
             self.endpoint = UdpEndpoint(self.bind, self.peer)
         if self.gcs_bind is not None and self.gcs_endpoint is None:
             try:
                 self.gcs_endpoint = UdpEndpoint(self.gcs_bind, self.gcs_peer)
             except OSError:
-                self.endpoint.close()
-                self.endpoint = None
+                self._close_onboard()
                 raise
+
+    def _close_onboard(self) -> None:
+        if self.endpoint is not None:
+            self.endpoint.close()
+            self.endpoint = None
+        if self.serial_endpoint is not None:
+            self.serial_endpoint.close()
+            self.serial_endpoint = None
+
+    @property
+    def serial_path(self) -> str | None:
+        """The serial link's slave pty (e.g. /dev/pts/3; :attr:`serial` is the symlink to it), after :meth:`open`;
+        None on UDP."""
+        if self._serial_on:
+            self.open()
+            assert self.serial_endpoint is not None
+            return self.serial_endpoint.slave_path
+        return None
 
     @property
     def bound_port(self) -> int:
-        """The local UDP port (after :meth:`open` / :meth:`start`)."""
+        """The local UDP port (after :meth:`open` / :meth:`start`); raises on the serial link."""
+        if self._serial_on:
+            raise RuntimeError("the onboard link is serial (serial_path), not UDP")
         self.open()
         assert self.endpoint is not None
         return self.endpoint.bound_port
@@ -310,9 +380,7 @@ class EmulatorServer:
         if th is not None and th is not threading.current_thread():
             th.join(timeout)
         self._thread = None
-        if self.endpoint is not None:
-            self.endpoint.close()
-            self.endpoint = None
+        self._close_onboard()
         if self.gcs_endpoint is not None:
             self.gcs_endpoint.close()
             self.gcs_endpoint = None
@@ -397,6 +465,10 @@ class EmulatorServer:
         self._up, self._down = make_channels(self.impairment, self.seed + 1000 * (self.reboots + 1))
         if self.endpoint is not None:
             self.endpoint.client = None
+        if self._tx_wire is not None and self._rx_wire is not None:  # bytes on the wire are lost
+            self._tx_wire.clear(self.vehicle.t)
+            self._rx_wire.clear(self.vehicle.t)
+            self._rx_partial = 0
         if self.gcs_endpoint is not None:
             self.gcs_endpoint.client = None
         self._reset_parser()
@@ -455,6 +527,7 @@ class EmulatorServer:
         with self.lock:
             ep = self.endpoint
             gep = self.gcs_endpoint
+            sep = self.serial_endpoint
             wall = max(time.monotonic() - self._wall_start, 1e-9) if self._wall_start else 0.0
             sim = self.vehicle.t - self._sim_start
             return ServerStats(
@@ -467,7 +540,10 @@ class EmulatorServer:
                 rx_foreign=ep.rx_foreign if ep else 0,
                 signing=signing_counts(self._parser) if self.signing is not None else None,
                 gcs_client=gep.client if gep else None, gcs_rx_datagrams=gep.rx_datagrams if gep else 0,
-                gcs_tx_datagrams=gep.tx_datagrams if gep else 0)
+                gcs_tx_datagrams=gep.tx_datagrams if gep else 0,
+                serial_tx_bytes=sep.tx_bytes if sep else 0, serial_rx_bytes=sep.rx_bytes if sep else 0,
+                serial_tx_dropped=sep.tx_dropped if sep else 0,
+                serial_tx_max_wait_s=self._tx_wire.max_wait_s if self._tx_wire is not None else 0.0)
 
     # ---------------------------------------------------------------------------------------------
     # The loop
@@ -541,6 +617,8 @@ class EmulatorServer:
     def _send_out(self, t: float, out: list[tuple[int, bytes]]) -> bool:
         """Offer messages to the downlink (packed into datagrams); returns True if a datagram holding
         an ATTITUDE_QUATERNION reached its fate (sent or dropped) now."""
+        if self._serial_on:
+            return self._serial_send(t, out)
         ep = self.endpoint
         assert ep is not None
         down = self._down
@@ -575,7 +653,101 @@ class EmulatorServer:
         if self.gcs_endpoint is not None:
             self._send_gcs(px4.take_outbox("gcs"))
 
+    # ---------------------------------------------------------------------------------------------
+    # The serial link
+    # ---------------------------------------------------------------------------------------------
+    def _serial_send(self, t: float, out: list[tuple[int, bytes]]) -> bool:
+        """Offer frames to the serial wire (after the downlink impairment); True if an ATTITUDE_QUATERNION reached
+        its fate now (dropped by the impairment, or its last byte out)."""
+        wire = self._tx_wire
+        assert wire is not None
+        down = self._down
+        sync = False
+        if down.passthrough:
+            for mid, data in out:
+                wire.submit(t, data, len(data), mid)
+        else:
+            for mid, data in out:
+                for payload, tag in down.submit(t, data, mid):
+                    wire.submit(t, payload, len(payload), tag)
+                if mid == MSG_ATTITUDE_QUATERNION and down.last_dropped:
+                    sync = True
+                    self._sync_lost = True
+        return self._serial_flush(t) or sync
+
+    def _serial_flush(self, t: float) -> bool:
+        """Write the frames whose last byte is out by now (to the nearest physics step: the clock moves in steps);
+        True if an ATTITUDE_QUATERNION was among them."""
+        wire = self._tx_wire
+        assert wire is not None
+        if not wire._q or wire.next_release() > t + 0.5 * self._h:
+            return False
+        due = wire.due(t + 0.5 * self._h)
+        sep = self.serial_endpoint
+        assert sep is not None
+        sep.write(b"".join(d for d, _ in due))
+        for _, tag in due:
+            if tag == MSG_ATTITUDE_QUATERNION:
+                self._sync_lost = False
+                return True
+        return False
+
+    def _serial_receive(self) -> None:
+        """Read what the client wrote, parse it as a byte stream (a frame may span reads) and queue each message on
+        the uplink wire: it arrives when its last byte has crossed at baud / 10 bytes a second. A
+        SET_ATTITUDE_TARGET releases the lockstep clock as soon as it is read, as on UDP."""
+        sep = self.serial_endpoint
+        assert sep is not None
+        data = sep.read()
+        if not data:
+            return
+        with self.lock:
+            t = self.vehicle.t
+            parser = self._parser
+            try:
+                msgs = parser.parse_buffer(data) or []
+            except Exception:  # noqa: BLE001 - malformed input
+                self._rx_bad += 1
+                self._reset_parser(parser)
+                msgs = []
+            wire = self._rx_wire
+            assert wire is not None
+            used = 0
+            for m in msgs:
+                n = len(m.get_msgbuf())
+                used += n
+                if m.get_msgId() < 0 or m.get_type().startswith("UNKNOWN") or m.get_type() == "BAD_DATA":
+                    self._rx_bad += 1
+                    wire.busy_until = max(wire.busy_until, t) + n * wire.byte_time  # it took wire time all the same
+                    continue
+                self._rx_messages += 1
+                if self.gate.armed and m.get_msgId() == MSG_SET_ATTITUDE_TARGET:
+                    self.gate.release()
+                wire.submit(t, m, n)
+            partial = parser.buf_len()
+            skipped = len(data) + self._rx_partial - partial - used  # bytes of no frame still took wire time
+            if skipped > 0:
+                wire.busy_until = max(wire.busy_until, t) + skipped * wire.byte_time
+            self._rx_partial = partial
+
+    def _serial_arrivals(self, t: float) -> None:
+        """Hand the messages whose bytes have arrived by now to the uplink impairment and PX4 (lock held)."""
+        wire = self._rx_wire
+        assert wire is not None
+        px4 = self.px4
+        up = self._up
+        for m, _ in wire.due(t + 0.5 * self._h):
+            if up.passthrough:
+                px4.handle(m, t)
+            else:
+                for payload, _tag in up.submit(t, [m]):
+                    for mm in payload:
+                        px4.handle(mm, t)
+
     def _receive(self) -> None:
+        if self._serial_on:
+            self._serial_receive()
+            return
         datagrams = self._read(self.endpoint)
         if not datagrams:
             return
@@ -626,18 +798,22 @@ class EmulatorServer:
 
     def _wait_any(self, timeout_s: float) -> tuple[bool, bool]:
         """Block up to timeout_s (wall) for a datagram on either link: (onboard readable, GCS readable)."""
-        ep = self.endpoint
+        ep: UdpEndpoint | PtyEndpoint | None = self.endpoint if not self._serial_on else self.serial_endpoint
         assert ep is not None
         g = self.gcs_endpoint
         if g is None:
             return ep.wait_readable(timeout_s), False
-        r, _, _ = select.select([ep.sock, g.sock], [], [], max(0.0, timeout_s))
-        return ep.sock in r, g.sock in r
+        sel = ep.sock if isinstance(ep, UdpEndpoint) else ep.fd
+        r, _, _ = select.select([sel, g.sock], [], [], max(0.0, timeout_s))
+        return sel in r, g.sock in r
 
     def _instant(self, t: float) -> None:
         """Everything due at simulated time t (lock held)."""
         px4 = self.px4
         up = self._up
+        serial = self._serial_on
+        if serial:
+            self._serial_arrivals(t)
         if up._q and up.next_release() <= t + 1e-12:
             for payload, _ in up.due(t):
                 for m in payload:
@@ -648,12 +824,20 @@ class EmulatorServer:
             self._send_gcs(px4.take_outbox("gcs"))
         down = self._down
         if down._q and down.next_release() <= t + 1e-12:
-            ep = self.endpoint
-            assert ep is not None
-            for payload, tag in down.due(t):
-                ep.send(payload)
-                if tag == MSG_ATTITUDE_QUATERNION:
-                    sync = True
+            if serial:
+                wire = self._tx_wire
+                assert wire is not None
+                for payload, tag in down.due(t):
+                    wire.submit(t, payload, len(payload), tag)
+            else:
+                ep = self.endpoint
+                assert ep is not None
+                for payload, tag in down.due(t):
+                    ep.send(payload)
+                    if tag == MSG_ATTITUDE_QUATERNION:
+                        sync = True
+        if serial and self._serial_flush(t):
+            sync = True
         if self.lockstep:
             if px4.aq_interval <= 0.0:
                 if t >= self._next_virtual_sync - 1e-9:
@@ -667,8 +851,7 @@ class EmulatorServer:
                 self._sync_lost = False
 
     def _loop(self, duration_s: float | None) -> None:
-        ep = self.endpoint
-        assert ep is not None
+        assert self.endpoint is not None or self.serial_endpoint is not None
         veh = self.vehicle
         px4 = self.px4
         hz = self.physics_hz
@@ -721,6 +904,10 @@ class EmulatorServer:
                     t_next = min(t_next, self._up.next_release())
                 if self._down._q:
                     t_next = min(t_next, self._down.next_release())
+                if self._serial_on:  # the serial wires' next frame out, to the nearest physics step
+                    assert self._tx_wire is not None and self._rx_wire is not None
+                    t_next = min(t_next, self._tx_wire.next_release() - 0.5 * h,
+                                 self._rx_wire.next_release() - 0.5 * h)
                 if t_end < t_next:
                     t_next = t_end
                 if lockstep:

@@ -3,6 +3,9 @@
 Nothing here knows MAVLink beyond "a datagram" and an integer tag (the message id) that rides along
 with each outgoing packet, so that the server can tell when an ATTITUDE_QUATERNION actually left.
 
+* :class:`PtyEndpoint` / :class:`SerialWire` - a serial port instead: a pseudo-terminal pair (the client opens
+  the slave's path, e.g. a symlink /tmp/ttyAMA0, like a UART) and one direction of a UART in simulated time
+  (at most baud / 10 bytes a second; bytes beyond that wait their turn).
 * :class:`UdpEndpoint` - one non-blocking UDP socket bound like PX4 SITL's onboard link (default
   127.0.0.1:14580), sending to a configured peer (default 127.0.0.1:14540) until someone sends to us,
   then to whoever sent last (so both ``udpout:`` clients and listening clients such as MAVSDK's
@@ -23,9 +26,13 @@ from __future__ import annotations
 import errno
 import heapq
 import math
+import os
 import select
 import socket
+import termios
 import time
+import tty
+from collections import deque
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -37,7 +44,9 @@ __all__ = [
     "Impairment",
     "ImpairedChannel",
     "LockstepGate",
+    "PtyEndpoint",
     "RealTimeClock",
+    "SerialWire",
     "SensorDropout",
     "UdpEndpoint",
     "Window",
@@ -536,3 +545,190 @@ class UdpEndpoint:
         if not self._closed:
             self._closed = True
             self.sock.close()
+
+
+# --------------------------------------------------------------------------------------------------
+# Serial
+# --------------------------------------------------------------------------------------------------
+
+#: termios speed constants by baud rate (a pty ignores them; a client that reads them back sees its own)
+_BAUD_CONSTANTS = {b: getattr(termios, f"B{b}") for b in (9600, 19200, 38400, 57600, 115200, 230400, 460800,
+                                                         500000, 576000, 921600, 1000000, 1500000, 2000000, 3000000)
+                   if hasattr(termios, f"B{b}")}
+
+
+class SerialWire:
+    """One direction of a UART in simulated time: each byte takes 10 bit times (8N1: start, 8 data, stop), so at
+    most ``baud / 10`` bytes a second pass; a frame offered while the wire is busy waits until the frames before
+    it have gone. A frame is out (delivered) when its last byte is.
+
+    :meth:`submit` queues a frame at time t and returns when its last byte leaves; :meth:`due` pops the frames out
+    by time t; :meth:`next_release` is the next one's time.
+    """
+
+    def __init__(self, baud: int) -> None:
+        baud = int(baud)
+        if baud <= 0:
+            raise ValueError(f"baud must be positive, got {baud!r}")
+        self.baud = baud
+        self.bytes_per_s = baud / 10.0
+        self.byte_time = 10.0 / baud
+        self.busy_until = 0.0
+        self._q: deque[tuple[float, Any, int]] = deque()
+        self.bytes_submitted = 0
+        self.bytes_out = 0
+        #: the longest a frame waited for the wire (s, from submit to its first byte)
+        self.max_wait_s = 0.0
+        #: the last frames' (time the last byte is out, bytes), for checking the wire's rate
+        self.history: deque[tuple[float, int]] = deque(maxlen=100_000)
+
+    def submit(self, t: float, data: Any, nbytes: int, tag: int = -1) -> float:
+        """Queue a frame of ``nbytes`` at time t (``data``: any payload). Returns its release time."""
+        start = self.busy_until if self.busy_until > t else t
+        wait = start - t
+        if wait > self.max_wait_s:
+            self.max_wait_s = wait
+        end = start + nbytes * self.byte_time
+        self.busy_until = end
+        self._q.append((end, data, tag))
+        self.history.append((end, nbytes))
+        self.bytes_submitted += nbytes
+        return end
+
+    def due(self, t: float) -> list[tuple[Any, int]]:
+        """The frames whose last byte is out by time t (in order)."""
+        q = self._q
+        out: list[tuple[Any, int]] = []
+        while q and q[0][0] <= t + 1e-12:
+            _, data, tag = q.popleft()
+            out.append((data, tag))
+        return out
+
+    def next_release(self) -> float:
+        """Time the next queued frame is out, or +inf."""
+        return self._q[0][0] if self._q else math.inf
+
+    @property
+    def queued(self) -> int:
+        """Frames waiting."""
+        return len(self._q)
+
+    def clear(self, t: float) -> None:
+        """Drop what is queued (a reboot) and free the wire at time t."""
+        self._q.clear()
+        self.busy_until = t
+
+
+class PtyEndpoint:
+    """A serial port for the onboard link: a pseudo-terminal pair (``os.openpty``). The client opens the slave
+    (:attr:`slave_path`, or the symlink :attr:`path` to it, e.g. ``/tmp/ttyAMA0``) as it would a UART (pyserial,
+    ``mavutil.mavlink_connection("/tmp/ttyAMA0", baud=921600)``); the emulator reads and writes the master, a
+    byte stream. Both ends are raw (no line discipline). The emulator keeps a slave descriptor open itself, so
+    the master never reads a hang-up while no client has the port open; bytes written then wait in the pty (up to
+    its buffer; beyond it they are dropped and counted, as a UART's overrun).
+
+    A pty has no real baud rate: the rate is :class:`SerialWire`'s, in simulated time (the server's).
+
+    Args:
+        path: where to put a symlink to the slave (an existing symlink there is replaced; any other file there is
+            an error); None: only :attr:`slave_path`.
+        baud: the baud rate set on the slave's termios (cosmetic: a pty passes bytes at memory speed).
+    """
+
+    def __init__(self, path: str | None = None, baud: int = 921600) -> None:
+        self.baud = int(baud)
+        master, slave = os.openpty()
+        try:
+            tty.setraw(slave)
+            speed = _BAUD_CONSTANTS.get(self.baud)
+            if speed is not None:
+                attrs = termios.tcgetattr(slave)
+                attrs[4] = attrs[5] = speed
+                termios.tcsetattr(slave, termios.TCSANOW, attrs)
+            os.set_blocking(master, False)
+            self.slave_path = os.ttyname(slave)
+            self.path: str | None = None
+            if path is not None:
+                if os.path.lexists(path):
+                    if not os.path.islink(path):
+                        raise FileExistsError(f"{path} exists and is not a symlink: not replacing it")
+                    os.unlink(path)
+                os.symlink(self.slave_path, path)
+                self.path = path
+        except BaseException:
+            os.close(master)
+            os.close(slave)
+            raise
+        self.fd = master
+        self._slave = slave
+        self.rx_bytes = 0
+        self.tx_bytes = 0
+        self.tx_dropped = 0
+        self.rx_reads = 0
+        self.tx_writes = 0
+        self._closed = False
+
+    def fileno(self) -> int:
+        return self.fd
+
+    def read(self, limit: int = 1 << 16) -> bytes:
+        """What is waiting on the master (b"" if nothing)."""
+        chunks: list[bytes] = []
+        n = 0
+        while n < limit:
+            try:
+                data = os.read(self.fd, 4096)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError as exc:  # EIO: no slave open (cannot happen while ours is)
+                if exc.errno == errno.EIO:
+                    break
+                raise
+            if not data:
+                break
+            chunks.append(data)
+            n += len(data)
+        if not chunks:
+            return b""
+        self.rx_reads += 1
+        self.rx_bytes += n
+        return b"".join(chunks)
+
+    def write(self, data: bytes) -> None:
+        """Write bytes to the master; what the pty cannot take now is dropped (counted in :attr:`tx_dropped`)."""
+        view = memoryview(data)
+        while view:
+            try:
+                k = os.write(self.fd, view)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break
+            if k <= 0:
+                break
+            self.tx_bytes += k
+            view = view[k:]
+        self.tx_dropped += len(view)
+        self.tx_writes += 1
+
+    def wait_readable(self, timeout_s: float) -> bool:
+        """Block up to timeout_s (wall) for bytes; True if some are waiting."""
+        r, _, _ = select.select([self.fd], [], [], max(0.0, timeout_s))
+        return bool(r)
+
+    def close(self) -> None:
+        """Close both ends and remove the symlink (if it still points to this pty)."""
+        if self._closed:
+            return
+        self._closed = True
+        if self.path is not None:
+            try:
+                if os.path.islink(self.path) and os.readlink(self.path) == self.slave_path:
+                    os.unlink(self.path)
+            except OSError:
+                pass
+        for fd in (self.fd, self._slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass

@@ -365,3 +365,47 @@ def emulator() -> Iterator[Callable[..., tuple[EmulatorServer, MavClient]]]:
         srv.stop()
         cli.close()
         assert srv.error is None, f"emulator loop failed: {srv.error!r}"
+
+
+class SerialClient(MavClient):
+    """:class:`MavClient` on the emulator's serial link: it opens the pty's slave (the symlink ``path``) as a
+    program opens a UART and reads MAVLink from it as a byte stream."""
+
+    def __init__(self, path: str, sysid: int = 255, compid: int = 190) -> None:
+        super().__init__(0, sysid, compid)
+        self.sock.close()
+        self.fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        self.rx_bytes = 0
+
+    @property
+    def port(self) -> int:
+        raise AttributeError("a serial client has no port")
+
+    def close(self) -> None:
+        os.close(self.fd)
+
+    def send(self, msg: Any) -> None:
+        os.write(self.fd, msg.pack(self.tx))
+        self.tx.seq = (self.tx.seq + 1) & 0xFF
+
+    def send_raw(self, data: bytes) -> None:
+        os.write(self.fd, data)
+
+    def pump(self, timeout: float = 0.05) -> int:
+        r, _, _ = select.select([self.fd], [], [], timeout)
+        if not r:
+            return 0
+        n = 0
+        while True:
+            try:
+                data = os.read(self.fd, 65536)
+            except BlockingIOError:
+                break
+            if not data:
+                break
+            self.rx_bytes += len(data)
+            for m in self.rx.parse_buffer(data) or []:
+                if m.get_msgId() >= 0:
+                    self._handle(m)
+                    n += 1
+        return n

@@ -4,14 +4,17 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 
+from plant_emulator.mavlink_streams import ONBOARD_UNEMULATED_BUDGET, PX4_STREAM_SIZES, rate_mult
 from plant_emulator.px4 import (
     LANDED_ON_GROUND,
     FrameEncoder,
     mavlink,
 )
+from plant_emulator.server import EmulatorServer
 
 from .conftest import (
     ACC,
@@ -24,6 +27,7 @@ from .conftest import (
     Harness,
     Joystick,
     M,
+    SerialClient,
     armed_offboard,
     posctl_takeoff,
     stream,
@@ -311,3 +315,99 @@ def test_gcs_link_streams_are_the_normal_modes_with_sitl_rates(harness) -> None:
     assert h.command(ARM, 1, link="gcs") == ACC
     assert "Armed by external command\t" in [m.text for m in h.of_type("STATUSTEXT", "gcs")]
     assert "Armed by external command\t" in [m.text for m in h.of_type("STATUSTEXT")]
+
+
+# --------------------------------------------------------------------------------------------------
+# The data-rate budget (Mavlink::update_rate_mult)
+# --------------------------------------------------------------------------------------------------
+
+_AQ, _LPN, _IMU = (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                   M.MAVLINK_MSG_ID_HIGHRES_IMU)
+
+
+def px4_rate_mult(h: Harness, data_rate: float) -> float:
+    """PX4's formula written out over the link's configured streams and the unemulated ones PX4 also counts."""
+    const = rate = 0.0
+    for st in h.px4.streams.streams:
+        if st.interval > 0:
+            if st.name == "HEARTBEAT":
+                const += PX4_STREAM_SIZES[st.name] / st.interval
+            else:
+                rate += PX4_STREAM_SIZES[st.name] / st.interval
+    for _, hz, size, is_const in ONBOARD_UNEMULATED_BUDGET:
+        if is_const:
+            const += size * hz
+        else:
+            rate += size * hz
+    return min(1.0, max(0.05, (data_rate - const) / rate))
+
+
+def test_rate_mult_is_px4s_and_matches_sitl(harness) -> None:
+    """On PX4 v1.15.2 SITL's 14280 link (-r 4000, onboard) ``mavlink status streams`` showed the factor 0.1452 by
+    default and 0.0627 with ATTITUDE_QUATERNION, LOCAL_POSITION_NED and HIGHRES_IMU at 250 Hz; with the data rate
+    2880 B/s (SET_MESSAGE_INTERVAL's param3, PX4's quirk) 0.05 (the floor) and 0.1040 back at the defaults. The
+    emulator counts 36 B/s less (its HOME_POSITION stream is off): within 0.2 %."""
+    h = harness(onboard_data_rate_bytes_s=4000)
+    s = h.px4.streams
+    assert s.rate_mult == pytest.approx(px4_rate_mult(h, 4000), rel=1e-9) == pytest.approx(0.1452, rel=0.003)
+    assert s.stream_interval("ATTITUDE") == pytest.approx(0.01)  # GET_MESSAGE_INTERVAL: the configured interval
+    assert s.streams[[x.name for x in s.streams].index("ATTITUDE")].eff == pytest.approx(0.01 / s.rate_mult)
+    for mid in (_AQ, _LPN, _IMU):
+        assert h.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, mid, 4000) == ACC
+    assert s.rate_mult == pytest.approx(px4_rate_mult(h, 4000)) == pytest.approx(0.0627, rel=0.003)
+    assert h.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, _AQ, 4000, 2880) == ACC  # param3: the data rate
+    assert s.data_rate_bytes_s == 2880 and s.rate_mult == 0.05 and 1.0 / h.px4.aq_interval == pytest.approx(12.5)
+    for mid in (_AQ, _LPN, _IMU):
+        assert h.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, mid, 0) == ACC
+    assert s.rate_mult == pytest.approx(0.1040, rel=0.003)
+    assert rate_mult(None, [(0.001, 100, False)]) == 1.0 and rate_mult(1e9, [(0.001, 100, False)]) == 1.0
+    assert h.px4.links["onboard"].streams is s and harness().px4.streams.rate_mult == 1.0  # UDP: unlimited
+
+
+def test_a_57600_baud_serial_link_gives_px4s_slower_rates(tmp_path: Path) -> None:
+    """A client asks for ATTITUDE_QUATERNION, LOCAL_POSITION_NED and HIGHRES_IMU at 250 Hz on a 57600-baud serial
+    link (data rate 2880 B/s, PX4's baud / 20): PX4's factor is 0.05, the floor, so each comes at 12.5 Hz and
+    ATTITUDE at 5 Hz (PX4 SITL at 2880 B/s: 12.3, 12.4, 12.4 and 4.9 Hz, measured over 10 s), and the wire never
+    carries more than 5760 B/s. Rates from the messages' own timestamps, over 20 s of simulated time."""
+    path = str(tmp_path / "ttyAMA0")
+    srv = EmulatorServer(serial=path, serial_baud=57600, lockstep=True, estimator_startup_s=1.0)
+    srv.start()
+    cli = SerialClient(path)
+    stamps: dict[str, list[float]] = {"ATTITUDE_QUATERNION": [], "LOCAL_POSITION_NED": [], "HIGHRES_IMU": [],
+                                      "ATTITUDE": []}
+
+    def on_message(c: SerialClient, m: object) -> None:
+        ty = m.get_type()  # type: ignore[attr-defined]
+        if ty in stamps:
+            t = m.time_usec * 1e-6 if ty == "HIGHRES_IMU" else m.time_boot_ms * 1e-3  # type: ignore[attr-defined]
+            stamps[ty].append(t)
+
+    try:
+        assert srv.onboard_data_rate == 2880
+        cli.heartbeat()
+        assert cli.pump_until(lambda c: "ATTITUDE_QUATERNION" in c.last, 10.0)
+        for mid in (_AQ, _LPN, _IMU):
+            assert cli.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, mid, 4000) == ACC
+        assert srv.px4.streams.rate_mult == 0.05
+        cli.pump_for_sim(1.0)
+        cli.on_message = on_message
+        t0 = cli.sim_t
+        cli.pump_for_sim(20.0, timeout=60.0)
+        t1 = cli.sim_t
+        for name, want in (("ATTITUDE_QUATERNION", 12.5), ("LOCAL_POSITION_NED", 12.5), ("HIGHRES_IMU", 12.5),
+                           ("ATTITUDE", 5.0)):
+            ts = [t for t in stamps[name] if t0 + 0.5 <= t <= t1 - 0.5]
+            hz = (len(ts) - 1) / (ts[-1] - ts[0])
+            assert hz == pytest.approx(want, rel=0.03), name
+        st = srv.stats()
+        assert st.serial_tx_bytes <= 5760 * srv.sim_time and st.serial_tx_dropped == 0
+        hist = list(srv._tx_wire.history)  # type: ignore[union-attr]
+        k = 0
+        for i, (e, _) in enumerate(hist):
+            while hist[k][0] <= e - 1.0:
+                k += 1
+            assert sum(n for _, n in hist[k:i + 1]) <= 5760 + 280  # a frame straddling the window
+    finally:
+        srv.stop()
+        cli.close()
+    assert srv.error is None

@@ -1,27 +1,33 @@
-"""Wire: UDP endpoint, clocks, seeded link impairment, link cuts, sensor dropout."""
+"""Wire: UDP endpoint, the serial link (pty, wire rate), clocks, seeded link impairment, link cuts, sensor dropout."""
 
 from __future__ import annotations
 
+import os
 import socket
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from plant_emulator.cli import build_parser
 from plant_emulator.px4 import mavlink
+from plant_emulator.server import EmulatorServer
 from plant_emulator.wire import (
     DirectionImpairment,
     ImpairedChannel,
     Impairment,
     LockstepGate,
+    PtyEndpoint,
     RealTimeClock,
+    SerialWire,
     UdpEndpoint,
     Window,
     make_channels,
     parse_hostport,
 )
 
-from .conftest import RATES_ONLY, MavClient
+from .conftest import RATES_ONLY, MavClient, SerialClient
 
 M = mavlink
 
@@ -300,3 +306,93 @@ def test_impaired_run_replays_from_its_seed(emulator) -> None:
     assert len(a) > 50 and min(a.values()) < -0.5  # it flew
     assert a == b
     assert a != c
+
+
+# --------------------------------------------------------------------------------------------------
+# The serial link
+# --------------------------------------------------------------------------------------------------
+
+
+def test_serial_wire_holds_back_what_exceeds_baud_over_10() -> None:
+    """8N1: 10 bit times a byte. A frame is out when its last byte is; one offered while the wire is busy waits."""
+    w = SerialWire(57600)
+    assert w.bytes_per_s == 5760.0
+    assert w.submit(1.0, b"a", 60) == pytest.approx(1.0 + 60 / 5760)
+    assert w.submit(1.0, b"b", 40) == pytest.approx(1.0 + 100 / 5760)  # behind the first
+    assert w.submit(2.0, b"c", 10) == pytest.approx(2.0 + 10 / 5760)  # the wire was idle again
+    assert w.due(1.0 + 99 / 5760) == [(b"a", -1)]
+    assert w.next_release() == pytest.approx(1.0 + 100 / 5760)
+    assert [d for d, _ in w.due(3.0)] == [b"b", b"c"] and w.next_release() == float("inf")
+    assert w.max_wait_s == pytest.approx(60 / 5760)
+    with pytest.raises(ValueError):
+        SerialWire(0)
+
+
+def test_pty_endpoint_symlink_bytes_and_cleanup(tmp_path: Path) -> None:
+    """The slave's symlink replaces a stale one, never another file, and goes with close(); bytes pass both ways."""
+    link = tmp_path / "ttyAMA0"
+    link.symlink_to("/nonexistent/pts")  # stale
+    ep = PtyEndpoint(str(link), 57600)
+    try:
+        assert os.readlink(link) == ep.slave_path and ep.slave_path.startswith("/dev/")
+        fd = os.open(link, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        try:
+            os.write(fd, b"\xfd\x00\x01")
+            assert ep.wait_readable(1.0) and ep.read() == b"\xfd\x00\x01"  # raw: no echo, no line editing
+            ep.write(b"\x0a\x0d\x00")
+            assert os.read(fd, 16) == b"\x0a\x0d\x00"
+        finally:
+            os.close(fd)
+    finally:
+        ep.close()
+    assert not os.path.lexists(link)
+    other = tmp_path / "file"
+    other.write_text("x")
+    with pytest.raises(FileExistsError):
+        PtyEndpoint(str(other))
+
+
+def test_serial_link_end_to_end_in_lockstep(tmp_path: Path) -> None:
+    """The onboard link on a pty at 921600 baud: commands are answered, the client's SET_ATTITUDE_TARGETs release
+    the lockstep clock, frames split across reads are parsed, and the wire never carried more than baud / 10 bytes in
+    any second of simulated time."""
+    path = str(tmp_path / "ttyS")
+    srv = EmulatorServer(serial=path, serial_baud=921600, lockstep=True, estimator_startup_s=1.0)
+    with pytest.raises(RuntimeError):
+        _ = srv.bound_port
+    srv.start()
+    cli = SerialClient(path)
+    try:
+        assert srv.serial_path == os.readlink(path) and srv.onboard_data_rate == 921600 / 20
+        cli.heartbeat()
+        assert cli.pump_until(lambda c: "ATTITUDE_QUATERNION" in c.last, 10.0)
+        assert cli.set_rate(M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 100) == M.MAV_RESULT_ACCEPTED
+        frame = cli.tx.heartbeat_encode(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(cli.tx)
+        cli.send_raw(frame[:5])  # a frame in two writes: a byte stream, no datagrams
+        time.sleep(0.01)
+        cli.send_raw(frame[5:])
+        cli.pump_for_sim(3.0)
+        st = srv.stats()
+        assert st.lockstep_answered > 200 and st.rx_bad == 0 and st.serial_rx_bytes > 0
+        assert st.rx_messages >= st.lockstep_answered + 2
+        hist = list(srv._tx_wire.history)  # type: ignore[union-attr]
+        assert sum(n for _, n in hist) == st.serial_tx_bytes + sum(len(d) for d, _ in srv._tx_wire._q)  # type: ignore
+        ends = [e for e, _ in hist]
+        k = 0
+        for i, (e, _) in enumerate(hist):
+            while ends[k] <= e - 1.0:
+                k += 1
+            assert sum(n for _, n in hist[k:i + 1]) <= 92160 + 300  # one frame's rounding at most
+    finally:
+        srv.stop()
+        cli.close()
+    assert srv.error is None and not os.path.lexists(path)
+
+
+def test_cli_serial_flags() -> None:
+    a = build_parser().parse_args(["--serial", "/tmp/ttyAMA0", "--baud", "57600", "--data-rate", "1200"])
+    assert (a.serial, a.baud, a.data_rate) == ("/tmp/ttyAMA0", 57600, 1200.0)
+    a = build_parser().parse_args([])
+    assert a.serial is None and a.baud == 921600 and a.data_rate is None
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["--baud", "0"])
