@@ -73,6 +73,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="what to ask PX4 for on a failsafe in the air (default: hold)")
     p.add_argument("--stale-ms", type=float, metavar="MS",
                    help="telemetry watchdog limit (default: max(100 ms, 5 control periods))")
+    p.add_argument("--heartbeat-lost-s", type=float, default=3.5, metavar="S",
+                   help="no autopilot heartbeat (1 Hz) for S seconds in flight: the safe action (default 3.5; a "
+                        "lossy radio that drops several in a row needs more)")
     sk = p.add_mutually_exclusive_group()
     sk.add_argument("--signing-key", metavar="HEX|PASSPHRASE",
                     help="MAVLink 2 signing: sign every frame sent; 64 hex digits, or a passphrase hashed with "
@@ -391,6 +394,7 @@ def fly_main(args: argparse.Namespace) -> int:
     try:
         cfg = SessionConfig(rate_hz=args.rate, controller=args.controller, safe_action=args.safe_action,
                             stale_limit_s=args.stale_ms / 1e3 if args.stale_ms else None,
+                            heartbeat_lost_s=args.heartbeat_lost_s,
                             wait_s=wait_s, rate_check=rate_check, rt_priority=args.rt_priority)
     except ValueError as e:
         console.event(f"offboard fly: refused: {e}")

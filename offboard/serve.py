@@ -748,6 +748,8 @@ def add_arguments(p: argparse.ArgumentParser, shadow: bool = False) -> None:
                    help="telemetry watchdog limit while engaged (default: max(100 ms, 5 control periods))")
     p.add_argument("--wait-s", type=float, metavar="S", help="bound the wait for the autopilot's heartbeat (default: "
                    "none, a service waits as long as it takes)")
+    p.add_argument("--heartbeat-lost-s", type=float, default=3.5, metavar="S",
+                   help="engaged, no autopilot heartbeat (1 Hz) for S seconds: the safe action (default 3.5)")
     p.add_argument("--sysid", type=int, default=0, help="autopilot system id (default: first heard)")
     p.add_argument("--position-mode", choices=("predict", "hold"), default="predict",
                    help="between position samples: predict from the IMU (default) or hold")
@@ -849,6 +851,7 @@ def serve_main(args: argparse.Namespace, shadow: bool = False) -> int:
         cfg = SessionConfig(rate_hz=args.rate, controller=args.controller,
                             safe_action=getattr(args, "safe_action", "hold"),
                             stale_limit_s=args.stale_ms / 1e3 if args.stale_ms else None, wait_s=args.wait_s,
+                            heartbeat_lost_s=args.heartbeat_lost_s,
                             rate_check=rate_check, rt_priority=args.rt_priority,
                             holdoff_s=getattr(args, "holdoff_s", 2.0),
                             guardian=not getattr(args, "no_guardian", False),

@@ -84,6 +84,8 @@ class SessionConfig:
             raise ValueError(f"wait_s must be a number of seconds >= 0 (or None: no bound), got {self.wait_s!r}")
         if not (math.isfinite(self.wait_status_period_s) and self.wait_status_period_s > 0.0):
             raise ValueError(f"wait_status_period_s must be > 0, got {self.wait_status_period_s!r}")
+        if not (math.isfinite(self.heartbeat_lost_s) and self.heartbeat_lost_s > 1.0):
+            raise ValueError(f"heartbeat_lost_s must be > 1 s (PX4 sends it at 1 Hz), got {self.heartbeat_lost_s!r}")
         if not (math.isfinite(self.holdoff_s) and self.holdoff_s >= 0.0):
             raise ValueError(f"holdoff_s must be a number of seconds >= 0, got {self.holdoff_s!r}")
         if not (math.isfinite(self.engage_join_s) and self.engage_join_s > 0.0):

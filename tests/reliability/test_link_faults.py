@@ -14,7 +14,10 @@ import pytest
 
 from tests.offboard.test_flight import run_fly, short_mission
 
-FLAGS = ("--seed", "4", "--stale-ms", "400", "--realtime", "--emulator-arg=--estimator-startup-s=1")
+# 20 % of the datagrams lost: three 1 Hz heartbeats in a row go missing in about one flight in eight, which
+# is the heartbeat check's business (tested at its threshold in test_flight.py), not this test's
+FLAGS = ("--seed", "4", "--stale-ms", "400", "--realtime", "--emulator-arg=--estimator-startup-s=1",
+         "--heartbeat-lost-s", "8")
 
 
 @pytest.mark.slow
