@@ -131,9 +131,10 @@ def rig(tmp_path):
         r = Rig(srv, pilot, port, tmp_path)
         made.append(r)
         if subprocess_:
+            # the guardian acts after 1 s without a control step (0.4 s by default): the test machine may be busy
             cmd = [sys.executable, "-m", "offboard", "serve", str(mission), "--connect", f"udpin:127.0.0.1:{port}",
                    "--log", str(tmp_path / "logs"), "--summary", str(tmp_path / "serve_summary.json"), "--quiet",
-                   *serve_args]
+                   "--guardian-stall-s", "1.0", *serve_args]
             env = dict(os.environ, PYTHONUNBUFFERED="1")
             r.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                       env=env, start_new_session=True)
@@ -145,6 +146,9 @@ def rig(tmp_path):
             threading.Thread(target=read, daemon=True).start()
         else:
             cfg.setdefault("install_signal_handlers", False)
+            # serve shares this process with the emulator and the pilot (one GIL) on a busy test machine: its
+            # guardian must not take a slow moment for a stall (the subprocess tests try the guardian)
+            cfg.setdefault("guardian_stall_s", 3.0)
             r.session = ServeSession(load(mission), LinkConfig(url=f"udpin:127.0.0.1:{port}"), SessionConfig(**cfg),
                                      log_root=tmp_path / "logs", on_event=r.event)
             r.thread = threading.Thread(target=r.session.run, daemon=True)

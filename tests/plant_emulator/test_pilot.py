@@ -141,7 +141,7 @@ def test_pilot_takes_off_flips_to_offboard_and_back(flight) -> None:
     assert pilot.set_mode("POSCTL") == ACC and pilot.wait_mode("POSCTL", 5.0)
     pilot.wait_vehicle_time(1.0)
     assert srv.status().altitude_m == pytest.approx(2.0, abs=0.4)
-    assert pilot.max_stick_gap_s < 0.25  # kept up with the vehicle's clock
+    assert pilot.max_stick_gap_s < 0.45  # kept up with the vehicle's clock (PX4: lost 0.5 s + a 0.1 s cycle later)
     assert pilot.stats().sticks_sent > 20 * (srv.sim_time - 2.0) * 0.8
     rec = srv.record
     modes = [r.mode for r in rec.mode_changes()]
