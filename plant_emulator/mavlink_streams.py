@@ -273,12 +273,23 @@ class MavlinkStreams:
         self.streams = streams
         self.by_id = {s.msgid: s for s in streams}
         self._aq_stream = self.by_id[mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION]
-        self._extra_budget = [(1.0 / hz, size, const) for _, hz, size, const in self.budget_extra if hz > 0]
+        #: the unemulated streams' configured intervals (s; 0: off), by message id: SET_MESSAGE_INTERVAL changes
+        #: them as it does any of PX4's configured streams, and so the budget (PX4 sends them, the emulator not)
+        #: (a stream without a message id in pymavlink's dialect keeps its default: nobody can ask for it)
+        self._extra_intervals: dict[int | str, tuple[float, float, int, bool]] = {}
+        for name, hz, size, const in self.budget_extra:
+            if hz > 0:
+                key = getattr(mavlink, f"MAVLINK_MSG_ID_{name.removesuffix('_0')}", name)
+                self._extra_intervals[key] = (1.0 / hz, 1.0 / hz, size, const)
+        self._rebuild_extra_budget()
         self._update_rate_mult()
 
     # ---------------------------------------------------------------------------------------------
     # The data-rate budget (Mavlink::update_rate_mult, MavlinkStream::update)
     # ---------------------------------------------------------------------------------------------
+    def _rebuild_extra_budget(self) -> None:
+        self._extra_budget = [(iv, size, const) for iv, _d, size, const in self._extra_intervals.values() if iv > 0]
+
     def _update_rate_mult(self) -> None:
         """The rate multiplier from the configured intervals and sizes (PX4 recomputes it every loop; here on
         every change of an interval or of the data rate, the only inputs), and each stream's interval in effect."""
@@ -365,7 +376,16 @@ class MavlinkStreams:
             self.set_data_rate(float(data_rate))
         s = self.by_id.get(msgid)
         if s is None:
-            return False
+            extra = self._extra_intervals.get(msgid)
+            if extra is None:
+                return False
+            _iv, default, size, const = extra  # a stream PX4 has and the emulator only counts: its budget changes
+            iv = 0.0 if interval_us < -0.00001 else (interval_us * 1e-6 if interval_us > 0.00001 else default)
+            self._extra_intervals[msgid] = (iv, default, size, const)
+            self._rebuild_extra_budget()
+            self._update_rate_mult()
+            self._recompute_next_stream()
+            return True
         if interval_us < -0.00001:
             s.interval = 0.0
         elif interval_us > 0.00001:

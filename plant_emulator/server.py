@@ -680,9 +680,11 @@ class EmulatorServer:
         True if an ATTITUDE_QUATERNION was among them."""
         wire = self._tx_wire
         assert wire is not None
-        if not wire._q or wire.next_release() > t + 0.5 * self._h:
+        # the loop steps to a frame's release less half a step (the nearest step): the same tolerance here, or a
+        # release 2e-15 s past t + h/2 by rounding is never due and the loop stops advancing (seen at 17.956 s)
+        if not wire._q or wire.next_release() > t + 0.5 * self._h + EPS_T:
             return False
-        due = wire.due(t + 0.5 * self._h)
+        due = wire.due(t + 0.5 * self._h + EPS_T)
         sep = self.serial_endpoint
         assert sep is not None
         sep.write(b"".join(d for d, _ in due))
@@ -736,7 +738,7 @@ class EmulatorServer:
         assert wire is not None
         px4 = self.px4
         up = self._up
-        for m, _ in wire.due(t + 0.5 * self._h):
+        for m, _ in wire.due(t + 0.5 * self._h + EPS_T):
             if up.passthrough:
                 px4.handle(m, t)
             else:

@@ -370,7 +370,9 @@ def test_a_57600_baud_serial_link_gives_px4s_slower_rates(tmp_path: Path) -> Non
     ATTITUDE at 5 Hz (PX4 SITL at 2880 B/s: 12.3, 12.4, 12.4 and 4.9 Hz, measured over 10 s), and the wire never
     carries more than 5760 B/s. Rates from the messages' own timestamps, over 20 s of simulated time."""
     path = str(tmp_path / "ttyAMA0")
-    srv = EmulatorServer(serial=path, serial_baud=57600, lockstep=True, estimator_startup_s=1.0)
+    # a client that never answers: each lockstep sync point would wait one (slowed) AQ period of wall time
+    srv = EmulatorServer(serial=path, serial_baud=57600, lockstep=True, estimator_startup_s=1.0,
+                         lockstep_timeout_s=0.002)
     srv.start()
     cli = SerialClient(path)
     stamps: dict[str, list[float]] = {"ATTITUDE_QUATERNION": [], "LOCAL_POSITION_NED": [], "HIGHRES_IMU": [],
