@@ -36,6 +36,7 @@ import math
 import os
 import select
 import socket
+import stat
 import struct
 import time
 from collections import deque
@@ -677,6 +678,19 @@ def _check_udp_port_free(url: str) -> None:
         probe.close()
 
 
+def _is_serial(url: str) -> bool:
+    """A serial URL: ``/dev/...``, ``COMn``, ``serial:PATH``, or the path of a character device (a pty)."""
+    if url.startswith(_SERIAL_PREFIXES) or url.startswith("serial:"):
+        return True
+    if url.startswith(("udp", "tcp")):
+        return False
+    dev, _, b = url.rpartition(":")
+    try:
+        return stat.S_ISCHR(os.stat(dev if dev and b.isdigit() else url).st_mode)
+    except (OSError, ValueError):
+        return False
+
+
 def _split_serial(url: str, baud: int) -> tuple[str, int]:
     """``/dev/ttyUSB0:921600`` -> (device, baud)."""
     if ":" in url:
@@ -764,7 +778,7 @@ class MavLink:
         cfg = self.config
         url = cfg.url
         try:
-            if url.startswith(_SERIAL_PREFIXES) or url.startswith("serial:"):
+            if _is_serial(url):
                 dev, baud = _split_serial(url.removeprefix("serial:"), cfg.baud)
                 conn = mavutil.mavlink_connection(
                     dev,
@@ -1411,7 +1425,7 @@ class MavLink:
             return None
         if self._udp:
             return conn.port.fileno()
-        if self.config.url.startswith(_SERIAL_PREFIXES) or self.config.url.startswith("serial:"):
+        if _is_serial(self.config.url):
             fd = getattr(conn, "fd", None)
             return fd if isinstance(fd, int) else None
         return None

@@ -15,9 +15,12 @@ from collections.abc import Callable, Iterable, Mapping
 __all__ = [
     "FRAME_OVERHEAD_BYTES",
     "PAYLOAD_BYTES",
+    "PX4_KEPT_STREAMS",
     "THIN_LINK_OFF",
+    "THIN_STATUSTEXT_HZ",
     "max_rate_for_link",
     "px4_serial_budget_bytes_s",
+    "is_serial_url",
     "serial_link",
     "stream_bytes_per_s",
     "wire_bytes_per_s",
@@ -37,6 +40,10 @@ PAYLOAD_BYTES: dict[str, int] = {
     "CURRENT_MODE": 9,
     "ESTIMATOR_STATUS": 42,
     "HIL_STATE_QUATERNION": 64,
+    "STATUSTEXT": 54,
+    "OPEN_DRONE_ID_LOCATION": 59,
+    "OPEN_DRONE_ID_SYSTEM": 54,
+    "PING": 14,
 }
 FRAME_OVERHEAD_BYTES = 12
 
@@ -96,11 +103,30 @@ def max_rate_for_link(baud: int, messages: Callable[[float], Mapping[str, float]
     return lo
 
 
+def is_serial_url(url: str) -> bool:
+    """``/dev/...``, ``COMn``, ``serial:PATH``, or a path to a character device (a pseudo-terminal's link),
+    with or without ``:BAUD``."""
+    if url.startswith(("udp", "tcp")):
+        return False
+    u = url.removeprefix("serial:")
+    if url.startswith("serial:") or u.startswith("/dev/") or u.upper().startswith("COM"):
+        return True
+    dev, _, b = u.rpartition(":")
+    path = dev if dev and b.isdigit() else u
+    try:
+        import os
+        import stat
+
+        return stat.S_ISCHR(os.stat(path).st_mode)
+    except (OSError, ValueError):
+        return False
+
+
 def serial_link(url: str, default_baud: int = 921600) -> tuple[str, int, bool] | None:
     """(device, baud, baud_given) of a serial URL (``/dev/ttyUSB0:57600``, ``serial:/dev/ttyS1``,
-    ``COM3:115200``), None for a network one."""
+    ``COM3:115200``, a pseudo-terminal's path), None for a network one."""
     u = url.removeprefix("serial:")
-    if not (u.startswith("/dev/") or u.upper().startswith("COM")) or url.startswith(("udp", "tcp")):
+    if not is_serial_url(url):
         return None
     dev, _, b = u.rpartition(":")
     if dev and b.isdigit():
@@ -112,5 +138,13 @@ def serial_link(url: str, default_baud: int = 921600) -> tuple[str, int, bool] |
 #: ODOMETRY 30, ALTITUDE and TIMESYNC 10, ...): on a link too thin for the control rate they are turned off
 #: (MAV_CMD_SET_MESSAGE_INTERVAL -1), or PX4's one factor would slow the daemon's streams for them
 THIN_LINK_OFF = ("ATTITUDE", "GLOBAL_POSITION_INT", "ODOMETRY", "ALTITUDE", "VFR_HUD", "TIMESYNC", "HIGHRES_IMU",
-                 "ESTIMATOR_STATUS", "POSITION_TARGET_LOCAL_NED", "SERVO_OUTPUT_RAW", "BATTERY_STATUS",
-                 "ATTITUDE_TARGET")  # (the ones in the daemon's own plan are asked for at its rates instead)
+                 "ESTIMATOR_STATUS", "POSITION_TARGET_LOCAL_NED", "POSITION_TARGET_GLOBAL_INT", "SERVO_OUTPUT_RAW",
+                 "BATTERY_STATUS", "ATTITUDE_TARGET", "DISTANCE_SENSOR", "GPS_GLOBAL_ORIGIN", "SCALED_PRESSURE",
+                 "SYSTEM_TIME", "VIBRATION")  # (the ones in the daemon's own plan are asked for at its rates instead)
+
+#: PX4's onboard streams the daemon keeps whatever the link: they count against the budget too (PX4 counts a
+#: configured stream at its full size and rate: STATUSTEXT's 20 Hz of 66 B, slowed to 2 Hz on a thin link;
+#: the Open Drone ID streams are left alone: Remote ID is not the daemon's to turn off)
+PX4_KEPT_STREAMS = {"HEARTBEAT": 1.0, "SYS_STATUS": 5.0, "STATUSTEXT": 20.0, "OPEN_DRONE_ID_LOCATION": 1.0,
+                    "OPEN_DRONE_ID_SYSTEM": 1.0, "PING": 1.0}
+THIN_STATUSTEXT_HZ = 2.0

@@ -38,7 +38,15 @@ from ..control.types import RateThrustSetpoint, Reference, VehicleState
 from ..flightlog import FlightLog, SummaryAccumulator
 from ..link import HOLD, LinkBusyError, LinkConfig, LinkError, MavLink, PendingCommand, PX4Mode, Tick, result_name
 from ..mission import Mission
-from .bandwidth import THIN_LINK_OFF, max_rate_for_link, px4_serial_budget_bytes_s, serial_link, stream_bytes_per_s
+from .bandwidth import (
+    PX4_KEPT_STREAMS,
+    THIN_LINK_OFF,
+    THIN_STATUSTEXT_HZ,
+    max_rate_for_link,
+    px4_serial_budget_bytes_s,
+    serial_link,
+    stream_bytes_per_s,
+)
 from .config import ExitCode, FlightResult, SessionConfig, StatusInfo
 from .safety import Action, SafetyMonitor, SafetyView, Trip, standard_checks
 from .telemetry import Telemetry, rate_or_none
@@ -383,16 +391,32 @@ class Session:
             return True
         dev, baud, given = ser
         budget = px4_serial_budget_bytes_s(baud)
-        fixed = {"HEARTBEAT": 1.0, "SYS_STATUS": 5.0}  # PX4 sends them whatever is asked
-
         def plan(r: float) -> dict[str, float]:
-            return {**self.telemetry.stream_plan(r, self._extra_streams(r, self.link.thin)), **fixed}
+            kept = dict(PX4_KEPT_STREAMS)  # PX4 sends them (or counts them) whatever is asked
+            if self.link.thin:
+                kept["STATUSTEXT"] = THIN_STATUSTEXT_HZ
+            return {**self.telemetry.stream_plan(r, self._extra_streams(r, self.link.thin)), **kept}
 
         asked = self.rate_hz
+        # PX4 counts every stream of the link against its budget, the ones nobody reads too: turn those off
+        keep = set(plan(asked)) | set(plan(1.0))
+        for name in THIN_LINK_OFF:
+            if name in keep or self._interrupts:
+                continue
+            res = self.telemetry.request_stream_off(name)
+            self._event(f"SET_MESSAGE_INTERVAL {name} off -> {res} (a serial link: PX4's budget is for the daemon's "
+                        "streams)")
         need = stream_bytes_per_s(plan(asked))
         if need <= budget:
             return True
+        full = set(plan(asked))
         self.link.thin = True
+        for name in sorted(full - set(plan(asked))):  # what the thin plan leaves out (the IMU): off too
+            res = self.telemetry.request_stream_off(name)
+            self._event(f"SET_MESSAGE_INTERVAL {name} off -> {res} (a thin link)")
+        res = self.telemetry.request_stream("STATUSTEXT", THIN_STATUSTEXT_HZ, None)
+        self._event(f"SET_MESSAGE_INTERVAL STATUSTEXT {THIN_STATUSTEXT_HZ:g} Hz -> {res} (a thin link: PX4 counts its "
+                    "20 Hz of 66 B against the budget)")
         cap = max_rate_for_link(baud, plan, budget_bytes_s=budget, max_rate_hz=int(asked))
         why = (f"the {baud}-baud link {dev}{'' if given else ' (baud not in the URL: assumed)'} carries "
                f"{budget:.0f} B/s of PX4's telemetry (its default budget, baud/20, MAV_x_RATE 0): the streams "
@@ -407,19 +431,13 @@ class Session:
                                    f"{refusal}")
                 return False
         self._event(f"{why}; flying at {cap} Hz, the most it carries with the IMU stream left out (the position "
-                    "held between samples) and PX4's unused default streams turned off")
+                    "held between samples) and the landed state at 5 Hz")
         self.rate_hz = self.rate_requested = float(cap)
         self.period = 1.0 / self.rate_hz
         if self.cfg.stale_limit_s is None:
             self.stale_limit = max(0.1, 5.0 / self.rate_hz)
         self.monitor.set_stale_limit(self.stale_limit)
         self.link.predict_max_s = self.stale_limit
-        keep = set(plan(self.rate_hz))
-        for name in THIN_LINK_OFF:
-            if name in keep or self._interrupts:
-                continue
-            res = self.telemetry.request_stream_off(name)
-            self._event(f"SET_MESSAGE_INTERVAL {name} off -> {res}")
         return True
 
     def _request_streams(self, answer: Callable[[Tick], None] | None,
