@@ -125,7 +125,7 @@ def rig(tmp_path):
     made: list[Rig] = []
 
     def make(mission: Path = HOVER, params: dict | None = None, subprocess_: bool = False,
-             serve_args: tuple[str, ...] = (), lockstep: bool = True, **cfg) -> Rig:
+             serve_args: tuple[str, ...] = (), lockstep: bool = True, shadow_only: bool = False, **cfg) -> Rig:
         srv, port, gport = _start_emulator(tmp_path, params, lockstep)
         pilot = Pilot(f"udpin:127.0.0.1:{gport}")
         r = Rig(srv, pilot, port, tmp_path)
@@ -150,7 +150,7 @@ def rig(tmp_path):
             # guardian must not take a slow moment for a stall (the subprocess tests try the guardian)
             cfg.setdefault("guardian_stall_s", 3.0)
             r.session = ServeSession(load(mission), LinkConfig(url=f"udpin:127.0.0.1:{port}"), SessionConfig(**cfg),
-                                     log_root=tmp_path / "logs", on_event=r.event)
+                                     log_root=tmp_path / "logs", on_event=r.event, shadow_only=shadow_only)
             r.thread = threading.Thread(target=r.session.run, daemon=True)
             r.thread.start()
         pilot.start(30.0)
@@ -353,3 +353,26 @@ def test_autopilot_reboot_under_serve(rig):
     r.srv.wait_sim_time(t + 1.0, 30.0)
     r.pilot.takeoff(1.5)
     assert r.wait_phase("shadow", 60.0)
+
+
+def test_shadow_never_commands_and_logs_both(rig, tmp_path):
+    """`offboard shadow`: the law runs beside PX4 while the pilot flies and never sends a setpoint, so PX4 refuses
+    the pilot's OFFBOARD; its log holds what the law would have sent beside PX4's own ATTITUDE_TARGET, and in a
+    steady hover the two thrusts agree (the first step on a new airframe)."""
+    r = rig(shadow_only=True)
+    r.pilot.takeoff(2.0)
+    r.sim(8.0)
+    assert r.pilot.set_mode("OFFBOARD") != 0  # no stream: PX4 refuses
+    land(r)
+    r.sim(1.0)
+    assert r.srv.record.setpoints() == []
+    assert set(r.commands_from_serve()) <= {511}  # SET_MESSAGE_INTERVAL only
+    import csv
+
+    logs = sorted(tmp_path.glob("logs/*-shadow-*/shadow-001/flight.csv"))
+    assert logs, list(tmp_path.glob("logs/*/*"))
+    rows = list(csv.DictReader(logs[0].open()))
+    assert len(rows) > 250 and all(row["phase"] == "standby" or row["phase"] for row in rows)
+    steady = [row for row in rows[len(rows) // 2:] if row["px4_thrust"]]
+    ratio = [float(row["thrust_norm"]) / float(row["px4_thrust"]) for row in steady]
+    assert abs(sum(ratio) / len(ratio) - 1.0) < 0.02  # the law's thrust follows PX4's
