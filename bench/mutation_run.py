@@ -1,6 +1,7 @@
 """A mutation run over the safety rules: one-line mutations, each must make a test fail.
 
-Each mutation disables or weakens one rule of the daemon's safety list (``offboard/flight.py``), one PX4
+Each mutation disables or weakens one rule of the daemon's safety list (``offboard/session/safety.py``, the
+programs, ``offboard serve``'s engagement rules), one PX4
 rule the emulator imitates (``plant_emulator``) or the thrust mapping, in a copy of the committed tree
 (``git archive HEAD``; the working tree is never touched). For each, pytest runs the tests written for
 that rule (a daemon rule: those only, each at its threshold), and for the emulator's rules and the thrust
@@ -30,7 +31,11 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-FLIGHT = "offboard/flight.py"
+SAFETY = "offboard/session/safety.py"
+CORE = "offboard/session/core.py"
+FLY = "offboard/programs/takeoff_land.py"
+SERVE = "offboard/serve.py"
+MACHINE = "offboard/session/engagement.py"
 FLIGHT_TESTS: list[str] = []  # the daemon's rules: their own tests (killers) only
 EMU_TESTS = ["tests/plant_emulator"]
 THRUST_TESTS = ["tests/offboard/test_mission.py", "tests/plant_emulator/test_actuators.py", "tests/control"]
@@ -51,175 +56,110 @@ def _t(name: str) -> str:
     return f"tests/offboard/test_flight.py::{name}"
 
 
+def _s(name: str) -> str:
+    return f"tests/offboard/test_safety.py::{name}"
+
+
+def _v(name: str) -> str:
+    return f"tests/offboard/test_serve.py::{name}"
+
+
+def _e(name: str) -> str:
+    return f"tests/offboard/test_engagement.py::{name}"
+
+
 MUTATIONS: tuple[Mutation, ...] = (
-    Mutation(
-        'gap', FLIGHT,
-        'if math.isfinite(tick.gap_s) and tick.gap_s > self.stale_limit:',
-        'if False:',
-        'vehicle-clock gap between ticks',
-        (_t('test_the_vehicle_clock_gap_check_alone'),),
-    ),
-    Mutation(
-        'silence', FLIGHT,
-        '            if quiet > self.stale_limit:',
-        '            if False:',
-        'wall-clock silence watchdog',
-        (_t('test_the_silence_watchdog_alone'),),
-    ),
-    Mutation(
-        'position_age', FLIGHT,
-        'if tick.state is None or tick.position_age_s > self.stale_limit:',
-        'if tick.state is None:',
-        'position sample age',
-        (_t('test_position_dropout_triggers_hold'),),
-    ),
-    Mutation(
-        'stale_default', FLIGHT,
-        'self.stale_limit = self.cfg.stale_limit_s or max(0.1, 5.0 / self.rate_hz)',
-        'self.stale_limit = self.cfg.stale_limit_s or max(0.9, 5.0 / self.rate_hz)',
-        'default stale limit 0.1 s',
-        (_t('test_the_stale_watchdog_at_its_default_limit'),),
-    ),
-    Mutation(
-        'tilt', FLIGHT,
-        'if cos_tilt < self._cos_max_tilt:',
-        'if False:',
-        'tilt limit',
-        (_t('test_tilt_and_body_rate_limits_at_their_thresholds'),),
-    ),
-    Mutation(
-        'body_rate', FLIGHT,
-        '        if w > self.max_rate:',
-        '        if False:',
-        'body-rate limit',
-        (_t('test_tilt_and_body_rate_limits_at_their_thresholds'),),
-    ),
-    Mutation(
-        'tracking', FLIGHT,
-        '        if err > self._max_err_limit:',
-        '        if False:',
-        'tracking-error limit',
-        (_t('test_tracking_error_limit_and_warning'),),
-    ),
-    Mutation(
-        'nonfinite_state', FLIGHT,
-        '            if not tick.state.is_finite():',
-        '            if False:',
-        'non-finite state',
-        ('tests/reliability/test_setpoint_properties.py',),
-    ),
-    Mutation(
-        'nonfinite_output', FLIGHT,
-        '        if not sp.is_finite():',
-        '        if False:',
-        'non-finite controller output',
-        ('tests/reliability/test_setpoint_properties.py',),
-    ),
-    Mutation(
-        'geofence', FLIGHT,
-        '            if rel < lo[i] or rel > (hi[i] if i < 2 else floor):',
-        '            if False:',
-        'geofence',
-        (_t('test_geofence_breach_triggers_hold'),),
-    ),
-    Mutation(
-        'heartbeat_loss', FLIGHT,
-        'if self.phase in _ARMED and time.perf_counter() - st.heartbeat_rx > self.cfg.heartbeat_lost_s:',
-        'if False:',
-        'heartbeat loss',
-        (_t('test_heartbeat_loss_at_its_default_limit'),),
-    ),
-    Mutation(
-        'disarm_in_air', FLIGHT,
-        '                self._stop(ExitCode.FAILSAFE, "vehicle disarmed in the air (kill switch or PX4 failsafe)")',
-        '                pass',
-        'disarm in the air',
-        (_t('test_disarmed_in_the_air_stops_commanding'),),
-    ),
-    Mutation(
-        'safe_action_land', FLIGHT,
-        'return LAND if self.cfg.safe_action == "land" else HOLD',
-        'return HOLD',
-        '--safe-action land',
-        (_t('test_telemetry_loss_triggers_the_safe_action'),),
-    ),
-    Mutation(
-        'land_during_landing', FLIGHT,
-        '        if self.phase in (Phase.LAND, Phase.TOUCHDOWN, Phase.DISARM):\n            return LAND',
-        '        if False:\n            return LAND',
-        'Land as the safe action while landing',
-        (_t('test_a_failsafe_while_landing_asks_for_land'),),
-    ),
-    Mutation(
-        'rate_rebuild', FLIGHT,
-        'if math.isfinite(delivered) and abs(delivered - rate) > self.cfg.rate_tolerance * rate:',
-        'if False:',
-        'controller rebuilt for the delivered rate',
-        (_t('test_rate_rebuild_and_refusal_at_the_10_percent_tolerance'),),
-    ),
-    Mutation(
-        'rate_refusal', FLIGHT,
-        '            if why:\n                self._refused(f"PX4 delivers',
-        '            if False:\n                self._refused(f"PX4 delivers',
-        'design check refusing a rate',
-        (_t('test_rate_rebuild_and_refusal_at_the_10_percent_tolerance'),),
-    ),
-    Mutation(
-        'landing_timeout', FLIGHT,
-        '        if t > self._land_deadline:',
-        '        if False:',
-        'landing timeout',
-        (_t('test_landing_timeout_at_its_default_limit'),),
-    ),
-    Mutation(
-        'takeoff_check', FLIGHT,
-        'if climbed < self.cfg.takeoff_min_fraction * want or',
-        'if False and',
-        'take-off that does not happen',
-        (_t('test_a_take_off_that_does_not_happen_ends_disarmed_on_the_ground'),),
-    ),
-    Mutation(
-        'armed_at_connect', FLIGHT,
-        '        if st.armed:  # before anything is sent: no stream request, no setpoint',
-        '        if False:',
-        'refuse an armed vehicle',
-        ('tests/reliability/test_process_faults.py',),
-    ),
-    Mutation(
-        'reboot', FLIGHT,
-        '        if link.stats.reboots != self._reboots:',
-        '        if False:',
-        'autopilot reboot',
-        ('tests/reliability/test_process_faults.py',),
-    ),
-    Mutation(
-        'log_failure', FLIGHT,
-        '                    self._on_log_failure()',
-        '                    pass',
-        'log write failure in flight',
-        ('tests/reliability/test_process_faults.py',),
-    ),
-    Mutation(
-        'left_offboard', FLIGHT,
-        'if self._offboard_seen and st.mode != OFFBOARD and st.heartbeat_seq > self._hb_seq_mark:',
-        'if False:',
-        'PX4 leaving OFFBOARD',
-        (_t('test_px4_leaving_offboard_stops_commanding_and_never_fights'),),
-    ),
-    Mutation(
-        'udp_port_busy', 'offboard/link.py',
-        '    _check_udp_port_free(url)\n',
-        '',
-        'second daemon on the same port',
-        ('tests/reliability/test_process_faults.py',),
-    ),
-    Mutation(
-        'pin_autopilot', 'offboard/link.py',
-        '                self._pin_autopilot(conn, sender)',
-        '                pass',
-        'autopilot address pinned',
-        ('tests/offboard/test_link.py',),
-    ),
+    Mutation('gap', SAFETY, 'if math.isfinite(gap) and gap > self.limit_s:', 'if False:',
+             'vehicle-clock gap between ticks', (_s('test_clock_gap'), _t('test_the_vehicle_clock_gap_check_alone'))),
+    Mutation('silence', SAFETY, 'quiet = v.now - v.last_tick_rx\n        if quiet > self.limit_s:',
+             'quiet = v.now - v.last_tick_rx\n        if False:', 'wall-clock silence watchdog',
+             (_s('test_telemetry_silence'), _t('test_the_silence_watchdog_alone'))),
+    Mutation('position_age', SAFETY, 'if v.state is None or age > self.limit_s:', 'if v.state is None:',
+             'position sample age', (_s('test_position_stale'), _t('test_position_dropout_triggers_hold'))),
+    Mutation('stale_default', CORE, 'self.stale_limit = self.cfg.stale_limit_s or max(0.1, 5.0 / self.rate_hz)',
+             'self.stale_limit = self.cfg.stale_limit_s or max(0.9, 5.0 / self.rate_hz)', 'default stale limit 0.1 s',
+             (_t('test_the_stale_watchdog_at_its_default_limit'),)),
+    Mutation('tilt', SAFETY, 'if 1.0 - 2.0 * (qx * qx + qy * qy) / n2 < self._cos:  # R[2, 2]', 'if False:',
+             'tilt limit', (_s('test_tilt'), _t('test_tilt_and_body_rate_limits_at_their_thresholds'))),
+    Mutation('body_rate', SAFETY, '        if w > self.max_rad_s:', '        if False:', 'body-rate limit',
+             (_s('test_body_rate'),)),
+    Mutation('tracking', SAFETY, 'if v.mission and v.error_m is not None and v.error_m > self.limit_m:', 'if False:',
+             'tracking-error limit', (_s('test_tracking_error'), _t('test_tracking_error_limit_and_warning'))),
+    Mutation('nonfinite_state', SAFETY, 'if v.state is not None and not v.state.is_finite():', 'if False:',
+             'non-finite state', (_s('test_non_finite_state'), 'tests/reliability/test_setpoint_properties.py')),
+    Mutation('nonfinite_output', CORE, '        if not sp.is_finite():', '        if False:',
+             'non-finite controller output', ('tests/reliability/test_setpoint_properties.py',)),
+    Mutation('geofence', SAFETY, '            if rel < lo[i] or rel > (hi[i] if i < 2 else floor):',
+             '            if False:', 'geofence', (_s('test_geofence_around_home'), _t('test_geofence_breach_triggers_hold'))),
+    Mutation('heartbeat_loss', SAFETY, 'quiet = v.now - v.heartbeat_rx\n        if quiet > self.limit_s:',
+             'quiet = v.now - v.heartbeat_rx\n        if False:', 'heartbeat loss',
+             (_s('test_heartbeat_loss'), _t('test_heartbeat_loss_at_its_default_limit'))),
+    Mutation('disarm_in_air', FLY,
+             '                self._release(ExitCode.FAILSAFE, "vehicle disarmed in the air (kill switch or PX4 failsafe)")',
+             '                pass', 'disarm in the air', (_t('test_disarmed_in_the_air_stops_commanding'),)),
+    Mutation('safe_action_land', FLY,
+             '            return LAND\n        return LAND if self.cfg.safe_action == "land" else HOLD',
+             '            return LAND\n        return HOLD', '--safe-action land',
+             (_t('test_telemetry_loss_triggers_the_safe_action'),)),
+    Mutation('land_during_landing', FLY, '        if self.phase in _LANDING:\n            return LAND',
+             '        if False:\n            return LAND', 'Land as the safe action while landing',
+             (_t('test_a_failsafe_while_landing_asks_for_land'),)),
+    Mutation('rate_rebuild', CORE,
+             'if math.isfinite(delivered) and abs(delivered - rate) > self.cfg.rate_tolerance * rate:', 'if False:',
+             'controller rebuilt for the delivered rate', (_t('test_rate_rebuild_and_refusal_at_the_10_percent_tolerance'),)),
+    Mutation('rate_refusal', CORE, '            if why:\n                self._rate_refused(f"PX4 delivers',
+             '            if False:\n                self._rate_refused(f"PX4 delivers', 'design check refusing a rate',
+             (_t('test_rate_rebuild_and_refusal_at_the_10_percent_tolerance'),)),
+    Mutation('landing_timeout', FLY, '        if t > self._land_deadline:', '        if False:', 'landing timeout',
+             (_t('test_landing_timeout_at_its_default_limit'),)),
+    Mutation('takeoff_check', FLY, 'if climbed_m < self.min_fraction * want or', 'if False and',
+             'take-off that does not happen', (_s('test_takeoff_check_at_its_thresholds'),
+                                               _t('test_a_take_off_that_does_not_happen_ends_disarmed_on_the_ground'))),
+    Mutation('takeoff_share', 'offboard/session/config.py', '    takeoff_min_fraction: float = 0.3 ',
+             '    takeoff_min_fraction: float = 0.03 ', "the take-off check's 30 % share",
+             (_t('test_a_take_off_that_climbs_a_little_and_hangs_ends_disarmed'),)),
+    Mutation('armed_at_connect', FLY, '        if link.status.armed:  # before anything is sent: no stream request, no setpoint',
+             '        if False:', 'refuse an armed vehicle', ('tests/reliability/test_process_faults.py',)),
+    Mutation('reboot', FLY, '        if link.stats.reboots != self._reboots:', '        if False:', 'autopilot reboot',
+             ('tests/reliability/test_process_faults.py',)),
+    Mutation('log_failure', CORE, '                    self._on_log_failure()', '                    pass',
+             'log write failure in flight', ('tests/reliability/test_process_faults.py',)),
+    Mutation('left_offboard', FLY,
+             'if self._offboard_seen and st.mode != OFFBOARD and st.heartbeat_seq > self._hb_seq_mark:', 'if False:',
+             'PX4 leaving OFFBOARD', (_t('test_px4_leaving_offboard_stops_commanding_and_never_fights'),)),
+    # offboard serve
+    Mutation('holdoff_streams', SERVE, '            self._shadow_tick(tick, send=False)  # kept warm, nothing sent',
+             '            self._shadow_tick(tick, send=True)', 'nothing streamed in the hold-off and the lockout',
+             (_v('test_three_engagements_handbacks_and_never_arms'),)),
+    Mutation('holdoff_time', MACHINE, '            if v.t < self._holdoff_until:', '            if False:',
+             'the 2 s hold-off', (_e('test_holdoff_lasts_its_time_then_shadow_again'),)),
+    Mutation('lockout_on_failsafe', MACHINE,
+             '            if v.offboard_intended:\n                return self.lockout(f"PX4 left OFFBOARD in a failsafe',
+             '            if False:\n                return self.lockout(f"PX4 left OFFBOARD in a failsafe',
+             'a failsafe exit locks out', (_e('test_leaving_offboard_hands_back_or_locks_out'),)),
+    Mutation('standby_intention', MACHINE,
+             '        if v.offboard_intended:\n            return self.lockout(f"a failsafe with OFFBOARD intended',
+             '        if False:\n            return self.lockout(f"a failsafe with OFFBOARD intended',
+             'never stream into an intention of OFFBOARD', (_e('test_standby_never_streams_into_an_offboard_intention'),)),
+    Mutation('own_request', MACHINE,
+             '        if req is not None and self._request_seen and chosen == req:\n            return None', '',
+             "serve's own safe-mode request is not the pilot's choice",
+             (_e('test_our_own_safe_mode_request_is_not_the_pilots_choice'),)),
+    Mutation('stale_intention', SERVE, '        elif st.current_mode == st.mode:', '        else:',
+             "CURRENT_MODE's intention only when it agrees with a newer heartbeat",
+             (_e('test_view_takes_the_newer_of_heartbeat_and_current_mode'),)),
+    Mutation('never_arm', 'offboard/link.py', 'if self.forbid_arming and int(command) in _ARMING_COMMANDS:', 'if False:',
+             "serve's link refuses to arm", ('tests/offboard/test_link.py::test_a_link_that_must_never_arm_refuses_to',)),
+    Mutation('guardian', SERVE, '            self.guardian.engaged_step()', '            pass',
+             'the guardian brakes a killed serve', (_v('test_serve_killed_while_engaged'),)),
+    Mutation('shadow_thrust', 'offboard/control/backstepping.py',
+             '        self.T = min(max(float(applied_thrust_n), self.T_min), self.T_max)\n        return self.update(state, ref)',
+             '        return self.update(state, ref)', "the shadow's warm-up on PX4's applied thrust",
+             ('tests/control/test_backstepping.py::test_shadow_warm_up_makes_the_switch_bumpless',)),
+    Mutation('udp_port_busy', 'offboard/link.py', '    _check_udp_port_free(url)\n', '',
+             'second daemon on the same port', ('tests/reliability/test_process_faults.py',)),
+    Mutation('pin_autopilot', 'offboard/link.py', '                self._pin_autopilot(conn, sender)', '                pass',
+             'autopilot address pinned', ('tests/offboard/test_link.py',)),
     Mutation(
         'offboard_only', 'plant_emulator/flight_mode_manager.py',
         '        if nav != NavState.OFFBOARD:\n            return',
@@ -237,15 +177,15 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         'arm_not_ready', 'plant_emulator/commander.py',
-        '        if not self.estimator_ready(t):\n            return False\n        if nav == NavState.OFFBOARD:',
-        '        if False:\n            return False\n        if nav == NavState.OFFBOARD:',
+        '        return self.estimator_ready(t) and nav not in PREVENTS_ARMING and self.can_run(nav, t)',
+        '        return nav not in PREVENTS_ARMING and self.can_run(nav, t)',
         'arming refused while EKF2 starts',
         ('tests/plant_emulator/test_commander.py::test_arming_rejected_until_ready_then_accepted',), tuple(EMU_TESTS),
     ),
     Mutation(
         'arm_mode', 'plant_emulator/commander.py',
-        '        if nav == NavState.OFFBOARD:\n            return self.offboard_available(t)',
-        '        if False:\n            return self.offboard_available(t)',
+        '        if not self.can_arm(nav, t):\n            self._log("Arming denied: Resolve system health failures first"',
+        '        if False:\n            self._log("Arming denied: Resolve system health failures first"',
         'arming refused when the mode cannot run (no offboard stream)',
         ('tests/plant_emulator/test_commander.py::test_offboard_disarmed_is_accepted_but_arming_needs_the_stream',),
         tuple(EMU_TESTS),

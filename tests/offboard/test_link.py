@@ -605,3 +605,19 @@ def test_implausible_position_and_velocity_are_dropped(field, value, kept):
         assert link.stats.dropped_nonfinite == (0 if kept else 1)
     finally:
         link.close()
+
+
+def test_a_link_that_must_never_arm_refuses_to():
+    """offboard serve's link (forbid_arming): COMPONENT_ARM_DISARM, NAV_TAKEOFF and DO_FLIGHTTERMINATION raise
+    before anything is sent; other commands go."""
+    from offboard.link import LinkError, MavLink, mavlink
+
+    link = MavLink()
+    link.forbid_arming = True
+    for cmd in (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_CMD_NAV_TAKEOFF,
+                mavlink.MAV_CMD_DO_FLIGHTTERMINATION):
+        with pytest.raises(LinkError, match="never arms"):
+            link.command_async(cmd, 1.0)
+    with pytest.raises(LinkError):
+        link.arm_async(True)
+    assert link.stats.commands_sent == 0
