@@ -177,9 +177,10 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         'arm_not_ready', 'plant_emulator/commander.py',
-        '        return self.estimator_ready(t) and nav not in PREVENTS_ARMING and self.can_run(nav, t)',
-        '        return nav not in PREVENTS_ARMING and self.can_run(nav, t)',
-        'arming refused while EKF2 starts',
+        '        ready = self.estimator_ready(t)\n        f = self.flags',
+        '        ready = True\n        f = self.flags',
+        "arming refused while EKF2 starts (canArm repeats the mode requirements' estimator check: mutating one alone "
+        "is an equivalent mutant, so the estimator's readiness is mutated where both read it)",
         ('tests/plant_emulator/test_commander.py::test_arming_rejected_until_ready_then_accepted',), tuple(EMU_TESTS),
     ),
     Mutation(

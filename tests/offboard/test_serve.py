@@ -318,6 +318,12 @@ def test_serve_killed_while_engaged(rig):
     """kill -9 while engaged: the guardian brakes the vehicle (zero-velocity setpoints) instead of PX4 flying
     the last body rates; PX4 is in Position within 2 s, the vehicle within 0.5 m."""
     r, t_fault, p0 = _subprocess_fault(rig, "kill")
+    kinds = set()  # the offboard setpoint PX4 flies after the kill: the guardian's zero-velocity hold ("local")
+    deadline = time.monotonic() + 30.0
+    while r.srv.status().mode == "OFFBOARD" and time.monotonic() < deadline:
+        kinds.add(r.srv.call(lambda p: p.flight.offboard_sp.kind if p.flight.offboard_sp is not None else None))
+        time.sleep(0.002)
+    assert "local" in kinds, kinds
     r.srv.wait_sim_time(t_fault + 5.0, 60.0)
     hb = [h for h in r.srv.record.heartbeats(t_fault) if h.nav_state != NavState.OFFBOARD]
     assert hb and hb[0].nav_state == NavState.POSCTL and hb[0].t - t_fault <= 2.0 + 1.0  # + the heartbeat's period

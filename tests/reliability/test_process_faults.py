@@ -189,6 +189,24 @@ def test_a_log_that_fails_in_flight_is_a_failsafe(tmp_path, emulator):
     assert log.events_path.read_text().count("phase mission") == 1
 
 
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full (Linux) for a real ENOSPC")
+def test_a_log_that_fails_before_arming_is_refused_and_nothing_armed(tmp_path, emulator):
+    """The disk fills during the pre-stream: nothing is armed, exit 4 with the reason (not a flight that could
+    not be recorded)."""
+    srv, port = emulator()
+    rec = Recorder()
+    log = FlightLog(tmp_path / "logs", "short")
+
+    def fill_disk() -> None:
+        log._csv = open("/dev/full", "w", buffering=16)
+
+    rec.on("phase prestream", fill_disk)
+    res = _session(short_mission(tmp_path), port, tmp_path, rec, log=log).run()
+    assert res.exit_code == ExitCode.REFUSED, res.reason
+    assert res.reason.startswith("flight log write failed") and res.reason.endswith("before arming; nothing flown")
+    assert not rec.has("ARM -> ACCEPTED") and not srv.status().armed
+
+
 def test_an_unwritable_log_directory_is_refused_before_connecting(tmp_path, capsys):
     from offboard import fly
 
