@@ -797,9 +797,16 @@ def gather(link: MavLink, rate_hz: float, measure_s: float = 2.5, *, wait_s: flo
     obs.acks = {n: r.name for n, r in link.request_streams(rate_hz, obs.asked).items()}
     _say(log, f"measuring the delivered rates for {measure_s:g} s")
     link.reset_rate_counters()
-    end = time.perf_counter() + measure_s
-    while (now := time.perf_counter()) < end:
-        link.poll(min(0.05, end - now))
+    # measure_s of wall time and of the vehicle's: a lockstep simulator on a loaded machine runs slower than the
+    # wall (at most 4 measure_s of wall, so that a vehicle clock that stops does not hold the check)
+    start = time.perf_counter()
+    v0 = link.latest_vehicle_t
+    end, hard_end = start + measure_s, start + 4.0 * measure_s
+    while (now := time.perf_counter()) < hard_end:
+        vt = link.latest_vehicle_t
+        if now >= end and (v0 is None or vt is None or vt - v0 >= measure_s):
+            break
+        link.poll(min(0.05, max(end, now + 0.01) - now))
     obs.delivered = {n: _delivered(link, n) for n in (*obs.asked, "SYS_STATUS")}
     s = link.status
     obs.system, obs.autopilot, obs.mav_type = s.system, s.autopilot, s.mav_type

@@ -24,7 +24,8 @@ def _fly_serial(tmp_path: Path, baud: int, capsys) -> tuple[int, dict, str]:
     try:
         summary = tmp_path / "summary.json"
         code = fly.main([str(short_mission(tmp_path)), "--connect", f"{path}:{baud}", "--log", str(tmp_path / "logs"),
-                         "--summary", str(summary), "--wait-s", "60", "--quiet"])
+                         "--summary", str(summary), "--wait-s", "60", "--quiet",
+                         "--stale-ms", "400"])  # the lenient watchdog of the mission flights (a loaded machine)
     finally:
         srv.stop()
     return code, json.loads(summary.read_text()), capsys.readouterr().err

@@ -262,9 +262,10 @@ def test_a_bounced_switch_during_the_holdoff_does_not_engage(rig):
     r.engage()
     r.sim(3.0)
     t0 = r.srv.sim_time
-    r.pilot.set_mode("POSCTL")
-    r.pilot.wait_mode("POSCTL", 10.0)
-    r.pilot.set_mode("OFFBOARD")
+    assert r.pilot.set_mode("POSCTL") == 0
+    # not the pilot's 1 Hz heartbeat (up to COM_OF_LOSS_T late): the flip back follows serve's handback at once
+    assert r.wait_line("HANDBACK", t0, 30.0) is not None
+    assert r.pilot.set_mode("OFFBOARD") == 0  # PX4 takes it on the stream's last proof of life
     assert r.wait_line("PX4 entered OFFBOARD during the hold-off", t0, 30.0) is not None
     assert r.wait_line("LOCKOUT", t0, 60.0) is not None
     assert r.pilot.wait_mode("POSCTL", 10.0)
