@@ -333,6 +333,25 @@ def test_serve_killed_while_engaged(rig):
     assert math.dist(st.position_ned, p0) <= 0.5
 
 
+def test_once_exits_0_after_the_first_handback(rig, tmp_path):
+    """``--once``: the service ends when its first engagement has ended by a handback, exit 0, its summary
+    holding that one engagement; PX4 stays in the pilot's Position mode."""
+    r = rig(subprocess_=True, serve_args=("--once",))
+    r.pilot.takeoff(2.0)
+    r.sim(2.0)
+    r.engage()
+    r.sim(4.0)
+    t = r.srv.sim_time
+    assert r.pilot.set_mode("POSCTL") == 0
+    assert r.wait_line("HANDBACK", t, 30.0) is not None
+    assert r.proc.wait(60.0) == 0  # at the handback: no hold-off, no next shadow
+    s = json.loads((tmp_path / "serve_summary.json").read_text())
+    assert s["exit_name"] == "OK" and s["reason"].startswith("--once: engagement 1 ended (handback")
+    assert [e["outcome"] for e in s["engagements"]] == ["handback"]
+    r.sim(2.0)
+    assert r.srv.status().mode == "POSCTL" and r.srv.status().armed
+
+
 def test_serve_stalled_while_engaged_then_the_pilot_engages_again(rig):
     """SIGSTOP 2.5 s while engaged, then SIGCONT: PX4 falls back to Position and stays out of OFFBOARD; serve
     locks out, and engages again only after the pilot has chosen Position and flipped to OFFBOARD."""
