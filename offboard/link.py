@@ -1430,19 +1430,29 @@ class MavLink:
             return fd if isinstance(fd, int) else None
         return None
 
-    def velocity_hold_frames(self, n: int = 8) -> list[bytes]:
-        """``n`` encoded SET_POSITION_TARGET_LOCAL_NED frames (successive sequence numbers) asking for zero
-        velocity and zero yaw rate in MAV_FRAME_LOCAL_NED: a vehicle that PX4 brakes to a stop (mc_pos_control),
-        with no telemetry needed. Not sent here: the guardian sends them if serve dies or stalls while engaged."""
+    def hold_frames(self, position: Sequence[float] | None = None, n: int = 4) -> list[bytes]:
+        """``n`` encoded SET_POSITION_TARGET_LOCAL_NED frames (successive sequence numbers) in MAV_FRAME_LOCAL_NED
+        with zero velocity and zero yaw rate: with ``position`` (PX4's local frame, m) a position hold there with
+        zero velocity feed-forward, else a zero-velocity hold. PX4's mc_pos_control stops the vehicle with no
+        telemetry needed; a position hold does not drift with EKF2's velocity bias as a velocity hold does (on
+        PX4 SITL SIH the bias is 0.1-0.3 m/s, and the vehicle drifts at it). Not sent here: the guardian sends
+        them if serve dies or stalls while engaged. Raises ValueError for a non-finite position."""
         mav = self._conn.mav
         sysid, compid = self.target
-        mask = 1 | 2 | 4 | 64 | 128 | 256 | 1024  # position, acceleration, yaw ignored
+        if position is None:
+            mask = 1 | 2 | 4 | 64 | 128 | 256 | 1024  # position, acceleration, yaw ignored
+            x = y = z = 0.0
+        else:
+            x, y, z = (float(c) for c in position)
+            if not _finite(x, y, z):
+                raise ValueError("non-finite hold position")
+            mask = 64 | 128 | 256 | 1024  # acceleration and yaw ignored: position, velocity, yaw rate used
         seq0 = mav.seq
         out = []
         for k in range(n):
             mav.seq = (seq0 + k) % 256
             msg = mav.set_position_target_local_ned_encode(0, sysid, compid, mavlink.MAV_FRAME_LOCAL_NED, mask,
-                                                           0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                                                           x, y, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
             out.append(bytes(msg.pack(mav)))
         mav.seq = seq0
         return out

@@ -61,6 +61,7 @@ _WATCHDOG = ("clock gap", "stale position", "telemetry silence", "heartbeat loss
 ATT_TARGET_FRESH_S = 0.5  # PX4's applied thrust must be this fresh to stream the shadow (ATTITUDE_TARGET)
 EXT_STATE_FRESH_S = 1.5  # EXTENDED_SYS_STATE (the landed state) must be this fresh to count as in the air
 CURRENT_MODE_FRESH_S = 5.0  # CURRENT_MODE this fresh: its intended mode is used (PX4 sends it at >= 2 Hz asked)
+GUARDIAN_HOLD_PERIOD_S = 0.1  # while engaged, the guardian's position hold follows the estimate this often
 
 
 def vehicle_view(st, now: float, t: float) -> VehicleView:
@@ -125,6 +126,7 @@ class ServeSession(Session):
         self._last_sp_shadow: tuple | None = None
         self._holdoff_noted = False
         self.guardian: GuardianLink | None = None
+        self._guardian_hold_t = -math.inf  # vehicle time of the guardian's newest position hold
 
     # ---- events and logs ---------------------------------------------------------------------
 
@@ -192,10 +194,12 @@ class ServeSession(Session):
             return
         addr = link.autopilot_address
         self.guardian.destination(f"{addr[0]}:{addr[1]}" if addr is not None else "")
-        self.guardian.frames(link.velocity_hold_frames())
+        self.guardian.frames(link.hold_frames())
+        self._guardian_hold_t = -math.inf
         self._event(f"guardian: pid {self.guardian.proc.pid}; if serve dies or stalls {self.cfg.guardian_stall_s:g} s "
-                    f"while engaged it streams zero-velocity setpoints for {self.cfg.guardian_hold_s:g} s (PX4 brakes "
-                    "to a stop), then PX4's own offboard-loss failsafe follows")
+                    f"while engaged it streams a position hold at PX4's newest estimate for "
+                    f"{self.cfg.guardian_hold_s:g} s (PX4 brakes to a stop there), then PX4's own offboard-loss "
+                    "failsafe follows")
 
     def _main(self, link: MavLink) -> None:
         link.forbid_arming = True  # serve never arms, takes off or disarms: the link refuses to
@@ -511,6 +515,7 @@ class ServeSession(Session):
         self.home = self.origin.copy()
         self._engage_t0 = tick.t
         self._engage_wall0 = time.perf_counter()
+        self._guardian_hold_t = -math.inf  # the guardian's hold follows this engagement from its first step
         nom = self.mission.vehicle.nominal
         self.acc = SummaryAccumulator(gravity=nom.gravity, mass_hat_kg=nom.mass_kg,
                                       adaptive=self.controller_name in ("l1", "l1-paper"))
@@ -577,6 +582,9 @@ class ServeSession(Session):
         u, latency = self._send(tick, rates, thrust_n)
         if self.guardian is not None:
             self.guardian.engaged_step()
+            if t - self._guardian_hold_t >= GUARDIAN_HOLD_PERIOD_S:  # PX4's frame: the link's, not the mission's
+                self._guardian_hold_t = t
+                self.guardian.frames(self.link.hold_frames(s.position), replace=True)
         if t - self._engage_t0 <= 1e-9:
             self._switch["first_thrust_norm"] = u
         self._last_sp_engaged = (rates, thrust_n)
@@ -672,7 +680,7 @@ class ServeSession(Session):
 
     def _act_watchdog(self, reason: str) -> None:
         """We cannot see the vehicle (our stall, the link, its telemetry). With the guardian: it streams a
-        zero-velocity hold (PX4 brakes to a stop instead of flying our last body rates), then PX4's own
+        position hold (PX4 brakes to a stop instead of flying our last body rates), then PX4's own
         offboard-loss failsafe follows with the user's intended mode still OFFBOARD, so that the pilot's next
         choice is seen. Without it: while PX4 still reports OFFBOARD the safe mode is asked for; once it has
         left OFFBOARD its own failsafe is in charge and nothing is asked (a late request would pass for the
@@ -773,7 +781,7 @@ def add_arguments(p: argparse.ArgumentParser, shadow: bool = False) -> None:
                        help="the safe action without a pilot's sticks (with them: Position)")
         p.add_argument("--shadow", action="store_true", help="never command: the same as offboard shadow")
         p.add_argument("--no-guardian", action="store_true",
-                       help="no guardian process (by default it stops the vehicle with zero-velocity setpoints if "
+                       help="no guardian process (by default it stops the vehicle with a position hold if "
                             "serve dies or stalls while engaged, instead of PX4 flying the last body rates for "
                             "COM_OF_LOSS_T)")
         p.add_argument("--guardian-stall-s", type=float, default=0.4, metavar="S",

@@ -75,7 +75,7 @@ class SessionConfig:
     pre_engage_log_s: float = 2.0  # serve: shadow rows kept and written at the head of an engagement's log
     guardian: bool = True  # serve: a guardian process stops the vehicle if serve dies or stalls while engaged
     guardian_stall_s: float = 0.4  # ... after this long without a control step (wall clock)
-    guardian_hold_s: float = 0.5  # ... by streaming zero-velocity setpoints this long (then PX4's failsafe)
+    guardian_hold_s: float = 0.5  # ... by streaming a position hold this long (then PX4's failsafe)
 
     def __post_init__(self) -> None:
         if self.safe_action not in ("hold", "land"):

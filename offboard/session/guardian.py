@@ -8,16 +8,19 @@ that second: on PX4 v1.15.2 SITL a ``kill -9`` of serve mid-hover tilted the veh
 
 What it does: serve hands it, through a pipe, a duplicate of its link (the UDP socket, whose address PX4
 has latched as its partner, or the serial port), the autopilot's address, and ready-made MAVLink frames of
-a SET_POSITION_TARGET_LOCAL_NED with zero velocity and zero yaw rate (encoded by serve, which holds
-pymavlink and the link's sequence). While serve is engaged it writes one byte per control step. When the
-pipe closes (serve died) or stays silent for ``stall_s`` (serve stalled) while engaged, or when serve asks
-(its own watchdog tripped), the guardian streams those frames for ``hold_s``: PX4 switches its offboard
-control to velocity and mc_pos_control brakes the vehicle to a stop. Then it falls silent, and PX4's own
+a SET_POSITION_TARGET_LOCAL_NED (encoded by serve, which holds pymavlink and the link's sequence): at first
+a zero-velocity hold; while engaged, every 0.1 s, a position hold at PX4's newest position estimate with zero
+velocity (a velocity hold drifts with EKF2's velocity bias: 0.2 m/s on PX4 SITL SIH). While serve is engaged
+it writes one byte per control step. When the pipe closes (serve died) or stays silent for ``stall_s`` (serve
+stalled) while engaged, or when serve asks (its own watchdog tripped), the guardian streams the newest frames
+for ``hold_s``: PX4 switches its offboard control to position and mc_pos_control brakes the vehicle to a stop
+there. Then it falls silent, and PX4's own
 offboard-loss failsafe (COM_OBL_RC_ACT) follows COM_OF_LOSS_T later, with the user's intended mode still
 OFFBOARD, so that the pilot's next mode change is seen by serve (docs/serve.md).
 
 Protocol (serve -> guardian, on the pipe): ``D`` + 2-byte length + ``host:port`` (UDP destination; empty for a
-serial fd), ``F`` + 2-byte length + frame bytes (one frame each, sent in turn), ``E`` (an engaged control step),
+serial fd), ``F`` + 2-byte length + frame bytes (one frame each, sent in turn), ``R`` (forget the frames: new
+ones follow), ``E`` (an engaged control step),
 ``I`` (not engaged), ``X`` (stop the vehicle now), ``Q`` (quit: serve exits normally); guardian -> serve, on a
 second pipe: ``H`` when it stopped the vehicle (serve, if alive, stops commanding). Run as a file (the package's
 imports stay out of it): ``python guardian.py --link-fd N --pipe-fd M [--back-fd B] [--stall-s S] [--hold-s S]``.
@@ -86,9 +89,12 @@ class GuardianLink:
         b = host_port.encode()
         self._write(b"D" + struct.pack("<H", len(b)) + b)
 
-    def frames(self, frames: list[bytes]) -> None:
+    def frames(self, frames: list[bytes], replace: bool = False) -> None:
+        """Hand the guardian its hold frames (``replace``: instead of those it has)."""
+        data = b"R" if replace else b""
         for f in frames:
-            self._write(b"F" + struct.pack("<H", len(f)) + f)
+            data += b"F" + struct.pack("<H", len(f)) + f
+        self._write(data)  # one write: the guardian never holds an empty list between R and F
 
     def engaged_step(self) -> None:
         self._engaged = True
@@ -132,6 +138,7 @@ class _Guardian:
             self.sock = None  # a serial port: plain writes
         self.dest: tuple[str, int] | None = None
         self.frames: list[bytes] = []
+        self.replacing = False
         self.engaged = False
         self.last_step = 0.0
         self.buf = b""
@@ -159,7 +166,7 @@ class _Guardian:
                 os.write(self.back, b"H")
             except OSError:
                 pass
-        self.say(f"{why}: zero-velocity setpoints for {self.hold_s:g} s, then silence (PX4's offboard-loss "
+        self.say(f"{why}: hold setpoints for {self.hold_s:g} s, then silence (PX4's offboard-loss "
                  "failsafe follows)")
         t0 = time.monotonic()
         for k in range(n):
@@ -185,12 +192,16 @@ class _Guardian:
                 if c == b"D":
                     host, _, port = payload.decode().rpartition(":")
                     self.dest = (host, int(port)) if host else None
+                elif self.replacing:  # the first frame after R replaces the list: never an empty one
+                    self.frames, self.replacing = [payload], False
                 else:
                     self.frames.append(payload)
                 i += 3 + n
                 continue
             i += 1
-            if c == b"E":
+            if c == b"R":
+                self.replacing = True
+            elif c == b"E":
                 self.engaged = True
                 self.last_step = time.monotonic()
             elif c == b"I":

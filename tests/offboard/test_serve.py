@@ -316,15 +316,27 @@ def _subprocess_fault(rig, fault: str) -> tuple[Rig, float, tuple[float, float, 
 
 
 def test_serve_killed_while_engaged(rig):
-    """kill -9 while engaged: the guardian brakes the vehicle (zero-velocity setpoints) instead of PX4 flying
-    the last body rates; PX4 is in Position within 2 s, the vehicle within 0.5 m."""
+    """kill -9 while engaged: the guardian stops the vehicle (a position hold at PX4's newest estimate) instead
+    of PX4 flying the last body rates; PX4 is in Position within 2 s, the vehicle within 0.5 m."""
     r, t_fault, p0 = _subprocess_fault(rig, "kill")
-    kinds = set()  # the offboard setpoint PX4 flies after the kill: the guardian's zero-velocity hold ("local")
+    holds = set()  # the offboard setpoint PX4 flies after the kill: the guardian's position hold ("local")
     deadline = time.monotonic() + 30.0
+
+    def setpoint(px4):
+        sp = px4.flight.offboard_sp
+        if sp is None or sp.kind != "local":
+            return None
+        return tuple(sp.pos), tuple(sp.vel)
+
     while r.srv.status().mode == "OFFBOARD" and time.monotonic() < deadline:
-        kinds.add(r.srv.call(lambda p: p.flight.offboard_sp.kind if p.flight.offboard_sp is not None else None))
+        if (h := r.srv.call(setpoint)) is not None:
+            holds.add(h)
         time.sleep(0.002)
-    assert "local" in kinds, kinds
+    assert holds, "PX4 never flew the guardian's hold"
+    for pos, vel in holds:
+        assert vel == (0.0, 0.0, 0.0) and None not in pos
+        assert math.dist(pos[:2], p0[:2]) <= 0.3, (pos, p0)  # the estimate <= 0.1 s before the kill (x, y: the
+        # emulator's local z has PX4's height offset)
     r.srv.wait_sim_time(t_fault + 5.0, 60.0)
     hb = [h for h in r.srv.record.heartbeats(t_fault) if h.nav_state != NavState.OFFBOARD]
     assert hb and hb[0].nav_state == NavState.POSCTL and hb[0].t - t_fault <= 2.0 + 1.0  # + the heartbeat's period

@@ -41,6 +41,7 @@ class Record:
     command: int | None = None  # COMMAND_LONG's command
     thrust: float | None = None  # SET_ATTITUDE_TARGET (daemon) / ATTITUDE_TARGET (vehicle): normalized thrust
     truth: tuple[float, ...] | None = None  # HIL_STATE_QUATERNION: (lat deg, lon deg, alt m, qw, qx, qy, qz)
+    position: tuple[float, float, float] | None = None  # LOCAL_POSITION_NED: EKF2's estimate (x, y, z m)
     dropped: bool = False
 
 
@@ -99,6 +100,9 @@ class Relay:
             elif direction == "vehicle" and name == "HIL_STATE_QUATERNION":
                 q = tuple(float(c) for c in m.attitude_quaternion)
                 out.append(Record(now, direction, name, truth=(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, *q),
+                                  dropped=dropped))
+            elif direction == "vehicle" and name == "LOCAL_POSITION_NED":
+                out.append(Record(now, direction, name, position=(float(m.x), float(m.y), float(m.z)),
                                   dropped=dropped))
             elif direction == "vehicle" and name == "ATTITUDE_TARGET":
                 out.append(Record(now, direction, name, thrust=float(m.thrust), dropped=dropped))

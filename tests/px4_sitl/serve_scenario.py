@@ -108,10 +108,29 @@ def tilt_deg(q) -> float:
     return math.degrees(math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y)))))
 
 
-def truth_around(relay: Relay, t_switch: float, before_s: float = 2.0, after_s: float = 2.0) -> dict:
+def _moves(pos: list[tuple[float, tuple[float, float, float]]], t_switch: float, before_s: float,
+           after_s: float) -> tuple[float | None, float | None]:
+    """The largest distance from the position at ``t_switch`` over the next ``after_s``, and over the
+    ``before_s`` before it from the position at its start."""
+    if not pos:
+        return None, None
+    p0 = min(pos, key=lambda r: abs(r[0] - t_switch))[1]
+    after = [p for t, p in pos if t_switch <= t <= t_switch + after_s]
+    before = [p for t, p in pos if t_switch - before_s <= t < t_switch]
+    move = max((math.dist(p, p0) for p in after), default=None)
+    move_before = max((math.dist(p, before[0]) for p in before), default=None) if before else None
+    return move, move_before
+
+
+def truth_around(relay: Relay, t_switch: float, before_s: float = 2.0, after_s: float = 2.0,
+                 trace: bool = False) -> dict:
     """SIH's truth (through the relay) around a switch: the largest distance from the position at the switch
-    over the next ``after_s``, and the largest tilt before and after it."""
-    recs = [r for r in relay.snapshot() if r.name == "HIL_STATE_QUATERNION"]
+    over the next ``after_s``, and the largest tilt before and after it; the same distances for EKF2's
+    estimate (LOCAL_POSITION_NED, what PX4's Position mode and the law both hold: the truth's moves also hold
+    EKF2's own drift). ``trace``: the truth and the estimate at 10 Hz from 1 s before to ``after_s`` after."""
+    snap = relay.snapshot()
+    recs = [r for r in snap if r.name == "HIL_STATE_QUATERNION"]
+    est = [(r.t, r.position) for r in snap if r.name == "LOCAL_POSITION_NED" and r.position is not None]
     if not recs:
         return {}
     origin = recs[0].truth[:3]
@@ -122,10 +141,23 @@ def truth_around(relay: Relay, t_switch: float, before_s: float = 2.0, after_s: 
     move = max((math.dist(ned(r, origin), p0) for r in after), default=None)
     pb = ned(before[0], origin) if before else None
     move_before = max((math.dist(ned(r, origin), pb) for r in before), default=None) if before else None
-    return {"max_move_m": move, "max_move_before_m": move_before,
-            "tilt_before_deg": max((tilt_deg(r.truth[3:]) for r in before), default=None),
-            "tilt_after_deg": max((tilt_deg(r.truth[3:]) for r in after), default=None),
-            "samples_after": len(after)}
+    est_move, est_move_before = _moves(est, t_switch, before_s, after_s)
+    out = {"max_move_m": move, "max_move_before_m": move_before,
+           "est_max_move_m": est_move, "est_max_move_before_m": est_move_before,
+           "tilt_before_deg": max((tilt_deg(r.truth[3:]) for r in before), default=None),
+           "tilt_after_deg": max((tilt_deg(r.truth[3:]) for r in after), default=None),
+           "samples_after": len(after)}
+    if trace:
+        rows, next_t = [], t_switch - 1.0
+        for r in recs:
+            if r.t >= next_t and r.t <= t_switch + after_s:
+                e = min(est, key=lambda x: abs(x[0] - r.t))[1] if est else None
+                rows.append([round(r.t - t_switch, 3), *[round(c, 3) for c in ned(r, origin)],
+                             round(tilt_deg(r.truth[3:]), 2), *([round(c, 3) for c in e] if e else [])])
+                next_t = r.t + 0.1
+        out["trace"] = {"columns": ["t_s", "north", "east", "down", "tilt_deg", "est_x", "est_y", "est_z"],
+                        "rows": rows}
+    return out
 
 
 def thrust_step(relay: Relay, t_switch: float) -> dict:
@@ -164,7 +196,9 @@ def handback(pilot: Pilot, relay: Relay, serve: Serve) -> dict:
     t = time.monotonic()
     res = pilot.set_mode("POSCTL")
     pilot.wait_mode("POSCTL", 5.0)
-    t_msg = relay.first_mode_change(t, OFFBOARD)
+    deadline = time.monotonic() + 2.0  # the pilot's GCS link may show it before the relay has the onboard one
+    while (t_msg := relay.first_mode_change(t, OFFBOARD)) is None and time.monotonic() < deadline:
+        time.sleep(0.01)
     t_over = serve.wait_line("hold-off of", t, 15.0)
     out = {"t_pilot": t, "result": res, "t_mode_msg": t_msg, "t_holdoff_over": t_over}
     if t_msg is not None and t_over is not None:
@@ -234,7 +268,7 @@ def main() -> int:
             rec = {"t_switch": ts, "t_fault": t_fault, "t_after_fault": t_after, "t_px4_left_offboard": t_msg,
                    "px4_back_to_offboard": [m["t"] for m in back],
                    "setpoints_after_fault_end": relay.setpoints_between(t_after + 0.5, time.monotonic()),
-                   "truth": truth_around(relay, t_fault, after_s=5.0), "thrust": thrust_step(relay, ts)}
+                   "truth": truth_around(relay, t_fault, after_s=5.0, trace=True), "thrust": thrust_step(relay, ts)}
             if sc == "stall":  # the pilot engages again: Position first (the intention changes), then OFFBOARD
                 pilot.set_mode("POSCTL")
                 pilot.wait_mode("POSCTL", 5.0)
