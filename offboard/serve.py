@@ -582,7 +582,9 @@ class ServeSession(Session):
         u, latency = self._send(tick, rates, thrust_n)
         if self.guardian is not None:
             self.guardian.engaged_step()
-            if t - self._guardian_hold_t >= GUARDIAN_HOLD_PERIOD_S:  # PX4's frame: the link's, not the mission's
+            # PX4's frame (the link's, not the mission's); a non-finite estimate keeps the last hold (the NaN
+            # check trips before this anyway)
+            if t - self._guardian_hold_t >= GUARDIAN_HOLD_PERIOD_S and bool(np.all(np.isfinite(s.position))):
                 self._guardian_hold_t = t
                 self.guardian.frames(self.link.hold_frames(s.position), replace=True)
         if t - self._engage_t0 <= 1e-9:

@@ -33,6 +33,7 @@ the vehicle's own PX4 parameters (the SIH twin's MC_ROLLRATE_P, SIH_MASS, ...).
 from __future__ import annotations
 
 import argparse
+import gc
 import signal
 import sys
 import threading
@@ -232,6 +233,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"plant-emulator: GCS link listening on {gep.bound_address[0]}:{gep.bound_port}, sending to "
                   f"{gcs_peer[0] + ':' + str(gcs_peer[1]) if gcs_peer else 'the first GCS'}", flush=True)
     code = 0
+    # the startup's objects (numpy, scipy, numba, the scenario) out of the garbage collector's full passes: on
+    # the wall clock a full pass over them paused the loop 60-70 ms (the recorder's note: plant_emulator/recorder.py)
+    gc.collect()
+    gc.freeze()
     srv.start(a.duration)
     try:
         period = 1.0 / max(a.status_hz, 0.1) if tty else 1.0

@@ -8,7 +8,11 @@ showed and received, stamped with the simulated time.
 * every COMMAND_LONG / COMMAND_INT handled on any link: the link, the command id, its seven parameters
   (COMMAND_INT's x / y as PX4 reads them: / 1e7), target and sender.
 
-Memory is bounded (each record kind is a deque of ``maxlen`` entries, the oldest dropped first). The
+Memory is bounded (each record kind is a deque of ``maxlen`` entries, the oldest dropped first). They are
+kept as plain tuples of numbers and strings, which Python's cyclic garbage collector stops tracking, and
+made records when read: a full collection does not grow with the record (kept as records it did, by 250
+objects a second, until a full collection paused the wall-clock emulator's loop 112 ms after 5 min of
+flight, and serve's 100 ms watchdog tripped). The
 emulator thread appends; :meth:`Recorder.heartbeats`, :meth:`Recorder.setpoints`,
 :meth:`Recorder.commands` return copies and may be called from any thread.
 
@@ -25,16 +29,14 @@ from __future__ import annotations
 import math
 import threading
 from collections import deque
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 from .commander_mode_util import mode_name
 
 __all__ = ["CommandRecord", "HeartbeatRecord", "Recorder", "SetpointRecord"]
 
 
-@dataclass(frozen=True)
-class HeartbeatRecord:
+class HeartbeatRecord(NamedTuple):
     """A HEARTBEAT sent on the onboard link."""
 
     t: float
@@ -53,8 +55,7 @@ class HeartbeatRecord:
         return bool(self.base_mode & 128)  # MAV_MODE_FLAG_SAFETY_ARMED
 
 
-@dataclass(frozen=True)
-class SetpointRecord:
+class SetpointRecord(NamedTuple):
     """A SET_ATTITUDE_TARGET received on the onboard link."""
 
     t: float
@@ -66,8 +67,7 @@ class SetpointRecord:
     accepted: bool
 
 
-@dataclass(frozen=True)
-class CommandRecord:
+class CommandRecord(NamedTuple):
     """A COMMAND_LONG / COMMAND_INT received on a link ("onboard" or "gcs")."""
 
     t: float
@@ -84,13 +84,14 @@ class Recorder:
     def __init__(self, maxlen: int = 200_000) -> None:
         self.maxlen = int(maxlen)
         self._lock = threading.Lock()
-        self._heartbeats: deque[HeartbeatRecord] = deque(maxlen=self.maxlen)
-        self._setpoints: deque[SetpointRecord] = deque(maxlen=self.maxlen)
-        self._commands: deque[CommandRecord] = deque(maxlen=self.maxlen)
+        # plain tuples (module docstring), the fields of HeartbeatRecord, SetpointRecord, CommandRecord
+        self._heartbeats: deque[tuple] = deque(maxlen=self.maxlen)
+        self._setpoints: deque[tuple] = deque(maxlen=self.maxlen)
+        self._commands: deque[tuple] = deque(maxlen=self.maxlen)
 
     # -- the emulator's side ------------------------------------------------------------------------
     def heartbeat(self, t: float, nav_state: int, custom_mode: int, base_mode: int, system_status: int) -> None:
-        rec = HeartbeatRecord(t, nav_state, custom_mode, base_mode, system_status)
+        rec = (float(t), int(nav_state), int(custom_mode), int(base_mode), int(system_status))
         with self._lock:
             self._heartbeats.append(rec)
 
@@ -100,16 +101,16 @@ class Recorder:
         if kind == "setpoint":
             if link != "onboard":
                 return
-            rec_s = SetpointRecord(t, int(msg.type_mask),
-                                   (float(msg.body_roll_rate), float(msg.body_pitch_rate), float(msg.body_yaw_rate)),
-                                   float(msg.thrust), tuple(float(c) for c in msg.q),  # type: ignore[arg-type]
-                                   (msg.get_srcSystem(), msg.get_srcComponent()), bool(accepted))
+            rec_s = (float(t), int(msg.type_mask),
+                     (float(msg.body_roll_rate), float(msg.body_pitch_rate), float(msg.body_yaw_rate)),
+                     float(msg.thrust), tuple(float(c) for c in msg.q),
+                     (int(msg.get_srcSystem()), int(msg.get_srcComponent())), bool(accepted))
             with self._lock:
                 self._setpoints.append(rec_s)
         elif kind == "command":
             cmd, params, ts, tc, src = msg
-            rec_c = CommandRecord(t, link, int(cmd), tuple(float(p) for p in params), (int(ts), int(tc)),
-                                  (int(src[0]), int(src[1])))
+            rec_c = (float(t), str(link), int(cmd), tuple(float(p) for p in params), (int(ts), int(tc)),
+                     (int(src[0]), int(src[1])))
             with self._lock:
                 self._commands.append(rec_c)
 
@@ -117,23 +118,23 @@ class Recorder:
     def heartbeats(self, t0: float = -math.inf, t1: float = math.inf) -> list[HeartbeatRecord]:
         """The onboard link's HEARTBEATs with t0 <= t < t1."""
         with self._lock:
-            return [r for r in self._heartbeats if t0 <= r.t < t1]
+            return [HeartbeatRecord._make(r) for r in self._heartbeats if t0 <= r[0] < t1]
 
     def setpoints(self, t0: float = -math.inf, t1: float = math.inf,
                   accepted: bool | None = None) -> list[SetpointRecord]:
         """The SET_ATTITUDE_TARGETs received on the onboard link with t0 <= t < t1 (only the accepted
         ones or only the others with ``accepted`` True / False)."""
         with self._lock:
-            return [r for r in self._setpoints
-                    if t0 <= r.t < t1 and (accepted is None or r.accepted == accepted)]
+            return [SetpointRecord._make(r) for r in self._setpoints
+                    if t0 <= r[0] < t1 and (accepted is None or r[6] == accepted)]
 
     def commands(self, command: int | None = None, link: str | None = None, t0: float = -math.inf,
                  t1: float = math.inf, param1: float | None = None) -> list[CommandRecord]:
         """The commands received with t0 <= t < t1, by id, link and param1 if given."""
         with self._lock:
-            return [r for r in self._commands
-                    if t0 <= r.t < t1 and (command is None or r.command == command)
-                    and (link is None or r.link == link) and (param1 is None or r.params[0] == param1)]
+            recs = [CommandRecord._make(r) for r in self._commands if t0 <= r[0] < t1]
+        return [r for r in recs if (command is None or r.command == command) and (link is None or r.link == link)
+                and (param1 is None or r.params[0] == param1)]
 
     def mode_changes(self) -> list[HeartbeatRecord]:
         """The onboard HEARTBEATs that showed a nav state or arming state different from the one before

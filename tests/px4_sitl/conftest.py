@@ -199,6 +199,28 @@ class Px4Sitl:
         return flight
 
 
+def run_in_sitl(px4_sitl: Px4Sitl, out: Path, argv: Sequence[str], params: Sequence[str] = (),
+                timeout_s: float = 600.0) -> dict[str, Any]:
+    """Boot PX4 fresh (ready, its console kept in ``out``, ``params`` set) around ``argv``, a script that writes
+    ``out/result.json``; its output goes to ``out/output.txt``. The result, with the runner's exit code as
+    ``_rc``, or a failure naming the output."""
+    shutil.rmtree(out, ignore_errors=True)
+    out.mkdir(parents=True)
+    cmd = ["bash", str(px4_sitl.runner), "--px4", str(px4_sitl.out), "--wait-ready", "--keep-log",
+           str(out / "px4-console.log")]
+    for p in params:
+        cmd += ["--param", p]
+    cmd += ["--", *argv]
+    rc, output = run_group(cmd, timeout_s)
+    (out / "output.txt").write_text(" ".join(cmd) + "\n\n" + output)
+    res_path = out / "result.json"
+    if not res_path.is_file():
+        pytest.fail(f"{out.name}: no result (rc {rc}); see {out / 'output.txt'}", pytrace=False)
+    res = json.loads(res_path.read_text())
+    res["_rc"] = rc
+    return res
+
+
 def fmt1(v: Any) -> str:
     return f"{v:.1f}" if isinstance(v, int | float) and math.isfinite(v) else "-"
 

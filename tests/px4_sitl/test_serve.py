@@ -20,14 +20,13 @@ from __future__ import annotations
 
 import json
 import math
-import shutil
 import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from .conftest import RESULTS, ROOT, Px4Sitl, run_group
+from .conftest import RESULTS, ROOT, Px4Sitl, run_in_sitl
 
 pytestmark = pytest.mark.px4_sitl
 
@@ -42,22 +41,9 @@ def scenario(px4_sitl: Px4Sitl, name: str, mission: str = "hover", serve_args: t
     key = (name, mission, serve_args)
     if key in _CACHE:
         return _CACHE[key]
-    out = RESULTS / f"serve-{name}-{mission}"
-    shutil.rmtree(out, ignore_errors=True)
-    out.mkdir(parents=True)
-    cmd = ["bash", str(px4_sitl.runner), "--px4", str(px4_sitl.out), "--wait-ready", "--keep-log",
-           str(out / "px4-console.log")]
-    for p in PILOT_PARAMS:
-        cmd += ["--param", p]
-    cmd += ["--", sys.executable, str(SCENARIO), name, "--out", str(out), "--mission",
+    argv = [sys.executable, str(SCENARIO), name, "--out", str(RESULTS / f"serve-{name}-{mission}"), "--mission",
             str(ROOT / "missions" / f"{mission}.yaml"), *[f"--serve-arg={a}" for a in serve_args]]
-    rc, output = run_group(cmd, 600.0)
-    (out / "output.txt").write_text(" ".join(cmd) + "\n\n" + output)
-    res_path = out / "result.json"
-    if not res_path.is_file():
-        pytest.fail(f"{name}: no result (rc {rc}); see {out / 'output.txt'}", pytrace=False)
-    res = json.loads(res_path.read_text())
-    res["_rc"] = rc
+    res = run_in_sitl(px4_sitl, RESULTS / f"serve-{name}-{mission}", argv, PILOT_PARAMS)
     figures = {k: v for k, v in res.items() if k in ("errors", "serve_rc", "commands_from_serve")}
     figures["engagements"] = [{k: v for k, v in e.items() if not k.startswith("t_")} for e in res["engagements"]]
     print(f"\nserve-{name}-{mission}: {json.dumps(figures, default=str)}")
