@@ -7,9 +7,9 @@ PX4's GCS link (SIH reads its parameters again when one changes, so the step app
 CONTROLLER is ``l1`` or ``backstepping`` (``offboard fly`` on missions/hover.yaml's flight plan with a longer
 hover, ``--controller`` set; the nonadaptive law is the paper's backstepping law told the nominal airframe)
 or ``px4`` (PX4's own position controller on the same flight plan, ``bench/px4_position_hover.py``). The
-script is the ground station: it watches PX4's estimate on the GCS link, and ``--step-after-s`` after the
-climb has reached the hover point (the flight plan's settle second included) it sends the PARAM_SET, again
-until PX4 echoes the new value. Nothing of the controller knows of the step.
+script is the ground station: it watches PX4 on the GCS link, and ``--step-after-s`` after the flight plan's
+climb and settle second (5 s after PX4 reports armed) it sends the PARAM_SET, again until PX4 echoes the new
+value. Nothing of the controller knows of the step.
 
 It writes DIR/result.json: the controller's exit code, the step's time on PX4's clock (the newest
 LOCAL_POSITION_NED's time_boot_ms when the PARAM_SET went out, and when PX4 echoed it), the error against the
@@ -39,7 +39,7 @@ ROOT = Path(__file__).resolve().parents[2]
 URL = "udpin:0.0.0.0:14540"  # PX4 SITL's onboard link
 GCS = "udpin:127.0.0.1:14550"  # PX4 SITL's GCS link (PX4 sends there, listens on 18570)
 CONTROLLERS = ("l1", "backstepping", "px4")
-CLIMB_M = 1.0  # missions/hover.yaml's take-off altitude, and bench/px4_position_hover.py's
+CLIMB_S = 4.0  # missions/hover.yaml's take-off leg, and bench/px4_position_hover.py's
 SETTLE_S = 1.0
 PRE_S, POST_S, RECOVER_S = 5.0, 8.0, 3.0  # the windows of step_figures
 
@@ -77,6 +77,7 @@ class Ground:
         self.lpn: Any = None
         self.armed = False
         self.param_echo: list[tuple[float, float]] = []  # (time_boot_s at receipt, value)
+        self.trace: list[tuple[float, float, bool]] = []  # (time_boot_s, z, armed) of every LOCAL_POSITION_NED
         self.stop = False
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -98,6 +99,7 @@ class Ground:
             ty = msg.get_type()
             if ty == "LOCAL_POSITION_NED":
                 self.lpn = msg
+                self.trace.append((round(msg.time_boot_ms / 1e3, 3), round(float(msg.z), 3), self.armed))
             elif ty == "HEARTBEAT" and msg.get_srcComponent() == 1:
                 self.armed = bool(msg.base_mode & self.m.MAV_MODE_FLAG_SAFETY_ARMED)
             elif ty == "PARAM_VALUE" and msg.param_id == "SIH_MASS":
@@ -184,7 +186,7 @@ def main() -> int:
     ap.add_argument("--mass", type=float, default=1.3, help="SIH_MASS after the step, kg (default 1.3)")
     ap.add_argument("--hover-s", type=float, default=25.0, help="the hover's length, s (default 25)")
     ap.add_argument("--step-after-s", type=float, default=10.0,
-                    help="the step this long after the climb reached the hover point, s (default 10)")
+                    help="the step this long after the climb and settle (5 s after arming), s (default 10)")
     args = ap.parse_args()
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -193,24 +195,22 @@ def main() -> int:
     ground.start()
     cmd = controller_cmd(args.controller, out, args.hover_s)
     res["cmd"] = cmd
-    with (out / "output.txt").open("w") as log:
+    with (out / "controller.txt").open("w") as log:
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
         try:
-            z_home = None
             deadline = time.monotonic() + 180.0
-            t_top = None
+            t_armed = None
             while time.monotonic() < deadline and proc.poll() is None:
-                lpn = ground.lpn
-                if lpn is not None and not ground.armed:
-                    z_home = lpn.z
-                if lpn is not None and ground.armed and z_home is not None and lpn.z <= z_home - 0.95 * CLIMB_M:
-                    t_top = time.monotonic()
+                if ground.armed:
+                    t_armed = time.monotonic()
                     break
                 time.sleep(0.02)
-            if t_top is None:
-                res["errors"].append("the vehicle never reached the hover point")
+            if t_armed is None:
+                res["errors"].append("the vehicle never armed")
             else:
-                time.sleep(max(0.0, args.step_after_s - (time.monotonic() - t_top)))
+                # EKF2's height drifts on SIH before and during the climb (up to 1.3 m), so the hover is found by
+                # the flight plan's clock: the climb and the settle second after arming, then --step-after-s
+                time.sleep(max(0.0, CLIMB_S + SETTLE_S + args.step_after_s - (time.monotonic() - t_armed)))
                 if proc.poll() is None:
                     t_sent, t_echo = ground.set_mass(args.mass)
                     res["t_step_s"], res["t_echo_s"] = t_sent, t_echo
@@ -225,6 +225,10 @@ def main() -> int:
             res["errors"].append("the controller did not finish in 240 s")
         finally:
             ground.stop = True
+    tr = ground.trace
+    res["gcs_estimate"] = {"samples": len(tr), "first": tr[0] if tr else None, "last": tr[-1] if tr else None,
+                           "min_z": min((r[1] for r in tr), default=None),
+                           "armed_samples": sum(1 for r in tr if r[2])}
     if args.controller != "px4" and (out / "summary.json").is_file():
         s = json.loads((out / "summary.json").read_text())
         res["summary"] = {k: s.get(k) for k in ("exit_name", "failsafe", "rms_position_error_m",
