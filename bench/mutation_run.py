@@ -177,10 +177,10 @@ MUTATIONS: tuple[Mutation, ...] = (
     ),
     Mutation(
         'arm_not_ready', 'plant_emulator/commander.py',
-        '        ready = self.estimator_ready(t)\n        f = self.flags',
-        '        ready = True\n        f = self.flags',
+        '        self.estimator_ready = estimator_ready\n',
+        '        self.estimator_ready = lambda t: True\n',
         "arming refused while EKF2 starts (canArm repeats the mode requirements' estimator check: mutating one alone "
-        "is an equivalent mutant, so the estimator's readiness is mutated where both read it)",
+        "is an equivalent mutant, so the estimator's readiness is mutated at its source, which both read)",
         ('tests/plant_emulator/test_commander.py::test_arming_rejected_until_ready_then_accepted',), tuple(EMU_TESTS),
     ),
     Mutation(
