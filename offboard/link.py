@@ -77,6 +77,7 @@ __all__ = [
     "decode_px4_custom_mode",
     "encode_px4_custom_mode",
     "geodetic_to_ned",
+    "is_serial_url",
     "predict_position",
     "result_name",
     "state_from_samples",
@@ -644,7 +645,6 @@ class LinkStats:
 # The link
 # --------------------------------------------------------------------------------------------------
 
-_SERIAL_PREFIXES = ("/dev/", "COM", "com")
 _ARMING_COMMANDS = frozenset({mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_CMD_NAV_TAKEOFF,
                               mavlink.MAV_CMD_NAV_TAKEOFF_LOCAL, mavlink.MAV_CMD_DO_FLIGHTTERMINATION})
 
@@ -678,15 +678,17 @@ def _check_udp_port_free(url: str) -> None:
         probe.close()
 
 
-def _is_serial(url: str) -> bool:
-    """A serial URL: ``/dev/...``, ``COMn``, ``serial:PATH``, or the path of a character device (a pty)."""
-    if url.startswith(_SERIAL_PREFIXES) or url.startswith("serial:"):
-        return True
+def is_serial_url(url: str) -> bool:
+    """A serial URL: ``/dev/...``, ``COMn``, ``serial:PATH``, or the path of a character device (a pseudo-terminal's
+    link), with or without ``:BAUD``."""
     if url.startswith(("udp", "tcp")):
         return False
-    dev, _, b = url.rpartition(":")
+    u = url.removeprefix("serial:")
+    if url.startswith("serial:") or u.startswith("/dev/") or u.upper().startswith("COM"):
+        return True
+    dev, _, b = u.rpartition(":")
     try:
-        return stat.S_ISCHR(os.stat(dev if dev and b.isdigit() else url).st_mode)
+        return stat.S_ISCHR(os.stat(dev if dev and b.isdigit() else u).st_mode)
     except (OSError, ValueError):
         return False
 
@@ -778,7 +780,7 @@ class MavLink:
         cfg = self.config
         url = cfg.url
         try:
-            if _is_serial(url):
+            if is_serial_url(url):
                 dev, baud = _split_serial(url.removeprefix("serial:"), cfg.baud)
                 conn = mavutil.mavlink_connection(
                     dev,
@@ -1425,7 +1427,7 @@ class MavLink:
             return None
         if self._udp:
             return conn.port.fileno()
-        if _is_serial(self.config.url):
+        if is_serial_url(self.config.url):
             fd = getattr(conn, "fd", None)
             return fd if isinstance(fd, int) else None
         return None

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Mapping
 
+from ..link import is_serial_url
+
 __all__ = [
     "FRAME_OVERHEAD_BYTES",
     "PAYLOAD_BYTES",
@@ -20,7 +22,6 @@ __all__ = [
     "THIN_STATUSTEXT_HZ",
     "max_rate_for_link",
     "px4_serial_budget_bytes_s",
-    "is_serial_url",
     "serial_link",
     "stream_bytes_per_s",
     "wire_bytes_per_s",
@@ -101,25 +102,6 @@ def max_rate_for_link(baud: int, messages: Callable[[float], Mapping[str, float]
         else:
             hi = mid
     return lo
-
-
-def is_serial_url(url: str) -> bool:
-    """``/dev/...``, ``COMn``, ``serial:PATH``, or a path to a character device (a pseudo-terminal's link),
-    with or without ``:BAUD``."""
-    if url.startswith(("udp", "tcp")):
-        return False
-    u = url.removeprefix("serial:")
-    if url.startswith("serial:") or u.startswith("/dev/") or u.upper().startswith("COM"):
-        return True
-    dev, _, b = u.rpartition(":")
-    path = dev if dev and b.isdigit() else u
-    try:
-        import os
-        import stat
-
-        return stat.S_ISCHR(os.stat(path).st_mode)
-    except (OSError, ValueError):
-        return False
 
 
 def serial_link(url: str, default_baud: int = 921600) -> tuple[str, int, bool] | None:
