@@ -398,20 +398,20 @@ class Session:
             return {**self.telemetry.stream_plan(r, self._extra_streams(r, self.link.thin)), **kept}
 
         asked = self.rate_hz
+        full = plan(asked)  # the plan at the asked rate before the link is known thin
         # PX4 counts every stream of the link against its budget, the ones nobody reads too: turn those off
-        keep = set(plan(asked)) | set(plan(1.0))
+        keep = set(full) | set(plan(1.0))
         for name in THIN_LINK_OFF:
             if name in keep or self._interrupts:
                 continue
             res = self.telemetry.request_stream_off(name)
             self._event(f"SET_MESSAGE_INTERVAL {name} off -> {res} (a serial link: PX4's budget is for the daemon's "
                         "streams)")
-        need = stream_bytes_per_s(plan(asked))
+        need = stream_bytes_per_s(full)
         if need <= budget:
             return True
-        full = set(plan(asked))
         self.link.thin = True
-        for name in sorted(full - set(plan(asked))):  # what the thin plan leaves out (the IMU): off too
+        for name in sorted(set(full) - set(plan(asked))):  # what the thin plan leaves out (the IMU): off too
             res = self.telemetry.request_stream_off(name)
             self._event(f"SET_MESSAGE_INTERVAL {name} off -> {res} (a thin link)")
         res = self.telemetry.request_stream("STATUSTEXT", THIN_STATUSTEXT_HZ, None)
