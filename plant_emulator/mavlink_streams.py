@@ -187,6 +187,16 @@ class Stream:
     eff: float = 0.0
 
 
+def _requested_interval(interval_us: float, default_s: float, min_s: float = 0.0) -> float:
+    """SET_MESSAGE_INTERVAL's param2 (us) as a stream's interval in s (0: off): < 0 off, 0 (or NaN) the default,
+    > 0 that interval, not below ``min_s``."""
+    if interval_us < -0.00001:
+        return 0.0
+    if interval_us > 0.00001:
+        return max(interval_us * 1e-6, min_s)
+    return default_s
+
+
 class MavlinkStreams:
     """The streams of one MAVLink instance (see the module docstring).
 
@@ -380,19 +390,12 @@ class MavlinkStreams:
             if extra is None:
                 return False
             _iv, default, size, const = extra  # a stream PX4 has and the emulator only counts: its budget changes
-            iv = 0.0 if interval_us < -0.00001 else (interval_us * 1e-6 if interval_us > 0.00001 else default)
-            self._extra_intervals[msgid] = (iv, default, size, const)
+            self._extra_intervals[msgid] = (_requested_interval(interval_us, default), default, size, const)
             self._rebuild_extra_budget()
-            self._update_rate_mult()
-            self._recompute_next_stream()
-            return True
-        if interval_us < -0.00001:
-            s.interval = 0.0
-        elif interval_us > 0.00001:
-            s.interval = max(interval_us * 1e-6, 1.0 / self.max_stream_hz)
         else:
-            s.interval = 1.0 / s.default_hz if s.default_hz > 0 else 0.0
-        s.next_due = self.now()
+            default = 1.0 / s.default_hz if s.default_hz > 0 else 0.0
+            s.interval = _requested_interval(interval_us, default, 1.0 / self.max_stream_hz)
+            s.next_due = self.now()
         self._update_rate_mult()
         self._recompute_next_stream()
         return True
