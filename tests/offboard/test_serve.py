@@ -104,6 +104,15 @@ class Rig:
         hb = [r.t for r in self.srv.record.heartbeats(t) if r.nav_state != NavState.OFFBOARD]
         return hb[0], t_back, t_end
 
+    def flip_to_position(self) -> float:
+        """The pilot flips to Position and does not wait for PX4's 1 Hz heartbeat (up to COM_OF_LOSS_T late);
+        the simulated time of serve's HANDBACK."""
+        t = self.srv.sim_time
+        assert self.pilot.set_mode("POSCTL") == 0
+        t_back = self.wait_line("HANDBACK", t, 30.0)
+        assert t_back is not None, "no handback"
+        return t_back
+
     def commands_from_serve(self) -> list[int]:
         return [c.command for c in self.srv.record.commands(link="onboard")]
 
@@ -262,9 +271,7 @@ def test_a_bounced_switch_during_the_holdoff_does_not_engage(rig):
     r.engage()
     r.sim(3.0)
     t0 = r.srv.sim_time
-    assert r.pilot.set_mode("POSCTL") == 0
-    # not the pilot's 1 Hz heartbeat (up to COM_OF_LOSS_T late): the flip back follows serve's handback at once
-    assert r.wait_line("HANDBACK", t0, 30.0) is not None
+    r.flip_to_position()  # the flip back follows serve's handback at once
     assert r.pilot.set_mode("OFFBOARD") == 0  # PX4 takes it on the stream's last proof of life
     assert r.wait_line("PX4 entered OFFBOARD during the hold-off", t0, 30.0) is not None
     assert r.wait_line("LOCKOUT", t0, 60.0) is not None
@@ -353,9 +360,7 @@ def test_once_exits_0_after_the_first_handback(rig, tmp_path):
     r.sim(2.0)
     r.engage()
     r.sim(4.0)
-    t = r.srv.sim_time
-    assert r.pilot.set_mode("POSCTL") == 0
-    assert r.wait_line("HANDBACK", t, 30.0) is not None
+    r.flip_to_position()
     assert r.proc.wait(60.0) == 0  # at the handback: no hold-off, no next shadow
     s = json.loads((tmp_path / "serve_summary.json").read_text())
     assert s["exit_name"] == "OK" and s["reason"].startswith("--once: engagement 1 ended (handback")
