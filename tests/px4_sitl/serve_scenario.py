@@ -134,13 +134,9 @@ def truth_around(relay: Relay, t_switch: float, before_s: float = 2.0, after_s: 
     if not recs:
         return {}
     origin = recs[0].truth[:3]
-    at = min(recs, key=lambda r: abs(r.t - t_switch))
-    p0 = ned(at, origin)
     after = [r for r in recs if t_switch <= r.t <= t_switch + after_s]
     before = [r for r in recs if t_switch - before_s <= r.t < t_switch]
-    move = max((math.dist(ned(r, origin), p0) for r in after), default=None)
-    pb = ned(before[0], origin) if before else None
-    move_before = max((math.dist(ned(r, origin), pb) for r in before), default=None) if before else None
+    move, move_before = _moves([(r.t, ned(r, origin)) for r in recs], t_switch, before_s, after_s)
     est_move, est_move_before = _moves(est, t_switch, before_s, after_s)
     out = {"max_move_m": move, "max_move_before_m": move_before,
            "est_max_move_m": est_move, "est_max_move_before_m": est_move_before,
